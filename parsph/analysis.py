@@ -1,0 +1,99 @@
+"""Steady-state statistics with block-average standard errors, and Hookean theory."""
+import math
+
+import numpy as np
+
+
+def block_mean(t, y, t_min, block_time):
+    """Mean of y over t >= t_min and its standard error from contiguous blocks.
+
+    The blocks are block_time long (several correlation times, so block means
+    are close to independent); SE = std(block means, ddof=1)/sqrt(n_blocks).
+    Returns (mean, se, n_blocks); se is nan with fewer than 2 blocks.
+    """
+    t = np.asarray(t)
+    y = np.asarray(y, dtype=float)
+    sel = t >= t_min
+    t, y = t[sel], y[sel]
+    if len(y) == 0:
+        return float("nan"), float("nan"), 0
+    span = t[-1] - t[0] + (t[1] - t[0] if len(t) > 1 else 0.0)
+    nb = int(span // block_time)
+    if nb < 2:
+        return float(np.mean(y)), float("nan"), nb
+    edges = t[0] + block_time * np.arange(nb + 1)
+    means = []
+    for k in range(nb):
+        m = (t >= edges[k]) & (t < edges[k + 1])
+        if m.any():
+            means.append(np.mean(y[m]))
+    means = np.asarray(means)
+    mean = float(np.mean(y[t < edges[-1]]))
+    return mean, float(np.std(means, ddof=1) / math.sqrt(len(means))), len(means)
+
+
+def hookean_theory(dim, shear_rate, C2, C4):
+    """Steady-shear Hookean dumbbells (PHYSICS.md sec. 5), pressure-tensor sign."""
+    C3 = C4 * C2 ** 2
+    g = shear_rate
+    q2_ratio = 1.0 + g * g if dim == 2 else 1.0 + 2.0 * g * g / 3.0
+    return {"tau_xy": -C3 * g, "N1": 2.0 * C3 * g * g, "eta_p": C3, "psi_1": 2.0 * C3,
+            "Q2_ratio": q2_ratio, "Q2_eq": dim * C2 ** 2}
+
+
+def startup_theory(t, dim, shear_rate, C2):
+    """Start-up from equilibrium at t = 0 (VALIDATION.md V3): A_xy(t), A_xx(t), <Q^2>/<Q^2>_eq."""
+    t = np.asarray(t, dtype=float)
+    g = shear_rate
+    Axy = g * C2 ** 2 * (1.0 - np.exp(-t))
+    Axx = C2 ** 2 * (1.0 + 2.0 * g * g * (1.0 - (1.0 + t) * np.exp(-t)))
+    q2 = (Axx + (dim - 1) * C2 ** 2) / (dim * C2 ** 2)
+    return Axy, Axx, q2
+
+
+def steady_summary(ts, dim, shear_rate, C2, C4, t_min, block_time):
+    """Summary dict: measured means/SE next to theory, from a time-series dict."""
+    t = ts["time"]
+    tau = ts["polymer_stress"]
+    th = hookean_theory(dim, shear_rate, C2, C4)
+    out = {"shear_rate": shear_rate, "t_min": t_min, "block_time": block_time, "theory": th}
+    g = shear_rate
+
+    def put(name, series, scale=1.0):
+        m, se, nb = block_mean(t, series, t_min, block_time)
+        out[name] = m * scale
+        out[name + "_se"] = se * abs(scale)
+        out["n_blocks"] = nb
+
+    put("tau_xy", tau[:, 0, 1])
+    put("N1", tau[:, 1, 1] - tau[:, 0, 0])
+    if g != 0:
+        put("eta_p", -tau[:, 0, 1] / g)
+        put("psi_1", (tau[:, 1, 1] - tau[:, 0, 0]) / g ** 2)
+    put("Q2_ratio", ts["Q2_mean"] / th["Q2_eq"])
+    if "shear_rate_sph" in ts:
+        put("shear_rate_sph", ts["shear_rate_sph"])
+    return out
+
+
+def format_summary(s):
+    th = s["theory"]
+    lines = [f"steady state (t >= {s['t_min']:g}, {s['n_blocks']} blocks of {s['block_time']:g}):"]
+
+    def row(label, key, ref):
+        m, se = s.get(key), s.get(key + "_se")
+        if m is None:
+            return
+        dev = (m / ref - 1.0) if ref else float("nan")
+        sig = abs(m - ref) / se if se and se > 0 else float("nan")
+        lines.append(f"  {label:<22s} {m: .5e} +- {se:.2e}   theory {ref: .5e}   "
+                     f"deviation {100 * dev:+.2f} % ({sig:.1f} SE)")
+
+    row("eta_p", "eta_p", th["eta_p"])
+    row("Psi_1", "psi_1", th["psi_1"])
+    row("<Q^2>/<Q^2>_eq", "Q2_ratio", th["Q2_ratio"])
+    row("tau_xy", "tau_xy", th["tau_xy"])
+    row("N1 = tau_yy - tau_xx", "N1", th["N1"])
+    if "shear_rate_sph" in s:
+        row("SPH shear rate", "shear_rate_sph", s["shear_rate"])
+    return "\n".join(lines)

@@ -1,0 +1,425 @@
+"""Configuration: a TOML file with one section per concern.
+
+Every key has a type, a default, units and a one-line description in SCHEMA;
+that single table drives validation, `python -m parsph defaults` and the
+README reference. Unknown keys are errors naming the closest valid key.
+
+Units. parsph works in the paper's reduced units: time lambda_H, length L0,
+density rho0 (so the box mass is rho0 L0^D), velocity v0 = L0/lambda_H,
+pressure and stress rho0 v0^2, viscosity rho0 L0 v0. With
+fluid.input_units = "si" (default) the physical inputs of Sec. VII B are
+converted; with "reduced" the reduced constants are given directly.
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import difflib
+import math
+import tomllib
+from pathlib import Path
+
+from .errors import ConfigError
+
+K_BOLTZMANN = 1.380649e-23  # [J/K]
+
+
+@dataclasses.dataclass(frozen=True)
+class Param:
+    default: object
+    kind: type
+    units: str
+    doc: str
+    choices: tuple | None = None
+
+
+def P(default, kind, units, doc, choices=None):
+    return Param(default, kind, units, doc, choices)
+
+
+SCHEMA: dict[str, dict[str, Param]] = {
+    "run": {
+        "t_end": P(40.0, float, "lambda_H", "simulated time to reach (paper units)"),
+        "dt": P(0.0, float, "lambda_H", "time step; 0 = automatic (0.25 rc/(c_s + max|v|), see sph.cfl)"),
+        "seed": P(20031015, int, "1", "seed of the counter-based noise (keyed by seed, step, particle id)"),
+        "progress_seconds": P(15.0, float, "s", "wall-clock interval between progress lines; 0 = quiet"),
+    },
+    "box": {
+        "dim": P(2, int, "1", "space dimension", (2, 3)),
+        "lengths": P([1.0, 1.0], list, "L0", "box edge lengths (x: flow, y: gradient, z: vorticity)"),
+    },
+    "sph": {
+        "n_particles": P(2500, int, "1", "number of fluid particles M (placed on a square/cubic lattice)"),
+        "cutoff": P(0.08, float, "L0", "kernel cutoff rc (Lucy kernel, Eq. 58)"),
+        "skin": P(0.02, float, "L0", "Verlet-list skin: lists are rebuilt when particles moved skin/2"),
+        "density": P("continuity", str, "-", "density by the continuity equation (Eq. 56) or by summation (Eq. 1)",
+                     ("continuity", "summation")),
+        "cfl": P(0.25, float, "1", "acoustic Courant number for the automatic dt; dt above 2x this limit is refused"),
+        "min_neighbours": P(20, int, "1", "refuse configurations with fewer mean neighbours than this"),
+    },
+    "fluid": {
+        "input_units": P("si", str, "-", "'si': physical inputs below; 'reduced': give eta and c_s directly",
+                         ("si", "reduced")),
+        "T0": P(300.0, float, "K", "temperature (si)"),
+        "rho0": P(1.0e3, float, "kg m^-3", "solvent mass density (si)"),
+        "eta_s": P(1.0e-3, float, "Pa s", "solvent shear viscosity (si)"),
+        "c_p": P(462.0, float, "J kg^-1 K^-1", "specific heat in the ideal-gas EOS P = c_p rho T0 (si)"),
+        "L0": P(1.0e-5, float, "m", "unit of length, the box size of the paper (si)"),
+        "eta": P(0.01, float, "rho0 L0 v0", "reduced solvent shear viscosity (reduced)"),
+        "c_s": P(37.2290, float, "v0", "reduced sound speed, P = c_s^2 rho (reduced)"),
+        "bulk_viscosity": P(0.0, float, "same as eta", "solvent bulk viscosity zeta_b, in units of the viscosity input"),
+        "viscous_coefficients": P("dimension", str, "-",
+                                  "'dimension': a, b correct in D (PHYSICS.md 4); 'paper': 5 eta/3 [v + e(e.v)] of Eq. 56 in any D",
+                                  ("dimension", "paper")),
+    },
+    "polymer": {
+        "lambda_H": P(1.0e-6, float, "s", "Hookean relaxation time zeta/(4H), the unit of time (si)"),
+        "bead_radius": P(4.0e-10, float, "m", "bead radius a; zeta = 6 pi eta_s a (si)"),
+        "N_d": P(1.0e8, float, "1", "number of dumbbells in the volume L0^3 (si)"),
+        "C2": P(4.6876e-3, float, "L0", "sqrt(kB T0 / (H L0^2)), noise amplitude (reduced)"),
+        "C4": P(188.50, float, "rho0 v0^2 / L0^2", "n0 H L0^2 / (rho0 v0^2), polymer stress coefficient (reduced)"),
+        "spring": P("hookean", str, "-", "spring law", ("hookean",)),
+        "initial_Q": P("equilibrium", str, "-", "initial dumbbells: drawn from equilibrium, or zero",
+                       ("equilibrium", "zero")),
+    },
+    "lees_edwards": {
+        "shear_rate": P(1.0, float, "1/lambda_H", "imposed shear rate gdot (v_x = gdot y); 0 = plain periodic box"),
+        "initial_profile": P(True, bool, "-", "start from the linear profile v_x = gdot (y - Ly/2)"),
+    },
+    "output": {
+        "timeseries_every": P(0.02, float, "lambda_H", "time-series interval (rounded to a whole number of steps)"),
+        "snapshot_every": P(0.0, float, "lambda_H", "particle snapshot interval; 0 = none (see snapshot_times)"),
+        "snapshot_times": P([], list, "lambda_H", "extra snapshot times, e.g. [0.1, 0.3, 0.6, 1, 2, 4] (Fig. 7)"),
+        "flush_seconds": P(10.0, float, "s", "wall-clock interval for writing buffered rows to timeseries.h5"),
+        "steady_after": P(5.0, float, "lambda_H", "summary statistics use t >= steady_after"),
+        "block_time": P(5.0, float, "lambda_H", "block length of the block-average standard errors"),
+    },
+}
+
+SI_FLUID = ("T0", "rho0", "eta_s", "c_p", "L0")
+REDUCED_FLUID = ("eta", "c_s")
+SI_POLYMER = ("lambda_H", "bead_radius", "N_d")
+REDUCED_POLYMER = ("C2", "C4")
+
+
+def defaults() -> dict:
+    return {s: {k: copy.deepcopy(p.default) for k, p in keys.items()} for s, keys in SCHEMA.items()}
+
+
+def _closest(name, candidates):
+    m = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.4)
+    return m[0] if m else None
+
+
+def _coerce(section, key, value):
+    p = SCHEMA[section][key]
+    where = f"{section}.{key}"
+    if p.kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where} = {value!r}: expected a number [{p.units}] ({p.doc})")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{where} = {value!r}: must be finite")
+    elif p.kind is int:
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where} = {value!r}: expected an integer ({p.doc})")
+    elif p.kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} = {value!r}: expected true or false ({p.doc})")
+    elif p.kind is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where} = {value!r}: expected a string ({p.doc})")
+    elif p.kind is list:
+        if not isinstance(value, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            raise ConfigError(f"{where} = {value!r}: expected a list of numbers [{p.units}]")
+        value = [float(v) for v in value]
+    if p.choices is not None and value not in p.choices:
+        raise ConfigError(f"{where} = {value!r}: must be one of {', '.join(map(repr, p.choices))}")
+    return value
+
+
+def merge(base: dict, updates: dict, origin: str = "configuration") -> dict:
+    """Return base updated with `updates` (section -> key -> value); unknown keys are errors."""
+    out = copy.deepcopy(base)
+    for section, keys in updates.items():
+        if section not in SCHEMA:
+            hint = _closest(section, SCHEMA)
+            raise ConfigError(f"unknown section [{section}] in {origin}"
+                              + (f"; did you mean [{hint}]?" if hint else "")
+                              + f" Valid sections: {', '.join(SCHEMA)}")
+        if not isinstance(keys, dict):
+            raise ConfigError(f"[{section}] in {origin} must be a table of keys")
+        for key, value in keys.items():
+            if key not in SCHEMA[section]:
+                # a key placed in the wrong section is the commonest slip: search everywhere
+                flat = {f"{s}.{k}" for s in SCHEMA for k in SCHEMA[s]}
+                hint = _closest(f"{section}.{key}", flat)
+                raise ConfigError(f"unknown key '{section}.{key}' in {origin}"
+                                  + (f"; did you mean '{hint}'?" if hint else ""))
+            out[section][key] = _coerce(section, key, value)
+    return out
+
+
+def parse_set(assignments) -> dict:
+    """Parse ['section.key=VALUE', ...] (VALUE in TOML syntax; bare words are strings)."""
+    upd: dict = {}
+    for item in assignments or []:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. --set lees_edwards.shear_rate=2.0")
+        key, raw = item.split("=", 1)
+        key = key.strip()
+        if key.count(".") != 1:
+            raise ConfigError(f"--set {item!r}: KEY must be section.key, e.g. run.t_end")
+        section, name = key.split(".")
+        try:
+            value = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw.strip()
+        upd.setdefault(section, {})[name] = value
+    return upd
+
+
+def load(path=None, assignments=None, text=None) -> dict:
+    """Defaults <- TOML file (or text) <- --set assignments; validated and resolved."""
+    cfg = defaults()
+    if path is not None:
+        path = Path(path)
+        if not path.is_file():
+            raise ConfigError(f"configuration file {path} not found")
+        try:
+            data = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"{path}: not valid TOML: {e}") from None
+        cfg = merge(cfg, data, str(path))
+    if text is not None:
+        data = tomllib.loads(text)
+        cfg = merge(cfg, data, "configuration text")
+    if assignments:
+        upd = parse_set(assignments)
+        cfg = merge(cfg, upd, "--set")
+    resolve(cfg)  # validates
+    return cfg
+
+
+@dataclasses.dataclass(frozen=True)
+class Derived:
+    """Resolved numbers the solver uses (reduced units)."""
+    dim: int
+    lengths: tuple
+    volume: float
+    n_particles: int
+    lattice: tuple
+    spacing: tuple
+    mass: float
+    rho0: float
+    cutoff: float
+    skin: float
+    neighbours: float
+    eta: float
+    bulk_viscosity: float
+    visc_a: float
+    visc_ab: float
+    c_s: float
+    C1: float
+    C2: float
+    C3: float
+    C4: float
+    C5: float
+    eta_p: float
+    psi_1: float
+    Q2_eq: float
+    shear_rate: float
+    dt: float
+    dt_limit: float
+    n_steps: int
+    timeseries_every: int
+    si: dict
+
+    def as_dict(self):
+        return dataclasses.asdict(self)
+
+
+def lattice_shape(n, lengths):
+    """Integer lattice n_x * n_y (* n_z) = n with cells as close to cubic as possible, or None."""
+    dim = len(lengths)
+    vol = math.prod(lengths)
+    a = (vol / n) ** (1.0 / dim)
+    shape = tuple(max(1, round(L / a)) for L in lengths)
+    if math.prod(shape) == n:
+        return shape
+    return None
+
+
+def resolve(cfg: dict) -> Derived:
+    """Validate cfg and derive the reduced constants; raises ConfigError saying what to change."""
+    run, box, sph, fl, po, le, out = (cfg[s] for s in ("run", "box", "sph", "fluid", "polymer", "lees_edwards", "output"))
+    dim = box["dim"]
+    lengths = tuple(box["lengths"])
+    if len(lengths) != dim:
+        if len(lengths) == 2 and dim == 3 and tuple(lengths) == (1.0, 1.0):
+            lengths = (1.0, 1.0, 1.0)  # the default box follows the dimension
+        else:
+            raise ConfigError(f"box.lengths has {len(lengths)} entries but box.dim = {dim}: give {dim} lengths")
+    if any(L <= 0 for L in lengths):
+        raise ConfigError(f"box.lengths = {list(lengths)}: lengths must be positive")
+    volume = math.prod(lengths)
+    n = sph["n_particles"]
+    if n < 2:
+        raise ConfigError(f"sph.n_particles = {n}: need at least 2 particles")
+    shape = lattice_shape(n, lengths)
+    if shape is None:
+        a = (volume / n) ** (1.0 / dim)
+        guess = tuple(max(1, round(L / a)) for L in lengths)
+        raise ConfigError(f"sph.n_particles = {n} does not fill a {'x'.join(map(str, guess))}-like lattice "
+                          f"in a box {list(lengths)}; use n_particles = {math.prod(guess)}")
+    spacing = tuple(L / k for L, k in zip(lengths, shape))
+    rc = sph["cutoff"]
+    skin = sph["skin"]
+    if rc <= 0:
+        raise ConfigError(f"sph.cutoff = {rc}: must be positive")
+    if skin < 0:
+        raise ConfigError(f"sph.skin = {skin}: must be >= 0")
+    if rc >= 0.5 * min(lengths):
+        raise ConfigError(f"sph.cutoff = {rc} is not smaller than half the smallest box length "
+                          f"({0.5 * min(lengths)}): use a smaller cutoff or a larger box")
+    if rc + skin >= 0.5 * min(lengths):
+        raise ConfigError(f"sph.cutoff + sph.skin = {rc + skin} must be below half the smallest box length "
+                          f"({0.5 * min(lengths)}): reduce sph.skin")
+    number_density = n / volume
+    ball = math.pi * rc ** 2 if dim == 2 else 4.0 / 3.0 * math.pi * rc ** 3
+    neighbours = number_density * ball - 1.0
+    if neighbours < sph["min_neighbours"]:
+        need = (sph["min_neighbours"] + 1) / number_density
+        rc_need = math.sqrt(need / math.pi) if dim == 2 else (need * 3 / (4 * math.pi)) ** (1 / 3)
+        raise ConfigError(f"about {neighbours:.1f} neighbours per particle (sph.cutoff = {rc}, "
+                          f"{n} particles): need at least {sph['min_neighbours']}; use sph.cutoff >= {rc_need:.4g} "
+                          f"or more particles")
+
+    base = defaults()
+    other = (REDUCED_FLUID, REDUCED_POLYMER) if fl["input_units"] == "si" else (SI_FLUID, SI_POLYMER)
+    changed = [f"fluid.{k}" for k in other[0] if fl[k] != base["fluid"][k]] + \
+              [f"polymer.{k}" for k in other[1] if po[k] != base["polymer"][k]]
+    if changed:
+        want = "reduced" if fl["input_units"] == "si" else "si"
+        raise ConfigError(f"{', '.join(changed)} given but fluid.input_units = '{fl['input_units']}': "
+                          f"set fluid.input_units = '{want}' to use them, or remove them")
+    si = {}
+    if fl["input_units"] == "si":
+        for key in SI_FLUID:
+            if fl[key] <= 0:
+                raise ConfigError(f"fluid.{key} = {fl[key]}: must be positive [{SCHEMA['fluid'][key].units}]")
+        for key in SI_POLYMER:
+            if po[key] < 0 or (key != "N_d" and po[key] == 0):
+                raise ConfigError(f"polymer.{key} = {po[key]}: must be positive [{SCHEMA['polymer'][key].units}]")
+        T0, rho0_si, eta_s, c_p, L0 = (fl[k] for k in SI_FLUID)
+        lam, a_bead, N_d = (po[k] for k in SI_POLYMER)
+        v0 = L0 / lam
+        zeta = 6.0 * math.pi * eta_s * a_bead
+        H = zeta / (4.0 * lam)
+        n0 = N_d / L0 ** 3
+        eta = eta_s / (rho0_si * L0 * v0)
+        c_s = math.sqrt(c_p * T0) / v0
+        C2 = math.sqrt(K_BOLTZMANN * T0 / (H * L0 ** 2))
+        C4 = n0 * H * L0 ** 2 / (rho0_si * v0 ** 2)
+        si = dict(v0=v0, zeta=zeta, H=H, n0=n0, eta_p_si=n0 * K_BOLTZMANN * T0 * lam,
+                  psi_1_si=2 * n0 * K_BOLTZMANN * T0 * lam ** 2, c_s_si=math.sqrt(c_p * T0))
+    else:
+        eta, c_s, C2, C4 = fl["eta"], fl["c_s"], po["C2"], po["C4"]
+        if eta < 0:
+            raise ConfigError(f"fluid.eta = {eta}: viscosity must be >= 0")
+        if c_s <= 0:
+            raise ConfigError(f"fluid.c_s = {c_s}: sound speed must be positive")
+        if C2 <= 0:
+            raise ConfigError(f"polymer.C2 = {C2}: must be positive")
+        if C4 < 0:
+            raise ConfigError(f"polymer.C4 = {C4}: must be >= 0")
+    if fl["input_units"] == "si":
+        zeta_b = fl["bulk_viscosity"] / (fl["rho0"] * fl["L0"] * si["v0"])
+    else:
+        zeta_b = fl["bulk_viscosity"]
+    if zeta_b < 0:
+        raise ConfigError(f"fluid.bulk_viscosity = {fl['bulk_viscosity']}: must be >= 0")
+    if fl["viscous_coefficients"] == "dimension":
+        visc_a = (dim + 2) * eta / dim - zeta_b
+        visc_ab = (dim + 2) * (zeta_b + (dim - 2) * eta / dim)
+        if visc_a < 0:
+            raise ConfigError(f"fluid.bulk_viscosity too large: the friction coefficient a = (D+2) eta/D - zeta_b "
+                              f"= {visc_a:.3g} < 0")
+    else:
+        visc_a = 5.0 * eta / 3.0
+        visc_ab = 5.0 * eta / 3.0
+    C3 = C4 * C2 ** 2
+    C5 = c_s ** 2
+    gdot = le["shear_rate"]
+    v_max = abs(gdot) * lengths[1] / 2.0
+    dt_acoustic = sph["cfl"] * rc / (c_s + v_max)
+    dt_viscous = 0.125 * rc ** 2 / max(visc_a + visc_ab, 1e-300)
+    dt_relax = 0.1  # Q relaxation: dt <= 0.1 lambda_H
+    dt_auto = min(dt_acoustic, dt_viscous, dt_relax)
+    dt_limit = min(2.0 * dt_acoustic, 2.0 * dt_viscous, dt_relax)
+    dt = run["dt"] if run["dt"] > 0 else dt_auto
+    if run["dt"] < 0:
+        raise ConfigError(f"run.dt = {run['dt']}: must be positive (or 0 for automatic)")
+    if dt > dt_limit:
+        raise ConfigError(f"run.dt = {dt:.4g} exceeds the stability limit {dt_limit:.4g} "
+                          f"(acoustic 0.5 rc/(c_s+|v|max) = {2 * dt_acoustic:.3g}, viscous {2 * dt_viscous:.3g}, "
+                          f"relaxation 0.1): use run.dt <= {dt_limit:.4g} or run.dt = 0 for automatic")
+    if run["t_end"] <= 0:
+        raise ConfigError(f"run.t_end = {run['t_end']}: must be positive")
+    n_steps = int(round(run["t_end"] / dt))
+    ts_every = max(1, int(round(out["timeseries_every"] / dt)))
+    if out["timeseries_every"] < 0 or out["snapshot_every"] < 0:
+        raise ConfigError("output intervals must be >= 0")
+    if out["block_time"] <= 0:
+        raise ConfigError(f"output.block_time = {out['block_time']}: must be positive")
+    mass = 1.0 * volume / n
+    C1 = 5.0 * eta / 3.0
+    return Derived(dim=dim, lengths=lengths, volume=volume, n_particles=n, lattice=shape, spacing=spacing,
+                   mass=mass, rho0=1.0, cutoff=rc, skin=skin, neighbours=neighbours, eta=eta,
+                   bulk_viscosity=zeta_b, visc_a=visc_a, visc_ab=visc_ab, c_s=c_s, C1=C1, C2=C2, C3=C3, C4=C4,
+                   C5=C5, eta_p=C3, psi_1=2.0 * C3, Q2_eq=dim * C2 ** 2, shear_rate=gdot, dt=dt,
+                   dt_limit=dt_limit, n_steps=n_steps, timeseries_every=ts_every, si=si)
+
+
+def to_toml(cfg: dict, comments: bool = False) -> str:
+    """Render cfg as TOML (with the schema's units and docs as comments when asked)."""
+    lines = []
+    for section, keys in SCHEMA.items():
+        lines.append(f"[{section}]")
+        for key, p in keys.items():
+            val = cfg[section][key]
+            lines.append(f"{key} = {_toml_value(val)}" + (f"    # [{p.units}] {p.doc}" if comments else ""))
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _toml_value(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace('"', '\\"') + '"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def describe(d: Derived) -> str:
+    """Human-readable summary of the derived constants, printed at start."""
+    s = [
+        f"  box {d.dim}D {'x'.join(f'{L:g}' for L in d.lengths)} L0, {d.n_particles} particles on a "
+        f"{'x'.join(map(str, d.lattice))} lattice (spacing {d.spacing[0]:.4g}), mass {d.mass:.4g}",
+        f"  rc = {d.cutoff:g}, skin = {d.skin:g}, ~{d.neighbours:.1f} neighbours",
+        f"  C1 = 5 eta/3 = {d.C1:.5g} (paper's prefactor), eta_s* = {d.eta:.5g}, friction a = {d.visc_a:.5g}, a*b = {d.visc_ab:.5g}",
+        f"  C2 = {d.C2:.6g} (C2^2 = {d.C2 ** 2:.5g}), C3 = {d.C3:.5g}, C4 = {d.C4:.5g}, C5 = {d.C5:.5g}, c_s = {d.c_s:.5g}",
+        f"  theory (Hookean): eta_p = {d.eta_p:.5g}, Psi_1 = {d.psi_1:.5g}, <Q^2>_eq = {d.Q2_eq:.5g}",
+        f"  shear rate {d.shear_rate:g}, dt = {d.dt:.5g} (limit {d.dt_limit:.4g}), {d.n_steps} steps, "
+        f"time series every {d.timeseries_every} steps",
+    ]
+    if d.si:
+        s.append(f"  SI: v0 = {d.si['v0']:.4g} m/s, zeta = {d.si['zeta']:.4g} kg/s, H = {d.si['H']:.4g} kg/s^2, "
+                 f"n0 = {d.si['n0']:.4g} m^-3, eta_p = {d.si['eta_p_si']:.4g} Pa s, c_s = {d.si['c_s_si']:.4g} m/s")
+    return "\n".join(s)

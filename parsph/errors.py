@@ -1,0 +1,13 @@
+"""Exceptions that carry a message telling the user what to change."""
+
+
+class ParsphError(Exception):
+    """Base class of parsph errors."""
+
+
+class ConfigError(ParsphError):
+    """Invalid configuration: the message names the key and what to change."""
+
+
+class RuntimeGuardError(ParsphError):
+    """A run-time check failed (NaN, lost particles, ...)."""

@@ -1,0 +1,31 @@
+"""Names, units and descriptions of every dataset parsph writes (one canonical name per quantity)."""
+
+SCHEMA_VERSION = 1
+
+# name: (units, description); D = space dimension; units are the paper's reduced units
+TIMESERIES = {
+    "step": ("1", "integer time step"),
+    "time": ("lambda_H", "simulated time t = step * dt"),
+    "strain": ("1", "accumulated shear strain gdot * t"),
+    "shear_rate": ("1/lambda_H", "imposed shear rate gdot"),
+    "le_offset": ("L0", "Lees-Edwards x offset of the upper image, (gdot Ly t) mod Lx"),
+    "polymer_stress": ("rho0 v0^2", "polymer pressure tensor C3 1 - C4 <Q Q> (Eq. 64 sign: tau_xy = -eta_p gdot), shape (n, D, D)"),
+    "QQ_mean": ("L0^2", "particle average <Q_a Q_b>, shape (n, D, D)"),
+    "Q2_mean": ("L0^2", "particle average <Q.Q>"),
+    "shear_rate_sph": ("1/lambda_H", "particle average of the SPH velocity gradient d v_x / d y seen by Q"),
+    "kinetic_energy": ("rho0 L0^D v0^2", "sum_i m v_i^2 / 2 (lab frame)"),
+    "kinetic_energy_peculiar": ("rho0 L0^D v0^2", "sum_i m (v_i - gdot (y_i - Ly/2) e_x)^2 / 2"),
+    "momentum": ("rho0 L0^D v0", "total momentum sum_i m v_i, shape (n, D)"),
+    "density_min": ("rho0", "smallest particle density"),
+    "density_max": ("rho0", "largest particle density"),
+    "n_particles": ("1", "global particle count"),
+    "wall_seconds": ("s", "wall-clock seconds since the run started"),
+}
+
+SNAPSHOT = {
+    "id": ("1", "global particle id (rows sorted by id)"),
+    "r": ("L0", "position, wrapped into the box, shape (N, D)"),
+    "v": ("v0", "lab-frame velocity, shape (N, D)"),
+    "Q": ("L0", "dumbbell elongation, shape (N, D)"),
+    "rho": ("rho0", "density"),
+}

@@ -1,0 +1,188 @@
+"""Per-row updates of the time integrator (see parsph/integrator.py for the scheme)."""
+import math
+
+import numpy as np
+from numba import njit
+
+from .rng import normals, stream_key
+
+
+@njit(cache=True)
+def first_half(x, v, v_pred, rho, rho_pred, acc, drhodt, n, dt, evolve_rho):
+    """Kick v and rho by dt/2, drift x by dt, predict v and rho at the new time.
+
+    After the call: v = v^{n+1/2}, x = x^{n+1}, rho = rho^{n+1/2},
+    v_pred = v + dt/2 a^n and rho_pred = rho + dt/2 drho^n (used by the rates).
+    """
+    dim = x.shape[1]
+    h = 0.5 * dt
+    for i in range(n):
+        for a in range(dim):
+            vh = v[i, a] + h * acc[i, a]
+            v[i, a] = vh
+            x[i, a] += dt * vh
+            v_pred[i, a] = vh + h * acc[i, a]
+        if evolve_rho:
+            rh = rho[i] + h * drhodt[i]
+            rho[i] = rh
+            rho_pred[i] = rh + h * drhodt[i]
+        else:
+            rho_pred[i] = rho[i]
+
+
+@njit(cache=True)
+def second_half(v, rho, acc, drhodt, n, dt, evolve_rho):
+    """Final kick: v^{n+1} = v^{n+1/2} + dt/2 a^{n+1} (and rho likewise)."""
+    dim = v.shape[1]
+    h = 0.5 * dt
+    for i in range(n):
+        for a in range(dim):
+            v[i, a] += h * acc[i, a]
+        if evolve_rho:
+            rho[i] += h * drhodt[i]
+
+
+@njit(cache=True)
+def update_dumbbells(Q, gradv, gid, n, dt, relax_rate, noise_amp, seed, step):
+    """Advance Q by one step of dQ = Q.gradv dt - relax_rate Q dt + noise_amp dU.
+
+    Strang splitting with the velocity gradient held fixed over the step:
+    advection by dt/2 (second-order exponential), the exact Ornstein-Uhlenbeck
+    step over dt (no Euler-Maruyama variance bias), advection by dt/2.
+    Deviates are keyed by (seed, step, gid): independent of storage and ranks.
+    For the paper's model relax_rate = 1/2 and noise_amp = C2 (Eq. 59).
+    """
+    dim = Q.shape[1]
+    h = 0.5 * dt
+    decay = math.exp(-relax_rate * dt)
+    # stationary variance noise_amp^2 / (2 relax_rate)
+    sig = noise_amp * math.sqrt((1.0 - decay * decay) / (2.0 * relax_rate)) if relax_rate > 0 else noise_amp * math.sqrt(dt)
+    xi = np.empty(dim)
+    q = np.empty(dim)
+    t1 = np.empty(dim)
+    for i in range(n):
+        for a in range(dim):
+            q[a] = Q[i, a]
+        for half in range(2):
+            # q <- q + h q.A + h^2/2 (q.A).A
+            for b in range(dim):
+                s = 0.0
+                for a in range(dim):
+                    s += q[a] * gradv[i, a, b]
+                t1[b] = s
+            for b in range(dim):
+                s = 0.0
+                for a in range(dim):
+                    s += t1[a] * gradv[i, a, b]
+                q[b] += h * t1[b] + 0.5 * h * h * s
+            if half == 0:
+                normals(stream_key(seed, step, gid[i]), xi)
+                for a in range(dim):
+                    q[a] = decay * q[a] + sig * xi[a]
+        for a in range(dim):
+            Q[i, a] = q[a]
+
+
+@njit(cache=True)
+def wrap_lees_edwards(x, v, v_pred, n, lengths, offset, shear_velocity):
+    """Map owned rows back into the box; Lees-Edwards remap on y crossings.
+
+    Through y = Ly: y -= Ly, x -= offset, v_x -= shear_velocity (= gdot Ly);
+    through y = 0: the opposite. x (and z) are plainly periodic.
+    Returns (n_up, n_down): crossings through the top and the bottom.
+    """
+    dim = x.shape[1]
+    Lx = lengths[0]
+    Ly = lengths[1]
+    n_up = 0
+    n_down = 0
+    for i in range(n):
+        while x[i, 1] >= Ly:
+            x[i, 1] -= Ly
+            x[i, 0] -= offset
+            v[i, 0] -= shear_velocity
+            v_pred[i, 0] -= shear_velocity
+            n_up += 1
+        while x[i, 1] < 0.0:
+            x[i, 1] += Ly
+            x[i, 0] += offset
+            v[i, 0] += shear_velocity
+            v_pred[i, 0] += shear_velocity
+            n_down += 1
+        for a in range(dim):
+            if a == 1:
+                continue
+            La = lengths[a]
+            xa = x[i, a] - math.floor(x[i, a] / La) * La
+            if xa >= La:  # round-off guard
+                xa -= La
+            x[i, a] = xa
+    return n_up, n_down
+
+
+@njit(cache=True)
+def update_ghosts(x, v_pred, rho_pred, Q, n_owned, n_ghost, src, shift, image_y,
+                  slide, shear_velocity):
+    """Refresh ghost rows from their owned sources with the current image transform.
+
+    x_g = x_src + shift_g + image_y_g * slide e_x   (slide: offset change since the build)
+    v_g = v_src + image_y_g * shear_velocity e_x; rho and Q are copied unchanged.
+    """
+    dim = x.shape[1]
+    for g in range(n_ghost):
+        r = n_owned + g
+        s = src[g]
+        iy = image_y[g]
+        for a in range(dim):
+            x[r, a] = x[s, a] + shift[g, a]
+            v_pred[r, a] = v_pred[s, a]
+            Q[r, a] = Q[s, a]
+        x[r, 0] += iy * slide
+        v_pred[r, 0] += iy * shear_velocity
+        rho_pred[r] = rho_pred[s]
+
+
+@njit(cache=True)
+def max_displacement2(x, x_build, n):
+    """max_i |x_i - x_build_i|^2 over owned rows."""
+    dim = x.shape[1]
+    m = 0.0
+    for i in range(n):
+        s = 0.0
+        for a in range(dim):
+            d = x[i, a] - x_build[i, a]
+            s += d * d
+        if s > m:
+            m = s
+    return m
+
+
+@njit(cache=True)
+def local_sums(x, v, Q, rho, mass, n, shear_rate, y_mid, gradv):
+    """Partial sums over owned rows for the time series.
+
+    Returns [sum Q_a Q_b (D*D), sum Q.Q, sum m v^2/2, sum m (v - gdot (y - y_mid) e_x)^2 / 2,
+             sum m v_a (D), sum gradv_ab (D*D)].
+    """
+    dim = x.shape[1]
+    out = np.zeros(2 * dim * dim + dim + 3)
+    for i in range(n):
+        q2 = 0.0
+        for a in range(dim):
+            q2 += Q[i, a] * Q[i, a]
+            for b in range(dim):
+                out[a * dim + b] += Q[i, a] * Q[i, b]
+                out[dim * dim + 3 + dim + a * dim + b] += gradv[i, a, b]
+        out[dim * dim] += q2
+        ke = 0.0
+        kp = 0.0
+        for a in range(dim):
+            ke += v[i, a] * v[i, a]
+            u = v[i, a]
+            if a == 0:
+                u -= shear_rate * (x[i, 1] - y_mid)
+            kp += u * u
+            out[dim * dim + 3 + a] += mass * v[i, a]
+        out[dim * dim + 1] += 0.5 * mass * ke
+        out[dim * dim + 2] += 0.5 * mass * kp
+    return out

@@ -1,0 +1,80 @@
+"""Lucy kernel (paper Eq. 58) and its derived functions.
+
+W(r)  = c_w (1 + 3q)(1 - q)^3,  q = r/rc,  r < rc
+W'(r) = -12 c_w q (1 - q)^2 / rc
+F(r)  = -W'(r)/r = 12 c_w (1 - q)^2 / rc^2   (paper Eq. 41, F >= 0)
+
+c_w = 5/(pi rc^2) in 2D, 105/(16 pi rc^3) in 3D, so that int W = 1 and
+int F(s) s s ds = unit tensor.
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+
+def lucy_norm(dim, rc):
+    """Normalisation c_w [L^-dim] of the Lucy kernel in `dim` dimensions."""
+    if dim == 2:
+        return 5.0 / (math.pi * rc * rc)
+    if dim == 3:
+        return 105.0 / (16.0 * math.pi * rc ** 3)
+    if dim == 1:
+        return 5.0 / (4.0 * rc)
+    raise ValueError(f"Lucy kernel: dim must be 1, 2 or 3, got {dim}")
+
+
+@njit(cache=True)
+def lucy_w(r, rc, cw):
+    """W(r) [L^-dim]."""
+    if r >= rc:
+        return 0.0
+    q = r / rc
+    return cw * (1.0 + 3.0 * q) * (1.0 - q) ** 3
+
+
+@njit(cache=True)
+def lucy_dw(r, rc, cw):
+    """dW/dr [L^-dim-1]."""
+    if r >= rc:
+        return 0.0
+    q = r / rc
+    return -12.0 * cw * q * (1.0 - q) ** 2 / rc
+
+
+@njit(cache=True)
+def lucy_f(r, rc, cw):
+    """F(r) = -W'(r)/r [L^-dim-2]; finite at r = 0."""
+    if r >= rc:
+        return 0.0
+    q = r / rc
+    return 12.0 * cw * (1.0 - q) ** 2 / (rc * rc)
+
+
+def kernel_factors(dim, rc, k, n_quad=4000):
+    """Continuum-kernel factors for a Fourier mode along one axis (VALIDATION.md).
+
+    R(k) = 2 int F(x) (1 - cos k x_y) dx / k^2   (Laplacian-type operators)
+    G(k) = int F(x) x_y sin(k x_y) dx / k        (the SPH gradient)
+    Computed by quadrature in polar/spherical coordinates.
+    """
+    cw = lucy_norm(dim, rc)
+    r = (np.arange(n_quad) + 0.5) * rc / n_quad
+    dr = rc / n_quad
+    q = r / rc
+    F = 12.0 * cw * (1.0 - q) ** 2 / rc ** 2
+    if dim == 2:
+        th = (np.arange(n_quad) + 0.5) * 2 * math.pi / n_quad
+        dth = 2 * math.pi / n_quad
+        y = np.outer(r, np.sin(th))
+        w = (F * r * dr)[:, None] * dth
+    elif dim == 3:
+        mu = (np.arange(n_quad) + 0.5) * 2.0 / n_quad - 1.0
+        dmu = 2.0 / n_quad
+        y = np.outer(r, mu)
+        w = (F * r * r * dr)[:, None] * dmu * 2 * math.pi
+    else:
+        raise ValueError("dim must be 2 or 3")
+    R = 2.0 * np.sum(w * (1.0 - np.cos(k * y))) / k ** 2
+    G = np.sum(w * y * np.sin(k * y)) / k
+    return float(R), float(G)

@@ -1,0 +1,242 @@
+"""Simulation: wires state, boundaries, kernels, integrator and output.
+
+Time integration (one rate evaluation per step; PHYSICS.md, Eqs. 56-60):
+  1. v <- v + dt/2 a^n;  x <- x + dt v;  rho <- rho + dt/2 drho^n        (kick-drift)
+     the pair terms of the new step read the predicted v + dt/2 a^n and
+     rho + dt/2 drho^n (velocity-Verlet with a DPD-style predictor, because
+     the friction and continuity terms depend on v);
+  2. Q <- Strang(Q; grad v^n): advection dt/2, exact OU step dt, advection dt/2,
+     deviates keyed by (seed, step, gid) -- the exact OU step has no
+     Euler-Maruyama variance bias (VALIDATION.md V1);
+  3. ghosts refreshed (list rebuilt when 2 max|dx| + LE slide > skin);
+  4. rates a, drho, grad v at the new positions;  v <- v + dt/2 a;  rho <- rho + dt/2 drho.
+Forces are pairwise antisymmetric, so total momentum is conserved to round-off
+in a periodic box whatever dt.
+"""
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__, analysis, config as config_mod
+from .domain import LeesEdwardsBox, SerialDomain
+from .errors import RuntimeGuardError
+from .initial import make_initial
+from .kernels import integrate, pairs
+from .kernels.sph import lucy_norm
+from .state import ParticleState
+
+
+class Simulation:
+    def __init__(self, cfg: dict, out_dir=None, log=print):
+        self.cfg = cfg
+        self.d = config_mod.resolve(cfg)
+        self.log = log
+        d = self.d
+        self.dim = d.dim
+        self.dt = d.dt
+        self.seed = np.uint64(cfg["run"]["seed"])
+        self.evolve_rho = cfg["sph"]["density"] == "continuity"
+        self.cw = lucy_norm(d.dim, d.cutoff)
+        self.box = LeesEdwardsBox(d.lengths, d.shear_rate, d.dt)
+        self.domain = SerialDomain(self.box, d.cutoff, d.skin)
+        self.state = ParticleState(d.dim, capacity=int(d.n_particles * 1.6))
+        gid, x, v, Q, rho = make_initial(d, cfg)
+        self.state.set_owned(gid, x, v, Q, rho)
+        self.step = 0
+        self.out_dir = Path(out_dir) if out_dir else None
+        self._started = False
+        self._t_wall0 = time.monotonic()
+
+    # ------------------------------------------------------------------ core
+    @property
+    def time(self):
+        return self.step * self.dt
+
+    def _neighbours(self):
+        st, dom = self.state, self.domain
+        if dom.must_rebuild(st, self.step):
+            dom.rebuild(st, self.step)
+        else:
+            dom.update(st, self.step)
+
+    def _rates(self):
+        st, d, dom = self.state, self.d, self.domain
+        if not self.evolve_rho:
+            pairs.compute_density_sum(st.x, st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw,
+                                      d.mass, st.rho)
+            st.rho_pred[:st.n_owned] = st.rho[:st.n_owned]
+            dom.refresh_density(st)
+        pairs.compute_stress_rho2(st.rho_pred, st.Q, st.n_total, d.C5, d.C3, d.C4, st.stress_rho2)
+        pairs.compute_rates(st.x, st.v_pred, st.rho_pred, st.stress_rho2, st.n_owned, dom.nbr_start,
+                            dom.nbr_rows, d.cutoff, self.cw, d.mass, d.visc_a, d.visc_ab,
+                            st.acc, st.drhodt, st.gradv)
+
+    def start(self):
+        """Neighbour list and rates of the initial state (a^0, drho^0, grad v^0)."""
+        if self._started:
+            return
+        self._neighbours()
+        self._rates()
+        self._started = True
+
+    def advance(self, n_steps):
+        """Take n_steps steps without output (the hot loop: numba calls only)."""
+        self.start()
+        st, d = self.state, self.d
+        for _ in range(n_steps):
+            n = st.n_owned
+            integrate.first_half(st.x, st.v, st.v_pred, st.rho, st.rho_pred, st.acc, st.drhodt, n,
+                                 self.dt, self.evolve_rho)
+            integrate.update_dumbbells(st.Q, st.gradv, st.gid, n, self.dt, 0.5, d.C2, self.seed,
+                                       np.uint64(self.step))
+            self.step += 1
+            self._neighbours()
+            self._rates()
+            integrate.second_half(st.v, st.rho, st.acc, st.drhodt, n, self.dt, self.evolve_rho)
+
+    # ------------------------------------------------------------ observables
+    def observables(self):
+        st, d = self.state, self.d
+        n = st.n_owned
+        D = self.dim
+        s = integrate.local_sums(st.x, st.v, st.Q, st.rho, d.mass, n, d.shear_rate, 0.5 * d.lengths[1],
+                                 st.gradv)
+        N = d.n_particles
+        QQ = s[:D * D].reshape(D, D) / N
+        grad_mean = s[D * D + 3 + D:].reshape(D, D) / N
+        rho = st.rho[:n]
+        return {
+            "step": self.step, "time": self.time, "strain": d.shear_rate * self.time,
+            "shear_rate": d.shear_rate, "le_offset": self.box.offset(self.step),
+            "polymer_stress": d.C3 * np.eye(D) - d.C4 * QQ, "QQ_mean": QQ, "Q2_mean": s[D * D] / N,
+            "shear_rate_sph": grad_mean[1, 0],
+            "kinetic_energy": s[D * D + 1], "kinetic_energy_peculiar": s[D * D + 2],
+            "momentum": s[D * D + 3:D * D + 3 + D].copy(),
+            "density_min": float(rho.min()) if n else math.inf,
+            "density_max": float(rho.max()) if n else -math.inf,
+            "n_particles": n, "wall_seconds": time.monotonic() - self._t_wall0,
+        }
+
+    def check_state(self):
+        st = self.state
+        n = st.n_owned
+        if n != self.d.n_particles:
+            raise RuntimeGuardError(f"lost particles: expected {self.d.n_particles}, found {n}")
+        for name in ("x", "v", "Q", "rho"):
+            arr = getattr(st, name)[:n]
+            if not np.all(np.isfinite(arr)):
+                bad = np.nonzero(~np.isfinite(arr.reshape(n, -1)).all(axis=1))[0][:5]
+                raise RuntimeGuardError(f"non-finite {name} at step {self.step} (t = {self.time:.4g}) for "
+                                        f"particle ids {st.gid[bad].tolist()}: the time step may be too large "
+                                        f"(run.dt = {self.dt:.4g})")
+
+    def snapshot_arrays(self):
+        """Owned rows with positions wrapped into the box (Lees-Edwards remap applied)."""
+        st = self.state
+        n = st.n_owned
+        x = st.x[:n].copy()
+        v = st.v[:n].copy()
+        vp = v.copy()
+        integrate.wrap_lees_edwards(x, v, vp, n, self.box.lengths, self.box.offset(self.step),
+                                    self.box.shear_velocity)
+        return st.gid[:n].copy(), x, v, st.Q[:n].copy(), st.rho[:n].copy()
+
+    # ------------------------------------------------------------------- run
+    def run(self):
+        """Run to run.t_end with output, progress and the closing summary. Returns the summary dict."""
+        from .io.snapshot import write_snapshot
+        from .io.timeseries import TimeSeriesWriter
+
+        cfg, d = self.cfg, self.d
+        out = self.out_dir
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "snapshots").mkdir(exist_ok=True)
+        toml_text = config_mod.to_toml(cfg)
+        (out / "config.resolved.toml").write_text(toml_text)
+        attrs = {k: (np.asarray(v) if isinstance(v, tuple) else v) for k, v in d.as_dict().items()
+                 if k != "si" and v is not None}
+        ts = TimeSeriesWriter(out / "timeseries.h5", self.dim, toml_text, attrs, cfg["output"]["flush_seconds"])
+        self.log(f"parsph {__version__}: run folder {out}")
+        self.log(config_mod.describe(d))
+        every = d.timeseries_every
+        snap_every = int(round(cfg["output"]["snapshot_every"] / self.dt)) if cfg["output"]["snapshot_every"] > 0 else 0
+        snap_steps = {int(round(t / self.dt)) for t in cfg["output"]["snapshot_times"]}
+        n_end = d.n_steps
+        self._t_wall0 = time.monotonic()
+        t_compile = time.monotonic()
+        self.start()
+        self.log(f"  initial rates (includes numba compilation or cache load): {time.monotonic() - t_compile:.2f} s")
+        rows = {k: [] for k in ("time", "polymer_stress", "Q2_mean", "shear_rate_sph")}
+
+        def output():
+            row = self.observables()
+            ts.append(row)
+            for k in rows:
+                rows[k].append(row[k])
+            if self.step in snap_steps or (snap_every and self.step % snap_every == 0):
+                gid, x, v, Q, rho = self.snapshot_arrays()
+                write_snapshot(out / "snapshots" / f"snap_{self.step:09d}.h5", gid, x, v, Q, rho,
+                               {"step": self.step, "time": self.time, "strain": d.shear_rate * self.time,
+                                "le_offset": self.box.offset(self.step), "config": toml_text})
+
+        output()
+        prog = cfg["run"]["progress_seconds"]
+        t_last = time.monotonic()
+        t_loop0 = time.monotonic()
+        step_loop0 = self.step
+        next_out = {*(range(every, n_end + 1, every)), *(s for s in snap_steps if 0 < s <= n_end)}
+        if snap_every:
+            next_out |= set(range(snap_every, n_end + 1, snap_every))
+        next_out.add(n_end)
+        stops = sorted(next_out)
+        try:
+            for target in stops:
+                self.advance(target - self.step)
+                self.check_state()
+                output()
+                now = time.monotonic()
+                if prog > 0 and now - t_last >= prog:
+                    t_last = now
+                    rate = (self.step - step_loop0) * d.n_particles / (now - t_loop0)
+                    left = (n_end - self.step) * d.n_particles / rate
+                    self.log(f"  step {self.step}/{n_end}  t = {self.time:.3f}/{n_end * self.dt:.3f}  "
+                             f"{rate:.3g} particle-steps/s  {_hms(left)} left")
+        finally:
+            ts.flush()
+        wall = time.monotonic() - t_loop0
+        rate = (self.step - step_loop0) * d.n_particles / max(wall, 1e-9)
+        ts_data = {k: np.asarray(v) for k, v in rows.items()}
+        summary = analysis.steady_summary(ts_data, self.dim, d.shear_rate, d.C2, d.C4,
+                                          cfg["output"]["steady_after"], cfg["output"]["block_time"])
+        summary.update({"particle_steps_per_second": rate, "wall_seconds": wall, "steps": self.step,
+                        "neighbour_rebuilds": self.domain.n_builds, "dt": self.dt,
+                        "lees_edwards_crossings": [self.domain.crossings_up, self.domain.crossings_down]})
+        (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2))
+        self.log(f"done: {self.step} steps in {_hms(wall)} ({rate:.3g} particle-steps/s, "
+                 f"{self.domain.n_builds} list rebuilds)")
+        self.log(analysis.format_summary(summary))
+        return summary
+
+
+def _hms(sec):
+    sec = max(0, int(sec))
+    h, r = divmod(sec, 3600)
+    m, s = divmod(r, 60)
+    return f"{h}h{m:02d}m{s:02d}s" if h else f"{m}m{s:02d}s"
+
+
+def _jsonable(o):
+    if isinstance(o, dict):
+        return {k: _jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o

@@ -1,0 +1,85 @@
+"""Particle state on one rank: owned rows [0, n_owned) then ghost rows.
+
+Structure of arrays, one NumPy array per field, rows = particles. Capacity
+grows by 1.5x. Identity is the global id `gid`; storage order never matters.
+Fields (reduced units, D = dim):
+  gid      int64 ()     global particle id, fixed for life
+  x        f8 (D,)      position [L0]
+  v        f8 (D,)      lab-frame velocity [v0]; v^{n+1/2} inside a step
+  v_pred   f8 (D,)      velocity read by the pair terms (predicted v^{n+1}) [v0]
+  Q        f8 (D,)      dumbbell elongation [L0]
+  rho      f8 ()        density [rho0]
+  rho_pred f8 ()        density read by the pair terms [rho0]
+  acc      f8 (D,)      dv/dt of owned rows [v0/lambda_H]
+  drhodt   f8 ()        drho/dt of owned rows [rho0/lambda_H]
+  gradv    f8 (D, D)    SPH velocity gradient (a, b) = d_a v_b of owned rows [1/lambda_H]
+  stress_rho2 f8 (D,D)  Pi/rho^2 of every row (scratch)
+"""
+import numpy as np
+
+# fields that belong to a particle and move with it (sorting, migration, checkpoints)
+PARTICLE_FIELDS = ("gid", "x", "v", "v_pred", "Q", "rho", "rho_pred", "acc", "drhodt", "gradv")
+
+
+class ParticleState:
+    def __init__(self, dim, capacity=16):
+        self.dim = dim
+        self.n_owned = 0
+        self.n_ghost = 0
+        self._alloc(max(16, capacity))
+
+    def _shapes(self):
+        d = self.dim
+        return {
+            "gid": ((), np.int64), "x": ((d,), np.float64), "v": ((d,), np.float64),
+            "v_pred": ((d,), np.float64), "Q": ((d,), np.float64), "rho": ((), np.float64),
+            "rho_pred": ((), np.float64), "acc": ((d,), np.float64), "drhodt": ((), np.float64),
+            "gradv": ((d, d), np.float64), "stress_rho2": ((d, d), np.float64),
+            "x_build": ((d,), np.float64),
+        }
+
+    def _alloc(self, capacity):
+        old = {k: getattr(self, k) for k in self._shapes() if hasattr(self, k)}
+        self.capacity = capacity
+        for name, (shape, dtype) in self._shapes().items():
+            arr = np.zeros((capacity,) + shape, dtype)
+            if name in old:
+                n = min(len(old[name]), capacity)
+                arr[:n] = old[name][:n]
+            setattr(self, name, arr)
+
+    def reserve(self, n_rows):
+        """Make room for n_rows rows (owned + ghost), growing by 1.5x."""
+        if n_rows > self.capacity:
+            self._alloc(max(n_rows, int(self.capacity * 1.5) + 1))
+
+    @property
+    def n_total(self):
+        return self.n_owned + self.n_ghost
+
+    def set_owned(self, gid, x, v, Q, rho):
+        n = len(gid)
+        self.reserve(n)
+        self.n_owned = n
+        self.n_ghost = 0
+        self.gid[:n] = gid
+        self.x[:n] = x
+        self.v[:n] = v
+        self.v_pred[:n] = v
+        self.Q[:n] = Q
+        self.rho[:n] = rho
+        self.rho_pred[:n] = rho
+        self.acc[:n] = 0.0
+        self.drhodt[:n] = 0.0
+        self.gradv[:n] = 0.0
+
+    def permute_owned(self, order):
+        """Reorder owned rows: new row k = old row order[k] (ghosts are dropped)."""
+        n = self.n_owned
+        for name in PARTICLE_FIELDS:
+            arr = getattr(self, name)
+            arr[:n] = arr[:n][order]
+        self.n_ghost = 0
+
+    def owned(self, name):
+        return getattr(self, name)[: self.n_owned]
