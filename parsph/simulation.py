@@ -42,6 +42,7 @@ class Simulation:
         self.seed = np.uint64(cfg["run"]["seed"])
         self.evolve_rho = cfg["sph"]["density"] == "continuity"
         self.cw = lucy_norm(d.dim, d.cutoff)
+        self._rate_kernel = {2: pairs.compute_rates_2d, 3: pairs.compute_rates_3d}[d.dim]
         self.box = LeesEdwardsBox(d.lengths, d.shear_rate, d.dt)
         self.domain = SerialDomain(self.box, d.cutoff, d.skin)
         self.state = ParticleState(d.dim, capacity=int(d.n_particles * 1.6))
@@ -72,7 +73,7 @@ class Simulation:
             st.rho_pred[:st.n_owned] = st.rho[:st.n_owned]
             dom.refresh_density(st)
         pairs.compute_stress_rho2(st.rho_pred, st.Q, st.n_total, d.C5, d.C3, d.C4, st.stress_rho2)
-        pairs.compute_rates(st.x, st.v_pred, st.rho_pred, st.stress_rho2, st.n_owned, dom.nbr_start,
+        self._rate_kernel(st.x, st.v_pred, st.rho_pred, st.stress_rho2, st.n_owned, dom.nbr_start,
                             dom.nbr_rows, d.cutoff, self.cw, d.mass, d.visc_a, d.visc_ab,
                             st.acc, st.drhodt, st.gradv)
 

@@ -137,3 +137,200 @@ def compute_stress_rho2(rho, Q, n_rows, pressure_coef, pressure_const, polymer_c
             for b in range(dim):
                 out[i, a, b] = -polymer_coef * Q[i, a] * Q[i, b] * inv2
             out[i, a, a] += p * inv2
+
+
+@njit(cache=True)
+def compute_rates_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
+                     rc, cw, mass, visc_a, visc_ab, acc, drhodt, gradv):
+    """compute_rates specialised to D = 2 with scalar locals (same arithmetic, faster)."""
+    rc2 = rc * rc
+    f0 = 12.0 * cw / rc2
+    inv_rc = 1.0 / rc
+    for i in range(n_owned):
+        acc[i, 0] = 0.0
+        acc[i, 1] = 0.0
+        drhodt[i] = 0.0
+        gradv[i, 0, 0] = 0.0
+        gradv[i, 0, 1] = 0.0
+        gradv[i, 1, 0] = 0.0
+        gradv[i, 1, 1] = 0.0
+    for i in range(n_owned):
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        vi0 = v[i, 0]
+        vi1 = v[i, 1]
+        rhoi = rho[i]
+        inv_rhoi = 1.0 / rhoi
+        sxx = stress_rho2[i, 0, 0]
+        sxy = stress_rho2[i, 0, 1]
+        syy = stress_rho2[i, 1, 1]
+        a0 = 0.0
+        a1 = 0.0
+        dri = 0.0
+        g00 = 0.0
+        g01 = 0.0
+        g10 = 0.0
+        g11 = 0.0
+        for k in range(nbr_start[i], nbr_start[i + 1]):
+            j = nbr_rows[k]
+            dx0 = xi0 - x[j, 0]
+            dx1 = xi1 - x[j, 1]
+            r2 = dx0 * dx0 + dx1 * dx1
+            if r2 >= rc2 or r2 == 0.0:
+                continue
+            omq = 1.0 - math.sqrt(r2) * inv_rc
+            F = f0 * omq * omq
+            dv0 = vi0 - v[j, 0]
+            dv1 = vi1 - v[j, 1]
+            vr = dv0 * dx0 + dv1 * dx1
+            rhoj = rho[j]
+            inv_rhoj = 1.0 / rhoj
+            mF = mass * F
+            cv = mF * inv_rhoi * inv_rhoj
+            fe = visc_ab * vr / r2
+            txx = sxx + stress_rho2[j, 0, 0]
+            txy = sxy + stress_rho2[j, 0, 1]
+            tyy = syy + stress_rho2[j, 1, 1]
+            f0x = mF * (txx * dx0 + txy * dx1) - cv * (visc_a * dv0 + fe * dx0)
+            f1y = mF * (txy * dx0 + tyy * dx1) - cv * (visc_a * dv1 + fe * dx1)
+            t = mF * vr
+            h00 = F * dx0 * dv0
+            h01 = F * dx0 * dv1
+            h10 = F * dx1 * dv0
+            h11 = F * dx1 * dv1
+            a0 += f0x
+            a1 += f1y
+            dri -= t * rhoi * inv_rhoj
+            g00 += h00
+            g01 += h01
+            g10 += h10
+            g11 += h11
+            if j < n_owned:
+                acc[j, 0] -= f0x
+                acc[j, 1] -= f1y
+                drhodt[j] -= t * rhoj * inv_rhoi
+                gradv[j, 0, 0] += h00
+                gradv[j, 0, 1] += h01
+                gradv[j, 1, 0] += h10
+                gradv[j, 1, 1] += h11
+        acc[i, 0] += a0
+        acc[i, 1] += a1
+        drhodt[i] += dri
+        gradv[i, 0, 0] += g00
+        gradv[i, 0, 1] += g01
+        gradv[i, 1, 0] += g10
+        gradv[i, 1, 1] += g11
+    for i in range(n_owned):
+        d_inv = mass / rho[i]
+        gradv[i, 0, 0] *= d_inv
+        gradv[i, 0, 1] *= d_inv
+        gradv[i, 1, 0] *= d_inv
+        gradv[i, 1, 1] *= d_inv
+
+
+@njit(cache=True)
+def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
+                     rc, cw, mass, visc_a, visc_ab, acc, drhodt, gradv):
+    """compute_rates specialised to D = 3 with scalar locals."""
+    rc2 = rc * rc
+    f0 = 12.0 * cw / rc2
+    inv_rc = 1.0 / rc
+    for i in range(n_owned):
+        drhodt[i] = 0.0
+        for a in range(3):
+            acc[i, a] = 0.0
+            for b in range(3):
+                gradv[i, a, b] = 0.0
+    for i in range(n_owned):
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2]
+        vi0 = v[i, 0]
+        vi1 = v[i, 1]
+        vi2 = v[i, 2]
+        rhoi = rho[i]
+        inv_rhoi = 1.0 / rhoi
+        sxx = stress_rho2[i, 0, 0]
+        sxy = stress_rho2[i, 0, 1]
+        sxz = stress_rho2[i, 0, 2]
+        syy = stress_rho2[i, 1, 1]
+        syz = stress_rho2[i, 1, 2]
+        szz = stress_rho2[i, 2, 2]
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        dri = 0.0
+        g = np.zeros((3, 3))
+        for k in range(nbr_start[i], nbr_start[i + 1]):
+            j = nbr_rows[k]
+            dx0 = xi0 - x[j, 0]
+            dx1 = xi1 - x[j, 1]
+            dx2 = xi2 - x[j, 2]
+            r2 = dx0 * dx0 + dx1 * dx1 + dx2 * dx2
+            if r2 >= rc2 or r2 == 0.0:
+                continue
+            omq = 1.0 - math.sqrt(r2) * inv_rc
+            F = f0 * omq * omq
+            dv0 = vi0 - v[j, 0]
+            dv1 = vi1 - v[j, 1]
+            dv2 = vi2 - v[j, 2]
+            vr = dv0 * dx0 + dv1 * dx1 + dv2 * dx2
+            rhoj = rho[j]
+            inv_rhoj = 1.0 / rhoj
+            mF = mass * F
+            cv = mF * inv_rhoi * inv_rhoj
+            fe = visc_ab * vr / r2
+            txx = sxx + stress_rho2[j, 0, 0]
+            txy = sxy + stress_rho2[j, 0, 1]
+            txz = sxz + stress_rho2[j, 0, 2]
+            tyy = syy + stress_rho2[j, 1, 1]
+            tyz = syz + stress_rho2[j, 1, 2]
+            tzz = szz + stress_rho2[j, 2, 2]
+            f0x = mF * (txx * dx0 + txy * dx1 + txz * dx2) - cv * (visc_a * dv0 + fe * dx0)
+            f1y = mF * (txy * dx0 + tyy * dx1 + tyz * dx2) - cv * (visc_a * dv1 + fe * dx1)
+            f2z = mF * (txz * dx0 + tyz * dx1 + tzz * dx2) - cv * (visc_a * dv2 + fe * dx2)
+            t = mF * vr
+            a0 += f0x
+            a1 += f1y
+            a2 += f2z
+            dri -= t * rhoi * inv_rhoj
+            owned_j = j < n_owned
+            if owned_j:
+                acc[j, 0] -= f0x
+                acc[j, 1] -= f1y
+                acc[j, 2] -= f2z
+                drhodt[j] -= t * rhoj * inv_rhoi
+            Fd0 = F * dx0
+            Fd1 = F * dx1
+            Fd2 = F * dx2
+            g[0, 0] += Fd0 * dv0
+            g[0, 1] += Fd0 * dv1
+            g[0, 2] += Fd0 * dv2
+            g[1, 0] += Fd1 * dv0
+            g[1, 1] += Fd1 * dv1
+            g[1, 2] += Fd1 * dv2
+            g[2, 0] += Fd2 * dv0
+            g[2, 1] += Fd2 * dv1
+            g[2, 2] += Fd2 * dv2
+            if owned_j:
+                gradv[j, 0, 0] += Fd0 * dv0
+                gradv[j, 0, 1] += Fd0 * dv1
+                gradv[j, 0, 2] += Fd0 * dv2
+                gradv[j, 1, 0] += Fd1 * dv0
+                gradv[j, 1, 1] += Fd1 * dv1
+                gradv[j, 1, 2] += Fd1 * dv2
+                gradv[j, 2, 0] += Fd2 * dv0
+                gradv[j, 2, 1] += Fd2 * dv1
+                gradv[j, 2, 2] += Fd2 * dv2
+        acc[i, 0] += a0
+        acc[i, 1] += a1
+        acc[i, 2] += a2
+        drhodt[i] += dri
+        for a in range(3):
+            for b in range(3):
+                gradv[i, a, b] += g[a, b]
+    for i in range(n_owned):
+        d_inv = mass / rho[i]
+        for a in range(3):
+            for b in range(3):
+                gradv[i, a, b] *= d_inv
