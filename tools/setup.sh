@@ -32,7 +32,7 @@ T0=$SECONDS
 H5PY_VERSION=${H5PY_VERSION:-3.16.0}
 MPI4PY_VERSION=${MPI4PY_VERSION:-4.1.2}
 BASE_PACKAGES=(numpy numba pytest pytest-mpi pytest-timeout matplotlib "setuptools>=77" wheel)
-BUILD_PACKAGES=("cython>=3,<4" pkgconfig packaging)
+BUILD_PACKAGES=("cython>=3,<4" pkgconfig packaging)   # only when h5py is built here
 
 NSTEPS=8
 STEP=0
@@ -235,10 +235,8 @@ fi
 step "python packages (numpy numba pytest pytest-mpi pytest-timeout matplotlib)" \
      "check that PyPI is reachable: $VPY -m pip download --no-deps -d /tmp/x pytest"
 
-PKGS=("${BASE_PACKAGES[@]}")
-[ "$MODE" = parallel ] && PKGS+=("${BUILD_PACKAGES[@]}")
 # Never upgrade: a resolver must not touch a built mpi4py/h5py (INSTALL-NOTES 4).
-pip install -q "${PKGS[@]}"
+pip install -q "${BASE_PACKAGES[@]}"
 say "$("$VPY" -c 'import numpy, numba, pytest; print(f"numpy {numpy.__version__}, numba {numba.__version__}, pytest {pytest.__version__}")')"
 
 # ---------------------------------------------------------------------------------------
@@ -331,6 +329,7 @@ else
         fi
     fi
     if [ -z "$cached" ]; then
+        pip install -q "${BUILD_PACKAGES[@]}"
         H5PY_LOG=$VENV/build-h5py.log
         H5PY_TMP=$(mktemp -d "$H5PY_KEY/.build.XXXXXX")
         say "building h5py $H5PY_VERSION from source against hdf5-$FLAVOR (about 4 min on 2 cores; log $H5PY_LOG)"
