@@ -1,0 +1,79 @@
+"""Configuration: defaults, derived constants, and errors that say what to change (VALIDATION.md test 12)."""
+import tomllib
+
+import pytest
+
+from parsph import config
+from parsph.errors import ConfigError
+
+
+def test_paper_constants_from_si_inputs():
+    d = config.resolve(config.load())
+    # PHYSICS.md section 2: C2^2 = 2.1974e-5, C3 = 4.142e-3, C4 = 188.50, C5 = 1386, c_s = 37.23, eta* = 0.01
+    assert d.C2 ** 2 == pytest.approx(2.1974e-5, rel=2e-4)
+    assert d.C3 == pytest.approx(4.142e-3, rel=2e-4)
+    assert d.C4 == pytest.approx(188.50, rel=2e-4)
+    assert d.C5 == pytest.approx(1386.0, rel=1e-6)
+    assert d.c_s == pytest.approx(37.23, rel=1e-3)
+    assert d.eta == pytest.approx(0.01, rel=1e-12)
+    assert d.Q2_eq == pytest.approx(4.395e-5, rel=1e-3)
+    assert 45 < d.neighbours < 55
+    # 2D dimension-correct friction: a = 2 eta, b = 0 (PHYSICS.md section 4)
+    assert d.visc_a == pytest.approx(0.02) and d.visc_ab == 0.0
+
+
+def test_reduced_inputs_match_si():
+    si = config.resolve(config.load())
+    red = config.resolve(config.load(assignments=[
+        "fluid.input_units=reduced", f"fluid.eta={si.eta}", f"fluid.c_s={si.c_s}",
+        f"polymer.C2={si.C2}", f"polymer.C4={si.C4}"]))
+    assert red.C3 == pytest.approx(si.C3, rel=1e-10)
+    assert red.dt == pytest.approx(si.dt, rel=1e-12)
+
+
+def test_viscous_coefficients_3d_and_paper():
+    d3 = config.resolve(config.load(assignments=["box.dim=3", "box.lengths=[1,1,1]", "sph.n_particles=27000",
+                                                 "sph.cutoff=0.08"]))
+    assert d3.visc_a == pytest.approx(5 * d3.eta / 3) and d3.visc_ab == pytest.approx(5 * d3.eta / 3)
+    dp = config.resolve(config.load(assignments=["fluid.viscous_coefficients=paper"]))
+    assert dp.visc_a == pytest.approx(5 * dp.eta / 3) and dp.visc_ab == pytest.approx(5 * dp.eta / 3)
+
+
+@pytest.mark.parametrize("assign,needle", [
+    (["sph.cutof=0.1"], "did you mean 'sph.cutoff'"),
+    (["lees_edwards.shear=1"], "did you mean 'lees_edwards.shear_rate'"),
+    (["run.shear_rate=1"], "did you mean 'lees_edwards.shear_rate'"),
+    (["sph.cutoff=0.6"], "half the smallest box length"),
+    (["fluid.eta_s=-1e-3"], "fluid.eta_s"),
+    (["fluid.input_units=reduced", "fluid.eta=-0.1"], "viscosity must be >= 0"),
+    (["run.dt=0.01"], "exceeds the stability limit"),
+    (["sph.cutoff=0.04"], "neighbours per particle"),
+    (["sph.n_particles=2501"], "does not fill"),
+    (["box.dim=3", "box.lengths=[1, 2]"], "entries but box.dim"),
+    (["box.dim=3"], "use n_particles = 2744"),
+    (["box.dim=4"], "must be one of"),
+    (["fluid.eta=0.5"], "input_units = 'reduced'"),
+    (["sph.density=sum"], "must be one of"),
+    (["run.t_end=abc"], "expected a number"),
+    (["nosuch.key=1"], "unknown section"),
+])
+def test_bad_input_is_refused_with_a_hint(assign, needle):
+    with pytest.raises(ConfigError) as e:
+        config.load(assignments=assign)
+    assert needle in str(e.value)
+
+
+def test_defaults_text_is_valid_toml_and_round_trips():
+    text = config.to_toml(config.defaults(), comments=True)
+    data = tomllib.loads(text)
+    assert config.merge(config.defaults(), data) == config.defaults()
+
+
+def test_file_and_set_precedence(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text("[run]\nt_end = 3.0\n[lees_edwards]\nshear_rate = 2.0\n")
+    cfg = config.load(p, ["lees_edwards.shear_rate=0.5"])
+    assert cfg["run"]["t_end"] == 3.0 and cfg["lees_edwards"]["shear_rate"] == 0.5
+    p.write_text("[run]\nt_ned = 3.0\n")
+    with pytest.raises(ConfigError, match="run.t_end"):
+        config.load(p)

@@ -1,0 +1,20 @@
+"""Helpers shared by the tests: small reduced-unit configurations."""
+import math
+
+from parsph import config
+
+
+def reduced_config(n_side=30, dim=2, neighbours=50, shear_rate=0.0, c_s=10.0, eta=0.01, C2=0.1, C4=1.0,
+                   t_end=1.0, seed=1, extra=()):
+    """A small box of n_side^dim particles with rc chosen for ~`neighbours` neighbours."""
+    n = n_side ** dim
+    if dim == 2:
+        rc = math.sqrt((neighbours + 1) / (n * math.pi))
+    else:
+        rc = ((neighbours + 1) * 3 / (4 * math.pi * n)) ** (1 / 3)
+    lengths = "[" + ", ".join(["1.0"] * dim) + "]"
+    sets = [f"box.dim={dim}", f"box.lengths={lengths}", f"sph.n_particles={n}", f"sph.cutoff={rc:.6f}",
+            f"sph.skin={0.25 * rc:.6f}", "fluid.input_units=reduced", f"fluid.eta={eta}", f"fluid.c_s={c_s}",
+            f"polymer.C2={C2}", f"polymer.C4={C4}", f"lees_edwards.shear_rate={shear_rate}",
+            f"run.t_end={t_end}", f"run.seed={seed}", "run.progress_seconds=0", *extra]
+    return config.load(assignments=sets)
