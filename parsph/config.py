@@ -67,6 +67,8 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "L0": P(1.0e-5, float, "m", "unit of length, the box size of the paper (si)"),
         "eta": P(0.01, float, "rho0 L0 v0", "reduced solvent shear viscosity (reduced)"),
         "c_s": P(37.2290, float, "v0", "reduced sound speed, P = c_s^2 rho (reduced)"),
+        "pressure_offset": P(0.0, float, "rho0 v0^2",
+                             "subtracted from the EOS: P = c_s^2 rho - offset; 0 = the paper's ideal gas (reduced units in both modes)"),
         "bulk_viscosity": P(0.0, float, "same as eta", "solvent bulk viscosity zeta_b, in units of the viscosity input"),
         "viscous_coefficients": P("dimension", str, "-",
                                   "'dimension': a, b correct in D (PHYSICS.md 4); 'paper': 5 eta/3 [v + e(e.v)] of Eq. 56 in any D",
@@ -225,6 +227,7 @@ class Derived:
     C1: float
     C2: float
     C3: float
+    pressure_offset: float
     C4: float
     C5: float
     eta_p: float
@@ -378,7 +381,7 @@ def resolve(cfg: dict) -> Derived:
     C1 = 5.0 * eta / 3.0
     return Derived(dim=dim, lengths=lengths, volume=volume, n_particles=n, lattice=shape, spacing=spacing,
                    mass=mass, rho0=1.0, cutoff=rc, skin=skin, neighbours=neighbours, eta=eta,
-                   bulk_viscosity=zeta_b, visc_a=visc_a, visc_ab=visc_ab, c_s=c_s, C1=C1, C2=C2, C3=C3, C4=C4,
+                   bulk_viscosity=zeta_b, visc_a=visc_a, visc_ab=visc_ab, c_s=c_s, C1=C1, C2=C2, C3=C3, pressure_offset=fl['pressure_offset'], C4=C4,
                    C5=C5, eta_p=C3, psi_1=2.0 * C3, Q2_eq=dim * C2 ** 2, shear_rate=gdot, dt=dt,
                    dt_limit=dt_limit, n_steps=n_steps, timeseries_every=ts_every, si=si)
 

@@ -72,7 +72,8 @@ class Simulation:
                                       d.mass, st.rho)
             st.rho_pred[:st.n_owned] = st.rho[:st.n_owned]
             dom.refresh_density(st)
-        pairs.compute_stress_rho2(st.rho_pred, st.Q, st.n_total, d.C5, d.C3, d.C4, st.stress_rho2)
+        pairs.compute_stress_rho2(st.rho_pred, st.Q, st.n_total, d.C5, d.C3 - d.pressure_offset, d.C4,
+                                  st.stress_rho2)
         self._rate_kernel(st.x, st.v_pred, st.rho_pred, st.stress_rho2, st.n_owned, dom.nbr_start,
                             dom.nbr_rows, d.cutoff, self.cw, d.mass, d.visc_a, d.visc_ab,
                             st.acc, st.drhodt, st.gradv)
@@ -175,10 +176,11 @@ class Simulation:
         rows = {k: [] for k in ("time", "polymer_stress", "Q2_mean", "shear_rate_sph")}
 
         def output():
-            row = self.observables()
-            ts.append(row)
-            for k in rows:
-                rows[k].append(row[k])
+            if self.step % every == 0 or self.step == n_end:
+                row = self.observables()
+                ts.append(row)
+                for k in rows:
+                    rows[k].append(row[k])
             if self.step in snap_steps or (snap_every and self.step % snap_every == 0):
                 gid, x, v, Q, rho = self.snapshot_arrays()
                 write_snapshot(out / "snapshots" / f"snap_{self.step:09d}.h5", gid, x, v, Q, rho,

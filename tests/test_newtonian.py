@@ -1,0 +1,54 @@
+"""Shear-wave decay measures the solvent viscosity (VALIDATION.md V10), 2D and 3D.
+
+A particle lattice under a background pressure P0 has a transverse rigidity
+(about 1.5 % of P0 here): the wave then oscillates instead of decaying. The
+test removes the background (fluid.pressure_offset = c_s^2 rho0); the small
+amplitude keeps the lattice regular over the run.
+
+Polymer off (C4 = 0) and no momentum noise, so the run is deterministic; the
+reference rate nu k^2 R(k) includes the continuum-kernel factor R(k).
+"""
+import math
+
+import numpy as np
+import pytest
+
+from parsph.kernels.sph import kernel_factors
+from parsph.simulation import Simulation
+from util import reduced_config
+
+
+def measured_viscosity(dim, n_side, coefficients="dimension", neighbours=50):
+    eta = 0.05
+    cfg = reduced_config(n_side=n_side, dim=dim, neighbours=neighbours, C4=0.0, eta=eta, c_s=10.0, t_end=1.0,
+                         extra=[f"fluid.viscous_coefficients={coefficients}", "fluid.pressure_offset=100.0"])
+    sim = Simulation(cfg)
+    st = sim.state
+    n = st.n_owned
+    k = 2 * math.pi / sim.d.lengths[1]
+    u0 = 1e-3
+    st.v[:n, 0] = u0 * np.sin(k * st.x[:n, 1])
+    st.v_pred[:n] = st.v[:n]
+    ts, amp = [], []
+    steps = int(round(0.4 / sim.dt))
+    for _ in range(8):
+        sim.advance(steps // 8)
+        x = st.x[:st.n_owned]
+        amp.append(2.0 / n * np.sum(st.v[:st.n_owned, 0] * np.sin(k * x[:, 1])))
+        ts.append(sim.time)
+    rate = -np.polyfit(ts, np.log(amp), 1)[0]
+    R, _ = kernel_factors(dim, sim.d.cutoff, k)
+    return rate / (k * k * R) * sim.d.rho0, eta
+
+
+@pytest.mark.parametrize("dim,n_side,neighbours", [(2, 40, 50), (3, 16, 110)])
+def test_shear_wave_gives_input_viscosity(dim, n_side, neighbours):
+    # 3D lattice sums need about 3 spacings per cutoff to match the continuum R(k) at 1 %
+    eta_meas, eta = measured_viscosity(dim, n_side, neighbours=neighbours)
+    assert eta_meas == pytest.approx(eta, rel=0.02), f"measured {eta_meas:.5f}, input {eta}"
+
+
+def test_paper_coefficients_in_2d_give_25_over_24():
+    """Eq. 56's 5 eta/3 [v + e(e.v)] in 2D is a shear viscosity of 25/24 eta (PHYSICS.md sec. 4)."""
+    eta_meas, eta = measured_viscosity(2, 40, "paper")
+    assert eta_meas == pytest.approx(25 / 24 * eta, rel=0.02)
