@@ -27,7 +27,7 @@ from .domain import LeesEdwardsBox, SerialDomain
 from .errors import RuntimeGuardError
 from .initial import make_initial
 from .kernels import integrate, pairs
-from .kernels.sph import lucy_norm
+from .kernels.sph import KERNEL_IDS, kernel_norm
 from .state import ParticleState
 
 
@@ -41,7 +41,10 @@ class Simulation:
         self.dt = d.dt
         self.seed = np.uint64(cfg["run"]["seed"])
         self.evolve_rho = cfg["sph"]["density"] == "continuity"
-        self.cw = lucy_norm(d.dim, d.cutoff)
+        # C4 in the momentum equation; 0 leaves the dumbbells passive (polymer.stress_feedback = false)
+        self.C4_momentum = d.C4 if cfg['polymer']['stress_feedback'] else 0.0
+        self.kernel_id = KERNEL_IDS[cfg['sph']['kernel']]
+        self.cw = kernel_norm(cfg['sph']['kernel'], d.dim, d.cutoff)
         self._rate_kernel = {2: pairs.compute_rates_2d, 3: pairs.compute_rates_3d}[d.dim]
         self.box = LeesEdwardsBox(d.lengths, d.shear_rate, d.dt)
         self.domain = SerialDomain(self.box, d.cutoff, d.skin)
@@ -69,13 +72,13 @@ class Simulation:
         st, d, dom = self.state, self.d, self.domain
         if not self.evolve_rho:
             pairs.compute_density_sum(st.x, st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw,
-                                      d.mass, st.rho)
+                                      self.kernel_id, d.mass, st.rho)
             st.rho_pred[:st.n_owned] = st.rho[:st.n_owned]
             dom.refresh_density(st)
-        pairs.compute_stress_rho2(st.rho_pred, st.Q, st.n_total, d.C5, d.C3 - d.pressure_offset, d.C4,
+        pairs.compute_stress_rho2(st.rho_pred, st.Q, st.n_total, d.C5, d.C3 - d.pressure_offset, self.C4_momentum,
                                   st.stress_rho2)
         self._rate_kernel(st.x, st.v_pred, st.rho_pred, st.stress_rho2, st.n_owned, dom.nbr_start,
-                            dom.nbr_rows, d.cutoff, self.cw, d.mass, d.visc_a, d.visc_ab,
+                            dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab,
                             st.acc, st.drhodt, st.gradv)
 
     def start(self):

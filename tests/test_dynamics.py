@@ -51,7 +51,7 @@ def test_sph_gradient_of_linear_field():
     rho = np.ones(N)
     S = np.zeros((N, 2, 2))
     acc, drho, grad = np.zeros((N, 2)), np.zeros(N), np.zeros((N, 2, 2))
-    pairs.compute_rates_2d(x, v, rho, S, N, np.array(starts), np.array(rows, np.int32), rc, cw, mass, 0.0, 0.0,
+    pairs.compute_rates_2d(x, v, rho, S, N, np.array(starts), np.array(rows, np.int32), rc, cw, 0, mass, 0.0, 0.0,
                            acc, drho, grad)
     interior = np.all(np.abs(x) < (n // 2 - 4) * h + 1e-9, axis=1)
     i0 = np.nonzero(interior)[0]
@@ -70,7 +70,7 @@ def test_sph_gradient_of_linear_field():
     assert M_sum[0, 0] == pytest.approx(1.0023, abs=2e-4)
     # generic and specialised kernels agree
     acc2, drho2, grad2 = np.zeros((N, 2)), np.zeros(N), np.zeros((N, 2, 2))
-    pairs.compute_rates(x, v, rho, S, N, np.array(starts), np.array(rows, np.int32), rc, cw, mass, 0.0, 0.0,
+    pairs.compute_rates(x, v, rho, S, N, np.array(starts), np.array(rows, np.int32), rc, cw, 0, mass, 0.0, 0.0,
                         acc2, drho2, grad2)
     assert np.allclose(grad2, grad, rtol=1e-13, atol=1e-14) and np.allclose(drho2, drho, rtol=1e-13, atol=1e-14)
 
@@ -88,7 +88,7 @@ def test_specialised_rate_kernels_match_generic(dim):
     st.rho_pred[:n] = st.rho[:n]
     sim.start()
     args = (st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, sim.domain.nbr_start, sim.domain.nbr_rows,
-            sim.d.cutoff, sim.cw, sim.d.mass, 0.3, 0.2)
+            sim.d.cutoff, sim.cw, sim.kernel_id, sim.d.mass, 0.3, 0.2)
     outs = [(np.zeros((n, dim)), np.zeros(n), np.zeros((n, dim, dim))) for _ in range(2)]
     pairs.compute_rates(*args, *outs[0])
     (pairs.compute_rates_2d if dim == 2 else pairs.compute_rates_3d)(*args, *outs[1])

@@ -60,3 +60,21 @@ def test_kernel_factors_against_validation_values(dim, R_ref, G_ref):
     R, G = kernel_factors(dim, RC, 2 * math.pi)
     assert R == pytest.approx(R_ref, abs=1e-5)
     assert G == pytest.approx(G_ref, abs=1e-5)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_wendland_c2_normalisation_and_F(dim):
+    from parsph.kernels.sph import KERNEL_IDS, kernel_f, kernel_norm, kernel_w
+    kid = KERNEL_IDS["wendland_c2"]
+    cw = kernel_norm("wendland_c2", dim, RC)
+    assert radial_integral(dim, lambda r: np.array([kernel_w(x, RC, cw, kid) for x in r])) == pytest.approx(1.0, abs=1e-7)
+    # second moment of F is the unit tensor: int F s^2 = D
+    assert radial_integral(dim, lambda r: np.array([kernel_f(x, RC, cw, kid) * x * x for x in r])) == \
+        pytest.approx(dim, abs=1e-6)
+    for r in np.linspace(0.002, RC * 0.99, 11):
+        h = 1e-7
+        dw = (kernel_w(r + h, RC, cw, kid) - kernel_w(r - h, RC, cw, kid)) / (2 * h)
+        assert kernel_f(r, RC, cw, kid) == pytest.approx(-dw / r, rel=1e-5)
+    # Lucy through the generic interface is the same function as lucy_w / lucy_f
+    cl = kernel_norm("lucy", dim, RC)
+    assert kernel_w(0.03, RC, cl, 0) == lucy_w(0.03, RC, cl) and kernel_f(0.03, RC, cl, 0) == lucy_f(0.03, RC, cl)

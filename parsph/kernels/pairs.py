@@ -1,5 +1,8 @@
 """Pair kernels of the isothermal model (paper Eqs. 56-60).
 
+kernel_id selects the smoothing function (see kernels/sph.py): 0 Lucy (Eq. 58),
+1 Wendland C2; F(r) = f_prefactor c_w (1 - q)^2 [(1 - q) for Wendland] / rc^2.
+
 Conventions: x_ij = x_i - x_j, v_ij = v_i - v_j, r = |x_ij|,
 omega_ij = F(r) x_ij with F = -W'(r)/r >= 0 (Eqs. 13, 41).
 Rows [0, n_owned) are owned; j may be a ghost row (read only). Each owned
@@ -11,10 +14,12 @@ import math
 import numpy as np
 from numba import njit
 
+from .sph import f_prefactor
+
 
 @njit(cache=True)
 def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
-                  rc, cw, mass, visc_a, visc_ab, acc, drhodt, gradv):
+                  rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv):
     """One fused pass: acceleration, continuity rate and SPH velocity gradient.
 
     x, v         [L], [L/T]    positions and (predicted) velocities, all rows
@@ -30,7 +35,7 @@ def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
     """
     dim = x.shape[1]
     rc2 = rc * rc
-    f0 = 12.0 * cw / rc2
+    f0 = f_prefactor(kernel_id) * cw / rc2
     inv_rc = 1.0 / rc
     for i in range(n_owned):
         for a in range(dim):
@@ -59,6 +64,8 @@ def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
                 continue
             omq = 1.0 - math.sqrt(r2) * inv_rc
             F = f0 * omq * omq
+            if kernel_id == 1:
+                F *= omq
             vr = 0.0
             for a in range(dim):
                 dv[a] = v[i, a] - v[j, a]
@@ -96,7 +103,7 @@ def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
 
 
 @njit(cache=True)
-def compute_density_sum(x, n_owned, nbr_start, nbr_rows, rc, cw, mass, rho):
+def compute_density_sum(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho):
     """Summation density (Eq. 1): rho_i = m (W(0) + sum_j W(r_ij)) for owned rows."""
     dim = x.shape[1]
     rc2 = rc * rc
@@ -115,7 +122,10 @@ def compute_density_sum(x, n_owned, nbr_start, nbr_rows, rc, cw, mass, rho):
                 continue
             q = math.sqrt(r2) * inv_rc
             omq = 1.0 - q
-            w = mass * cw * (1.0 + 3.0 * q) * omq * omq * omq
+            if kernel_id == 1:
+                w = mass * cw * (1.0 + 4.0 * q) * omq * omq * omq * omq
+            else:
+                w = mass * cw * (1.0 + 3.0 * q) * omq * omq * omq
             s += w
             if j < n_owned:
                 rho[j] += w
@@ -141,10 +151,10 @@ def compute_stress_rho2(rho, Q, n_rows, pressure_coef, pressure_const, polymer_c
 
 @njit(cache=True)
 def compute_rates_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
-                     rc, cw, mass, visc_a, visc_ab, acc, drhodt, gradv):
+                     rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv):
     """compute_rates specialised to D = 2 with scalar locals (same arithmetic, faster)."""
     rc2 = rc * rc
-    f0 = 12.0 * cw / rc2
+    f0 = f_prefactor(kernel_id) * cw / rc2
     inv_rc = 1.0 / rc
     for i in range(n_owned):
         acc[i, 0] = 0.0
@@ -180,6 +190,8 @@ def compute_rates_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
                 continue
             omq = 1.0 - math.sqrt(r2) * inv_rc
             F = f0 * omq * omq
+            if kernel_id == 1:
+                F *= omq
             dv0 = vi0 - v[j, 0]
             dv1 = vi1 - v[j, 1]
             vr = dv0 * dx0 + dv1 * dx1
@@ -230,10 +242,10 @@ def compute_rates_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
 
 @njit(cache=True)
 def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
-                     rc, cw, mass, visc_a, visc_ab, acc, drhodt, gradv):
+                     rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv):
     """compute_rates specialised to D = 3 with scalar locals."""
     rc2 = rc * rc
-    f0 = 12.0 * cw / rc2
+    f0 = f_prefactor(kernel_id) * cw / rc2
     inv_rc = 1.0 / rc
     for i in range(n_owned):
         drhodt[i] = 0.0
@@ -271,6 +283,8 @@ def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
                 continue
             omq = 1.0 - math.sqrt(r2) * inv_rc
             F = f0 * omq * omq
+            if kernel_id == 1:
+                F *= omq
             dv0 = vi0 - v[j, 0]
             dv1 = vi1 - v[j, 1]
             dv2 = vi2 - v[j, 2]

@@ -1,4 +1,11 @@
-"""Lucy kernel (paper Eq. 58) and its derived functions.
+"""Smoothing kernels: Lucy (paper Eq. 58) and Wendland C2, with derived functions.
+
+Wendland C2 (Wendland 1995; Dehnen & Aly, MNRAS 425, 1068, 2012), q = r/rc:
+W = c_w (1 + 4q)(1 - q)^4, F = 20 c_w (1 - q)^3 / rc^2, c_w = 7/(pi rc^2) in 2D,
+21/(2 pi rc^3) in 3D. The Lucy function is the 1D member of the same family;
+in 2D and 3D its Fourier transform changes sign, so with many neighbours a
+particle arrangement under stress can pair up (the pairing instability).
+Wendland C2 is positive definite in 2D and 3D and free of it.
 
 W(r)  = c_w (1 + 3q)(1 - q)^3,  q = r/rc,  r < rc
 W'(r) = -12 c_w q (1 - q)^2 / rc
@@ -11,6 +18,50 @@ import math
 
 import numpy as np
 from numba import njit
+
+
+KERNEL_IDS = {"lucy": 0, "wendland_c2": 1}
+
+
+@njit(cache=True, inline="always")
+def f_prefactor(kernel_id):
+    """F(r) = f_prefactor c_w (1 - q)^(2 or 3) / rc^2."""
+    return 20.0 if kernel_id == 1 else 12.0
+
+
+def kernel_norm(kernel, dim, rc):
+    """Normalisation c_w [L^-dim] of the named kernel."""
+    if kernel == "lucy":
+        return lucy_norm(dim, rc)
+    if kernel == "wendland_c2":
+        if dim == 2:
+            return 7.0 / (math.pi * rc * rc)
+        if dim == 3:
+            return 21.0 / (2.0 * math.pi * rc ** 3)
+        raise ValueError("wendland_c2: dim must be 2 or 3")
+    raise ValueError(f"unknown kernel {kernel!r}")
+
+
+@njit(cache=True)
+def kernel_w(r, rc, cw, kernel_id):
+    """W(r) of kernel kernel_id [L^-dim]."""
+    if r >= rc:
+        return 0.0
+    q = r / rc
+    if kernel_id == 1:
+        return cw * (1.0 + 4.0 * q) * (1.0 - q) ** 4
+    return cw * (1.0 + 3.0 * q) * (1.0 - q) ** 3
+
+
+@njit(cache=True)
+def kernel_f(r, rc, cw, kernel_id):
+    """F(r) = -W'(r)/r of kernel kernel_id [L^-dim-2]."""
+    if r >= rc:
+        return 0.0
+    q = r / rc
+    if kernel_id == 1:
+        return 20.0 * cw * (1.0 - q) ** 3 / (rc * rc)
+    return 12.0 * cw * (1.0 - q) ** 2 / (rc * rc)
 
 
 def lucy_norm(dim, rc):
@@ -51,18 +102,21 @@ def lucy_f(r, rc, cw):
     return 12.0 * cw * (1.0 - q) ** 2 / (rc * rc)
 
 
-def kernel_factors(dim, rc, k, n_quad=4000):
+def kernel_factors(dim, rc, k, n_quad=4000, kernel="lucy"):
     """Continuum-kernel factors for a Fourier mode along one axis (VALIDATION.md).
 
     R(k) = 2 int F(x) (1 - cos k x_y) dx / k^2   (Laplacian-type operators)
     G(k) = int F(x) x_y sin(k x_y) dx / k        (the SPH gradient)
     Computed by quadrature in polar/spherical coordinates.
     """
-    cw = lucy_norm(dim, rc)
+    cw = kernel_norm(kernel, dim, rc)
     r = (np.arange(n_quad) + 0.5) * rc / n_quad
     dr = rc / n_quad
     q = r / rc
-    F = 12.0 * cw * (1.0 - q) ** 2 / rc ** 2
+    if kernel == "wendland_c2":
+        F = 20.0 * cw * (1.0 - q) ** 3 / rc ** 2
+    else:
+        F = 12.0 * cw * (1.0 - q) ** 2 / rc ** 2
     if dim == 2:
         th = (np.arange(n_quad) + 0.5) * 2 * math.pi / n_quad
         dth = 2 * math.pi / n_quad
