@@ -68,12 +68,19 @@ class SerialDomain:
 
     # --- rebuild decision -------------------------------------------------
     def must_rebuild(self, state, step):
+        """Verlet criterion in the frame of the imposed shear (exact, see max_peculiar_displacement2).
+
+        A pair not in the list (|x_ij| >= rc + skin at the build) can come within rc
+        only if 2 m (1 + |gdot| dt_b) + |gdot| (rc + skin) dt_b > skin, with m the
+        largest displacement relative to the affine flow and dt_b the time since
+        the build. Without shear this is the usual 2 max|dx| > skin.
+        """
         if self.step_build is None:
             return True
-        d2 = integrate.max_displacement2(state.x, state.x_build, state.n_owned)
-        slide = abs(self.box.slide(step) - self.box.slide(self.step_build))
-        # pairs move apart by at most 2 max|dx|; pairs across the y wrap also slide
-        return 2.0 * math.sqrt(d2) + slide > self.skin
+        strain = self.box.shear_rate * (step - self.step_build) * self.box.dt
+        m = math.sqrt(integrate.max_peculiar_displacement2(state.x, state.x_build, state.n_owned, strain,
+                                                           0.5 * self.box.lengths[1]))
+        return 2.0 * m * (1.0 + abs(strain)) + abs(strain) * self.width > self.skin
 
     # --- rebuild ----------------------------------------------------------
     def rebuild(self, state, step):

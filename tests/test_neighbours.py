@@ -99,3 +99,43 @@ def test_refresh_between_rebuilds_matches_fresh_build():
     for k in common:
         d = (a[k] - b[k]) % 1.0
         assert min(d, 1.0 - d) < 1e-12
+
+
+def _pairs_within(dom, st, rc):
+    n = st.n_owned
+    out = set()
+    for i in range(n):
+        for k in range(dom.nbr_start[i], dom.nbr_start[i + 1]):
+            j = dom.nbr_rows[k]
+            dx = st.x[i] - st.x[j]
+            if np.dot(dx, dx) < rc * rc:
+                out.add((min(st.gid[i], st.gid[j]), max(st.gid[i], st.gid[j]), round(float(np.dot(dx, dx)), 12)))
+    return out
+
+
+@pytest.mark.parametrize("shear_rate", [0.0, 5.0])
+def test_verlet_list_never_misses_a_pair_between_rebuilds(shear_rate):
+    """The rebuild criterion (relative to the affine shear) keeps every pair within rc listed."""
+    import copy
+
+    from parsph.simulation import Simulation
+    from util import reduced_config
+    cfg = reduced_config(n_side=20, shear_rate=shear_rate, C2=0.3, C4=3.0, t_end=5.0)
+    sim = Simulation(cfg)
+    rng = np.random.default_rng(1)
+    n = sim.state.n_owned
+    sim.state.v[:n] += rng.normal(scale=0.3, size=(n, 2))  # peculiar motion as well
+    sim.state.v_pred[:n] = sim.state.v[:n]
+    checked = 0
+    for _ in range(30):
+        sim.advance(7)
+        if sim.domain.step_build == sim.step:
+            continue
+        fresh_state = copy.deepcopy(sim.state)
+        fresh = SerialDomain(sim.box, sim.d.cutoff, sim.d.skin)
+        fresh.rebuild(fresh_state, sim.step)
+        got = _pairs_within(sim.domain, sim.state, sim.d.cutoff)
+        ref = _pairs_within(fresh, fresh_state, sim.d.cutoff)
+        assert {p[:2] for p in ref} <= {p[:2] for p in got}
+        checked += 1
+    assert checked >= 10 and sim.domain.n_builds >= 2

@@ -158,6 +158,30 @@ def max_displacement2(x, x_build, n):
 
 
 @njit(cache=True)
+def max_peculiar_displacement2(x, x_build, n, strain_since_build, y_ref):
+    """max_i |x_i - x_build_i - strain (y_build_i - y_ref) e_x|^2: displacement relative to the affine shear.
+
+    strain_since_build = gdot * (t - t_build). Pairs move apart by at most
+    twice this (times 1 + strain) plus the affine separation gdot |y_ij| dt,
+    so the Verlet criterion stays exact under Lees-Edwards while the lab-frame
+    displacement (up to gdot Ly/2 per unit time) would force rebuilds every
+    few steps at high shear.
+    """
+    dim = x.shape[1]
+    m = 0.0
+    for i in range(n):
+        s = 0.0
+        for a in range(dim):
+            d = x[i, a] - x_build[i, a]
+            if a == 0:
+                d -= strain_since_build * (x_build[i, 1] - y_ref)
+            s += d * d
+        if s > m:
+            m = s
+    return m
+
+
+@njit(cache=True)
 def local_sums(x, v, Q, rho, mass, n, shear_rate, y_mid, gradv):
     """Partial sums over owned rows for the time series.
 
