@@ -45,6 +45,7 @@ class Simulation:
         self.C4_momentum = d.C4 if cfg['polymer']['stress_feedback'] else 0.0
         self.kernel_id = KERNEL_IDS[cfg['sph']['kernel']]
         self.cw = kernel_norm(cfg['sph']['kernel'], d.dim, d.cutoff)
+        self._q_kernel = integrate.update_dumbbells_2d if d.dim == 2 else integrate.update_dumbbells
         self._rate_kernel = {2: pairs.compute_rates_2d, 3: pairs.compute_rates_3d}[d.dim]
         self.box = LeesEdwardsBox(d.lengths, d.shear_rate, d.dt)
         self.domain = SerialDomain(self.box, d.cutoff, d.skin)
@@ -97,7 +98,7 @@ class Simulation:
             n = st.n_owned
             integrate.first_half(st.x, st.v, st.v_pred, st.rho, st.rho_pred, st.acc, st.drhodt, n,
                                  self.dt, self.evolve_rho)
-            integrate.update_dumbbells(st.Q, st.gradv, st.gid, n, self.dt, 0.5, d.C2, self.seed,
+            self._q_kernel(st.Q, st.gradv, st.gid, n, self.dt, 0.5, d.C2, self.seed,
                                        np.uint64(self.step))
             self.step += 1
             self._neighbours()

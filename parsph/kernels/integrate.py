@@ -54,9 +54,13 @@ def update_dumbbells(Q, gradv, gid, n, dt, relax_rate, noise_amp, seed, step):
     """
     dim = Q.shape[1]
     h = 0.5 * dt
+    hh = 0.5 * h * h
     decay = math.exp(-relax_rate * dt)
-    # stationary variance noise_amp^2 / (2 relax_rate)
-    sig = noise_amp * math.sqrt((1.0 - decay * decay) / (2.0 * relax_rate)) if relax_rate > 0 else noise_amp * math.sqrt(dt)
+    # exact OU: stationary variance noise_amp^2 / (2 relax_rate)
+    if relax_rate > 0:
+        sig = noise_amp * math.sqrt((1.0 - decay * decay) / (2.0 * relax_rate))
+    else:
+        sig = noise_amp * math.sqrt(dt)
     xi = np.empty(dim)
     q = np.empty(dim)
     t1 = np.empty(dim)
@@ -74,13 +78,46 @@ def update_dumbbells(Q, gradv, gid, n, dt, relax_rate, noise_amp, seed, step):
                 s = 0.0
                 for a in range(dim):
                     s += t1[a] * gradv[i, a, b]
-                q[b] += h * t1[b] + 0.5 * h * h * s
+                q[b] += h * t1[b] + hh * s
             if half == 0:
                 normals(stream_key(seed, step, gid[i]), xi)
                 for a in range(dim):
                     q[a] = decay * q[a] + sig * xi[a]
         for a in range(dim):
             Q[i, a] = q[a]
+
+
+@njit(cache=True)
+def update_dumbbells_2d(Q, gradv, gid, n, dt, relax_rate, noise_amp, seed, step):
+    """update_dumbbells specialised to D = 2 (same arithmetic order, scalar locals)."""
+    h = 0.5 * dt
+    hh = 0.5 * h * h
+    decay = math.exp(-relax_rate * dt)
+    if relax_rate > 0:
+        sig = noise_amp * math.sqrt((1.0 - decay * decay) / (2.0 * relax_rate))
+    else:
+        sig = noise_amp * math.sqrt(dt)
+    xi = np.empty(2)
+    for i in range(n):
+        a00 = gradv[i, 0, 0]
+        a01 = gradv[i, 0, 1]
+        a10 = gradv[i, 1, 0]
+        a11 = gradv[i, 1, 1]
+        q0 = Q[i, 0]
+        q1 = Q[i, 1]
+        for half in range(2):
+            t0 = q0 * a00 + q1 * a10
+            t1 = q0 * a01 + q1 * a11
+            s0 = t0 * a00 + t1 * a10
+            s1 = t0 * a01 + t1 * a11
+            q0 += h * t0 + hh * s0
+            q1 += h * t1 + hh * s1
+            if half == 0:
+                normals(stream_key(seed, step, gid[i]), xi)
+                q0 = decay * q0 + sig * xi[0]
+                q1 = decay * q1 + sig * xi[1]
+        Q[i, 0] = q0
+        Q[i, 1] = q1
 
 
 @njit(cache=True)
