@@ -207,6 +207,8 @@ def acceptance(rec):
         c = {"tol": tol, "theory": th}
         if abs(g) < g_min:
             c.update(applies=False, passed=None, why=f"only checked for gdot >= {g_min:g}")
+            if math.isfinite(m) and th:
+                c.update(deviation=m / th - 1.0, se_rel=se / abs(th))  # for information
         elif not (math.isfinite(m) and th):
             c.update(applies=True, passed=None, why="no value")
         else:
@@ -288,8 +290,10 @@ def _mark(c):
 
 
 def _dev(c):
-    if not c.get("applies") or "deviation" not in c:
+    if "deviation" not in c:
         return "-"
+    if not c.get("applies"):
+        return f"{100 * c['deviation']:+.2f}% (not checked)"
     b = c.get("bound")
     return f"{100 * c['deviation']:+.2f}%" + (f" (<= {100 * b:.1f}%)" if b is not None else "")
 

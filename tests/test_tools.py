@@ -1,0 +1,257 @@
+"""Fast tests of tools/analyze_sweep.py, tools/sweep.py (input checks, plan) and tools/startup.py
+(analysis), on synthetic run folders written with h5py in the parsph output schema."""
+import importlib.util
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from parsph import config as pconfig
+
+ROOT = Path(__file__).resolve().parent.parent
+TOOLS = ROOT / "tools"
+
+C2 = 4.6876e-3
+C4 = 188.5
+C3 = C4 * C2 ** 2
+
+
+def load_tool(name):
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, TOOLS / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def asw():
+    return load_tool("analyze_sweep")
+
+
+def write_run(folder, gdot, *, t_end=20.0, t_stop=None, every=0.02, noise=0.02, eta_factor=1.0, seed=0,
+              steady_after=2.0, block_time=2.0, finished=True, dim=2, A_of_t=None, run_seed=1):
+    """A run folder with timeseries.h5 (+ summary.json when finished) mimicking parsph's schema.
+
+    A = <QQ> is the Hookean steady state (or A_of_t(t) -> (Axy, Axx) in units of C2^2) plus
+    Gaussian noise of relative size `noise` (fixed seed); eta_factor scales A_xy.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    t_stop = t_end if t_stop is None else t_stop
+    n = int(round(t_stop / every)) + 1
+    t = np.arange(n) * every
+    D = dim
+    A = np.zeros((n, D, D))
+    if A_of_t is None:
+        axy, axx = gdot * np.ones(n), 1 + 2 * gdot ** 2 * np.ones(n)
+    else:
+        axy, axx = A_of_t(t)
+    A[:, 0, 0] = C2 ** 2 * axx
+    A[:, 0, 1] = A[:, 1, 0] = C2 ** 2 * axy * eta_factor
+    for k in range(1, D):
+        A[:, k, k] = C2 ** 2
+    scale = C2 ** 2 * np.array([[1 + 2 * gdot ** 2, 1 + gdot], [1 + gdot, 1.0]])
+    eps = rng.normal(size=(n, 2, 2)) * noise * scale
+    eps[:, 1, 0] = eps[:, 0, 1]
+    A[:, :2, :2] += eps
+    stress = C3 * np.eye(D) - C4 * A
+    cfg = pconfig.load(assignments=[f"lees_edwards.shear_rate={gdot}", f"run.t_end={t_end}",
+                                    f"output.steady_after={steady_after}", f"output.block_time={block_time}",
+                                    f"run.seed={run_seed}", f"box.dim={dim}"])
+    d = pconfig.resolve(cfg)
+    rows = {
+        "step": np.arange(n, dtype=np.int64) * 40, "time": t, "strain": gdot * t,
+        "shear_rate": np.full(n, gdot), "le_offset": (gdot * t) % 1.0,
+        "polymer_stress": stress, "QQ_mean": A, "Q2_mean": np.trace(A, axis1=1, axis2=2),
+        "shear_rate_sph": gdot * (1 + 1e-3 * rng.normal(size=n)),
+        "kinetic_energy": np.full(n, gdot ** 2 / 24), "kinetic_energy_peculiar": np.full(n, 1e-3),
+        "momentum": np.zeros((n, D)), "density_min": np.full(n, 0.99), "density_max": np.full(n, 1.01),
+        "n_particles": np.full(n, 2500, dtype=np.int64), "wall_seconds": t * 10,
+    }
+    with h5py.File(folder / "timeseries.h5", "w") as f:
+        f.attrs["schema"] = "parsph.timeseries"
+        f.attrs["config"] = pconfig.to_toml(cfg)
+        par = f.create_group("parameters")
+        for k, v in dict(C2=C2, C3=C3, C4=C4, dim=dim, shear_rate=gdot, dt=every / 40, eta_p=C3, psi_1=2 * C3,
+                         Q2_eq=dim * C2 ** 2, n_steps=d.n_steps).items():
+            par.attrs[k] = v
+        for k, v in rows.items():
+            ds = f.create_dataset(k, data=v)
+            ds.attrs["units"] = "-"
+            ds.attrs["description"] = k
+    if finished:
+        (folder / "summary.json").write_text("{}")
+    return folder
+
+
+def write_snapshots(folder, gdot, times=(0.1, 0.3, 0.6, 1.0, 2.0, 4.0), n=200, seed=5):
+    from parsph.analysis import startup_theory
+    rng = np.random.default_rng(seed)
+    (Path(folder) / "snapshots").mkdir(exist_ok=True)
+    for t in times:
+        Axy, Axx, _ = startup_theory(t, 2, gdot, C2)
+        cov = np.array([[float(Axx), float(Axy)], [float(Axy), C2 ** 2]])
+        Q = rng.multivariate_normal([0, 0], cov, size=n)
+        step = int(round(t / 5e-4))
+        with h5py.File(Path(folder) / "snapshots" / f"snap_{step:09d}.h5", "w") as f:
+            f.attrs["step"] = step
+            f.attrs["time"] = step * 5e-4
+            f.create_dataset("id", data=np.arange(n))
+            f.create_dataset("r", data=rng.random((n, 2)))
+            f.create_dataset("v", data=np.zeros((n, 2)))
+            f.create_dataset("Q", data=Q)
+            f.create_dataset("rho", data=np.ones(n))
+
+
+FIGS = ("fig2_tau_xy.png", "fig3_N1.png", "fig4_eta_psi.png", "fig5_Q2.png", "fig6_Q2_startup.png",
+        "fig7_Q_scatter.png")
+
+
+def test_analyze_sweep_values_pass_and_figures(tmp_path, asw):
+    rates = (0.1, 1.0, 10.0)
+    for i, g in enumerate(rates):
+        write_run(tmp_path / f"gdot_{g:g}", g, seed=i)
+    write_snapshots(tmp_path / "gdot_10", 10.0)
+    res = asw.analyse(tmp_path)
+    assert res["verdict"] == "PASS", res["table"]
+    tab = json.loads((tmp_path / "table.json").read_text())
+    assert [r["gdot"] for r in tab["runs"]] == list(rates)
+    for r in tab["runs"]:
+        g = r["gdot"]
+        th = r["theory"]
+        assert th["eta_p"] == pytest.approx(C3) and th["psi_1"] == pytest.approx(2 * C3)
+        assert th["tau_xy"] == pytest.approx(-C3 * g) and th["N1"] == pytest.approx(2 * C3 * g ** 2)
+        assert th["Q2_ratio"] == pytest.approx(1 + g ** 2)
+        assert r["eta_p"] == pytest.approx(C3, rel=0.01)
+        assert r["tau_xy"] == pytest.approx(-C3 * g, rel=0.01)
+        assert r["Q2_ratio"] == pytest.approx(1 + g ** 2, rel=0.01)
+        assert r["eta_p_se"] > 0 and r["Q2_ratio_se"] > 0
+        # t >= 2 of 0..20 in blocks of 2: 9 blocks [2, 20), the steady span recorded
+        assert r["n_blocks"] == 9
+        assert r["steady_from"] == pytest.approx(2.0) and r["steady_to"] == pytest.approx(19.98)
+        assert r["verdict"] == "PASS"
+        assert r["acceptance"]["eta_p"]["passed"] is True
+        assert r["acceptance"]["psi_1"]["applies"] is (g >= 1)
+    assert tab["runs"][-1]["psi_1"] == pytest.approx(2 * C3, rel=0.01)
+    text = (tmp_path / "table.txt").read_text()
+    assert "overall: PASS" in text and "gdot" in text
+    for name in FIGS:
+        p = tmp_path / name
+        assert p.is_file() and p.stat().st_size > 5000, name
+
+
+def test_eta_off_by_ten_percent_fails(tmp_path, asw):
+    write_run(tmp_path / "gdot_1", 1.0, eta_factor=0.9)
+    write_run(tmp_path / "gdot_2.5", 2.5, seed=3)
+    res = asw.analyse(tmp_path, figures=False)
+    bad, good = res["runs"]
+    assert bad["gdot"] == 1.0 and bad["verdict"] == "FAIL"
+    assert bad["eta_p"] == pytest.approx(0.9 * C3, rel=0.01)
+    assert bad["acceptance"]["eta_p"]["passed"] is False
+    assert bad["acceptance"]["Q2_ratio"]["passed"] is True   # <Q^2> does not see A_xy
+    assert good["verdict"] == "PASS"
+    assert res["verdict"] == "FAIL" and res["n_failed"] == 1
+    assert asw.main([str(tmp_path), "--no-figures"]) == 1
+    assert "FAIL" in (tmp_path / "table.txt").read_text()
+
+
+def test_missing_partial_and_single_run(tmp_path, asw):
+    write_run(tmp_path / "gdot_1", 1.0)
+    write_run(tmp_path / "gdot_5", 5.0, t_stop=8.0, finished=False)   # still running
+    write_run(tmp_path / "gdot_10", 10.0, t_stop=1.0, finished=False)  # no steady data yet
+    (tmp_path / "gdot_0.1").mkdir()
+    (tmp_path / "gdot_0.1" / "run.log").write_text("parsph: error: something went wrong\n")
+    res = asw.analyse(tmp_path)
+    by = {r["name"]: r for r in res["runs"]}
+    assert by["gdot_0.1"]["status"] == "missing" and "something went wrong" in by["gdot_0.1"]["note"]
+    assert by["gdot_5"]["status"] == "partial" and by["gdot_5"]["n_blocks"] == 3
+    assert "verdict" not in by["gdot_10"] and "no data after" in by["gdot_10"]["note"]
+    assert by["gdot_1"]["verdict"] == "PASS"
+    text = (tmp_path / "table.txt").read_text()
+    assert "missing" in text and "partial" in text
+    assert any("fig7" in n for n in res["figure_notes"])   # no snapshots: skipped with a message
+    assert not (tmp_path / "fig7_Q_scatter.png").exists()
+    # a single run folder, with the steady window given on the command line
+    assert asw.main([str(tmp_path / "gdot_1"), "--steady-after", "10", "--block-time", "5", "--no-figures"]) == 0
+    one = json.loads((tmp_path / "gdot_1" / "table.json").read_text())
+    assert one["single_run"] and one["runs"][0]["n_blocks"] == 2
+    assert one["runs"][0]["steady_from"] == pytest.approx(10.0)
+
+
+def run_tool(args, tmp_path):
+    return subprocess.run([sys.executable, str(TOOLS / "sweep.py"), *args], capture_output=True, text=True,
+                          cwd=tmp_path, timeout=60)
+
+
+@pytest.mark.parametrize("rates, words", [("1,-2", ("-2", "positive")), ("1,abc", ("abc", "not a number")),
+                                          ("0", ("0", "positive")), ("1,,2", ("comma",)), ("2,2.0", ("more than once",))])
+def test_sweep_rejects_bad_rates(tmp_path, rates, words):
+    out = tmp_path / "sw"
+    p = run_tool(["--rates", rates, "--out", str(out)], tmp_path)
+    assert p.returncode != 0
+    for w in words:
+        assert w in p.stderr, p.stderr
+    assert not out.exists()
+
+
+def test_sweep_rejects_bad_config_before_running(tmp_path):
+    out = tmp_path / "sw"
+    p = run_tool(["--rates", "1", "--out", str(out), "--set", "run.tend=2"], tmp_path)
+    assert p.returncode == 2 and "run.t_end" in p.stderr, p.stderr
+    p = run_tool(["--rates", "1", "--out", str(out), "--set", "lees_edwards.shear_rate=3"], tmp_path)
+    assert p.returncode == 2 and "--rates" in p.stderr
+    p = run_tool([str(tmp_path / "nope.toml"), "--out", str(out)], tmp_path)
+    assert p.returncode == 2 and "not found" in p.stderr
+    assert not out.exists()
+
+
+def test_sweep_plan_order_and_snapshots(tmp_path):
+    out = tmp_path / "sw"
+    p = run_tool(["--rates", "0.5,10,2", "--out", str(out), "--jobs", "2", "--dry-run", "--set", "run.t_end=3"],
+                 tmp_path)
+    assert p.returncode == 0, p.stderr
+    cmds = [s for s in p.stdout.splitlines() if " -m parsph run " in s]
+    assert [c.split("--out ")[1].split()[0].rsplit("gdot_", 1)[1] for c in cmds] == ["10", "2", "0.5"]
+    assert "output.snapshot_times=" in cmds[0] and all("snapshot_times" not in c for c in cmds[1:])
+    assert all("run.t_end=3" in c for c in cmds)
+    assert not out.exists()
+    # the user's snapshot_times win
+    p = run_tool(["--rates", "1,10", "--out", str(out), "--dry-run", "--set", "output.snapshot_times=[1.0]"],
+                 tmp_path)
+    assert p.returncode == 0 and p.stdout.count("snapshot_times") == 2, p.stdout
+
+
+def _startup_replicas(folder, R, factor=1.0, noise=0.03):
+    from parsph.analysis import startup_theory
+
+    def A_of_t(t):
+        Axy, Axx, _ = startup_theory(t, 2, 1.0, C2)
+        return factor * Axy / C2 ** 2, Axx / C2 ** 2
+
+    for k in range(R):
+        write_run(folder / f"rep_{k:02d}", 1.0, t_end=5.0, noise=noise, seed=100 + k, run_seed=1 + k,
+                  A_of_t=A_of_t)
+
+
+def test_startup_analysis(tmp_path):
+    st = load_tool("startup")
+    _startup_replicas(tmp_path / "good", 8)
+    res = st.analyse_startup(tmp_path / "good", spacing=1.0)
+    assert res["R"] == 8 and res["stats"]["Axy"]["dof"] == 5
+    assert res["stats"]["Axy"]["verdict_times"] == pytest.approx([1, 2, 3, 4, 5])
+    assert res["verdict"] == "PASS", res["text"][:1500]
+    assert (tmp_path / "good" / "startup.txt").is_file() and (tmp_path / "good" / "startup.png").is_file()
+    _startup_replicas(tmp_path / "bad", 8, factor=1.1)
+    res = st.analyse_startup(tmp_path / "bad", spacing=1.0, figure=False)
+    assert res["verdict"] == "FAIL" and res["stats"]["Axy"]["passed"] is False
+    assert res["stats"]["Axx"]["passed"] is True
+    assert "VERDICT: FAIL" in (tmp_path / "bad" / "startup.txt").read_text()
