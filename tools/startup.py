@@ -3,7 +3,7 @@
 
 usage: python tools/startup.py [CONFIG] [--replicas 16] [--rate 1.0] [--t-end 5] [--jobs J]
                                [--out DIR] [--set KEY=VALUE ...] [--seed-base 1]
-                               [--chi2-spacing 1.0] [--analyze-only]
+                               [--chi2-spacing 1.0] [--analyze-only] [--dry-run]
 
 Runs R replicas of the start-up from equilibrium (run.seed = seed_base + k, k = 0..R-1) as
 subprocesses into DIR/rep_<k>/ (default DIR: runs/startup), J at once (default: the
@@ -314,6 +314,7 @@ def build_parser():
                    help="time spacing of the verdict's chi^2 points (default 1; 0 = every output time)")
     p.add_argument("--status-seconds", type=float, default=30.0, metavar="S", help="status line interval (default 30)")
     p.add_argument("--analyze-only", action="store_true", help="analyse the replicas already in DIR, run nothing")
+    p.add_argument("--dry-run", action="store_true", help="check the input and print the commands, run nothing")
     return p
 
 
@@ -345,6 +346,7 @@ def plan(a):
         warn.append(f"polymer.initial_Q = {cfg['polymer']['initial_Q']!r}: the start-up theory assumes equilibrium at t = 0")
     if not cfg["lees_edwards"]["initial_profile"]:
         warn.append("lees_edwards.initial_profile = false: the flow starts from rest, the theory assumes shear from t = 0")
+    base += sweep.progress_set(cfg, a.status_seconds)
     out = Path(a.out).resolve()
     width = max(2, len(str(a.replicas - 1)))
     jobs = []
@@ -371,6 +373,10 @@ def main(argv=None):
         pass
     for w in warn:
         print(f"startup: WARNING: {w}")
+    if a.dry_run:
+        for j in jobs:
+            print(" ".join(sweep._quote(c) for c in j.cmd) + f"  > {j.log}")
+        return 0
     failed, aborted, interrupted = [], [], False
     t0 = time.time()
     if not a.analyze_only:
@@ -378,7 +384,7 @@ def main(argv=None):
               f"{a.seed_base}..{a.seed_base + len(jobs) - 1}, into {out}, {n_jobs} at once")
         out.mkdir(parents=True, exist_ok=True)
         aborted, interrupted = sweep.run_jobs(jobs, n_jobs, a.status_seconds)
-        failed = [j for j in jobs if j.rc not in (0, None)]
+        failed = [j for j in jobs if j.rc not in (0, None) and not j.stopped]
         print(f"startup: {sum(j.rc == 0 for j in jobs)} of {len(jobs)} replicas finished in "
               f"{sweep._fmt_time(time.time() - t0)}" + (f"; FAILED: {', '.join(j.label for j in failed)}" if failed else ""))
     elif not out.is_dir():

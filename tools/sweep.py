@@ -106,6 +106,14 @@ def check_config(config_path, sets, overrides_per_job):
     return out
 
 
+def progress_set(cfg, status_seconds):
+    """Progress lines twice per status line, unless the configuration sets run.progress_seconds."""
+    config, _ = import_parsph_config()
+    if cfg["run"]["progress_seconds"] != config.SCHEMA["run"]["progress_seconds"].default:
+        return []
+    return [f"run.progress_seconds={max(1.0, 0.5 * status_seconds):g}"]
+
+
 def launch_prefix(np_):
     if np_ > 1:
         return [str(MPIEXEC), "-n", str(np_), sys.executable, "-m", "mpi4py", "-m", "parsph", "run"]
@@ -159,7 +167,9 @@ def error_lines(path, limit=5):
     except OSError:
         return []
     seen, out = set(), []
-    for s in text.splitlines():
+    # MPI ranks writing at once can put two messages on one line: split before each "parsph: error:"
+    pieces = [q for line in text.splitlines() for q in re.split(r"(?=parsph: error:)", line)]
+    for s in pieces:
         s = s.strip()
         if ("parsph: error:" in s or s.startswith(("Error", "error:")) or re.match(r"^\w*(Error|Exception):", s)) \
                 and s not in seen:
@@ -181,6 +191,7 @@ class Job:
         self.t_stop = None
         self.rc = None
         self.replaced = False
+        self.stopped = False             # stopped by the sweep (interrupt), not failed
 
     def clean(self):
         """Remove the output of a previous run in this folder (it would mix with the new one)."""
@@ -188,7 +199,7 @@ class Job:
         old += sorted((self.folder / "snapshots").glob("snap_*.h5")) if (self.folder / "snapshots").is_dir() else []
         for p in old:
             p.unlink()
-        self.replaced = bool(old)
+        self.replaced = any(p.name != "run.log" for p in old)
 
     def start(self, env):
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -287,8 +298,9 @@ def run_jobs(jobs, max_parallel, status_seconds=30.0, log=print, poll_seconds=0.
 
 
 def stop_all(running, grace=10.0):
-    """Runs started in our process group got a terminal Ctrl-C already: wait, then SIGTERM, then SIGKILL."""
-    for sig, wait in ((None, grace), (signal.SIGTERM, grace), (signal.SIGKILL, 5.0)):
+    """Stop the runs: a terminal Ctrl-C reached them already (same process group), so wait a moment,
+    then SIGINT (parsph flushes its time series), SIGTERM, SIGKILL."""
+    for sig, wait in ((None, 2.0), (signal.SIGINT, grace), (signal.SIGTERM, grace), (signal.SIGKILL, 5.0)):
         alive = [j for j in running if j.poll() is None]
         if not alive:
             break
@@ -303,6 +315,7 @@ def stop_all(running, grace=10.0):
             time.sleep(0.2)
     for j in running:
         j.poll()
+        j.stopped = True
 
 
 def report_failure(j, log, n=15):
@@ -363,10 +376,11 @@ def plan(args):
     rates = sorted(rates, reverse=True)
     top = rate_label(rates[0])
     base = check_config(config_path, args.sets, {f"gdot = {top}": [f"lees_edwards.shear_rate={rates[0]!r}"]})
-    user_snapshots = bool(base[f"gdot = {top}"]["output"]["snapshot_times"])
+    cfg0 = base[f"gdot = {top}"]
+    user_snapshots = bool(cfg0["output"]["snapshot_times"])
     per_job = {}
     for r in rates:
-        extra = [f"lees_edwards.shear_rate={r!r}"]
+        extra = [f"lees_edwards.shear_rate={r!r}"] + progress_set(cfg0, args.status_seconds)
         if r == rates[0] and not user_snapshots:
             extra.append(FIG7_SNAPSHOTS)
         per_job[r] = extra
@@ -406,10 +420,11 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     aborted, interrupted = run_jobs(jobs, n_jobs, args.status_seconds)
-    failed = [j for j in jobs if j.rc not in (0, None)]
+    failed = [j for j in jobs if j.rc not in (0, None) and not j.stopped]
+    stopped = [j for j in jobs if j.stopped]
     record = {"argv": sys.argv, "started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(t0)),
               "wall_seconds": time.time() - t0, "np": args.np_, "jobs": n_jobs,
-              "runs": [{"shear_rate": j.key, "folder": str(j.folder), "command": j.cmd, "exit_status": j.rc,
+              "runs": [{"shear_rate": j.key, "folder": str(j.folder), "command": j.cmd, "exit_status": j.rc, "stopped": j.stopped,
                         "wall_seconds": j.elapsed, "started": j.t_start is not None} for j in jobs]}
     (out / "sweep.json").write_text(json.dumps(record, indent=2) + "\n")
 
@@ -436,6 +451,8 @@ def main(argv=None):
     msg = f"sweep: {len(ok)} of {len(jobs)} runs finished in {_fmt_time(time.time() - t0)}"
     if failed:
         msg += f"; FAILED: {', '.join(j.label for j in failed)} (see run.log in each folder)"
+    if stopped:
+        msg += f"; stopped: {', '.join(j.label for j in stopped)}"
     if aborted:
         msg += f"; not run: {', '.join(j.label for j in aborted)}"
     print(msg)
