@@ -140,6 +140,9 @@ def test_analyze_sweep_values_pass_and_figures(tmp_path, asw):
         assert r["steady_from"] == pytest.approx(2.0) and r["steady_to"] == pytest.approx(19.98)
         assert r["verdict"] == "PASS"
         assert r["acceptance"]["eta_p"]["passed"] is True
+        tw = np.arange(100, 1000) * 0.02   # the samples of the window: expected start-up transient bias
+        assert r["startup_bias"]["eta_p"] == pytest.approx(-np.mean(np.exp(-tw)))
+        assert r["startup_bias"]["psi_1"] == pytest.approx(-np.mean((1 + tw) * np.exp(-tw)))
         assert r["acceptance"]["psi_1"]["applies"] is (g >= 1)
     assert tab["runs"][-1]["psi_1"] == pytest.approx(2 * C3, rel=0.01)
     text = (tmp_path / "table.txt").read_text()

@@ -185,6 +185,16 @@ def analyse_run(folder, steady_after=None, block_time=None):
     rec["n_blocks"] = int(s["n_blocks"])
     t0, t1, ns = _block_span(t, t_min, bt)
     rec.update(steady_from=t0, steady_to=t1, n_samples=ns)
+    # start-up from equilibrium at t = 0: A_xy/A_xy(steady) = 1 - e^-t, (A_xx - A_yy)/steady = 1 - (1 + t) e^-t
+    tw = t[(t >= t0) & (t <= t1)]
+    if len(tw):
+        rec["startup_bias"] = {"eta_p": -float(np.mean(np.exp(-tw))),
+                               "psi_1": -float(np.mean((1 + tw) * np.exp(-tw)))}
+        if min(rec["startup_bias"].values()) < -0.005:
+            rec["note"] = (rec.get("note", "") + "; " if rec.get("note") else "") + \
+                (f"the start-up transient is not over at t = {t0:.3g}: the Hookean start-up alone makes this window "
+                 f"{100 * rec['startup_bias']['eta_p']:+.1f} % in eta_p, {100 * rec['startup_bias']['psi_1']:+.1f} % "
+                 f"in Psi_1 (use a later --steady-after)")
     rec["acceptance"] = acceptance(rec)
     rec["verdict"] = verdict(rec["acceptance"])
     return rec
