@@ -258,3 +258,27 @@ def test_startup_analysis(tmp_path):
     assert res["verdict"] == "FAIL" and res["stats"]["Axy"]["passed"] is False
     assert res["stats"]["Axx"]["passed"] is True
     assert "VERDICT: FAIL" in (tmp_path / "bad" / "startup.txt").read_text()
+
+
+def test_run_jobs_reports_failures_and_stops_after_startup_failure(tmp_path):
+    sw = load_tool("sweep")
+    ok = "import time; print('  step 1/2  t = 0.5/1.0', flush=True); time.sleep(0.3); print('done')"
+    bad = ("import pathlib, sys; pathlib.Path(sys.argv[1], 'timeseries.h5').write_text('x'); "
+           "print('parsph: error: non-finite v at step 7', file=sys.stderr); sys.exit(3)")
+    setup_bad = "import sys; print('parsph: error: bad set-up', file=sys.stderr); sys.exit(2)"
+    lines = []
+    jobs = [sw.Job(2, [sys.executable, "-c", bad, str(tmp_path / "a")], tmp_path / "a", "gdot 2"),
+            sw.Job(1, [sys.executable, "-c", ok], tmp_path / "b", "gdot 1")]
+    aborted, interrupted = sw.run_jobs(jobs, 2, status_seconds=0.1, log=lines.append, poll_seconds=0.05)
+    assert not aborted and not interrupted
+    assert [j.rc for j in jobs] == [3, 0]
+    text = "\n".join(lines)
+    assert "[FAILED] gdot 2: exit status 3" in text and "non-finite v at step 7" in text
+    assert "[done" in text and "gdot 1" in text
+    # a failure at start-up (no time series written) stops the runs that have not started
+    lines.clear()
+    jobs = [sw.Job(3, [sys.executable, "-c", setup_bad], tmp_path / "c", "gdot 3"),
+            sw.Job(2, [sys.executable, "-c", ok], tmp_path / "d", "gdot 2")]
+    aborted, _ = sw.run_jobs(jobs, 1, status_seconds=10, log=lines.append, poll_seconds=0.05)
+    assert aborted == [jobs[1]] and jobs[1].proc is None
+    assert "bad set-up" in "\n".join(lines) and "not starting the 1 remaining" in "\n".join(lines)
