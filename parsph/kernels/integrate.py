@@ -7,7 +7,7 @@ from numba import njit
 from .rng import normals, stream_key
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def first_half(x, v, v_pred, rho, rho_pred, acc, drhodt, n, dt, evolve_rho):
     """Kick v and rho by dt/2, drift x by dt, predict v and rho at the new time.
 
@@ -30,7 +30,7 @@ def first_half(x, v, v_pred, rho, rho_pred, acc, drhodt, n, dt, evolve_rho):
             rho_pred[i] = rho[i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def second_half(v, rho, acc, drhodt, n, dt, evolve_rho):
     """Final kick: v^{n+1} = v^{n+1/2} + dt/2 a^{n+1} (and rho likewise)."""
     dim = v.shape[1]
@@ -42,7 +42,7 @@ def second_half(v, rho, acc, drhodt, n, dt, evolve_rho):
             rho[i] += h * drhodt[i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def update_dumbbells(Q, gradv, gid, n, dt, relax_rate, noise_amp, seed, step):
     """Advance Q by one step of dQ = Q.gradv dt - relax_rate Q dt + noise_amp dU.
 
@@ -87,7 +87,7 @@ def update_dumbbells(Q, gradv, gid, n, dt, relax_rate, noise_amp, seed, step):
             Q[i, a] = q[a]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def update_dumbbells_2d(Q, gradv, gid, n, dt, relax_rate, noise_amp, seed, step):
     """update_dumbbells specialised to D = 2 (same arithmetic order, scalar locals)."""
     h = 0.5 * dt
@@ -120,7 +120,7 @@ def update_dumbbells_2d(Q, gradv, gid, n, dt, relax_rate, noise_amp, seed, step)
         Q[i, 1] = q1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def wrap_lees_edwards(x, v, v_pred, n, lengths, offset, shear_velocity):
     """Map owned rows back into the box; Lees-Edwards remap on y crossings.
 
@@ -157,7 +157,7 @@ def wrap_lees_edwards(x, v, v_pred, n, lengths, offset, shear_velocity):
     return n_up, n_down
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def update_ghosts(x, v_pred, rho_pred, Q, n_owned, n_ghost, src, shift, image_y,
                   slide, shear_velocity):
     """Refresh ghost rows from their owned sources with the current image transform.
@@ -179,7 +179,7 @@ def update_ghosts(x, v_pred, rho_pred, Q, n_owned, n_ghost, src, shift, image_y,
         rho_pred[r] = rho_pred[s]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def max_displacement2(x, x_build, n):
     """max_i |x_i - x_build_i|^2 over owned rows."""
     dim = x.shape[1]
@@ -194,7 +194,7 @@ def max_displacement2(x, x_build, n):
     return m
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def max_peculiar_displacement2(x, x_build, n, strain_since_build, y_ref):
     """max_i |x_i - x_build_i - strain (y_build_i - y_ref) e_x|^2: displacement relative to the affine shear.
 
@@ -218,7 +218,7 @@ def max_peculiar_displacement2(x, x_build, n, strain_since_build, y_ref):
     return m
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def local_sums(x, v, Q, rho, mass, n, shear_rate, y_mid, gradv):
     """Partial sums over owned rows for the time series.
 

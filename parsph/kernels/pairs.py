@@ -16,8 +16,10 @@ from numba import njit
 
 from .sph import f_prefactor
 
+# error_model="numpy": no zero-division checks in the hot loops (IEEE results are otherwise identical)
 
-@njit(cache=True)
+
+@njit(cache=True, error_model="numpy")
 def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
                   rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv):
     """One fused pass: acceleration, continuity rate and SPH velocity gradient.
@@ -102,7 +104,7 @@ def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
                 gradv[i, a, b] *= d_inv
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def compute_density_sum(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho):
     """Summation density (Eq. 1): rho_i = m (W(0) + sum_j W(r_ij)) for owned rows."""
     dim = x.shape[1]
@@ -132,7 +134,7 @@ def compute_density_sum(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass
         rho[i] += s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def compute_stress_rho2(rho, Q, n_rows, pressure_coef, pressure_const, polymer_coef, out):
     """out_i = Pi_i / rho_i^2 with Pi_i = (c_s^2 rho_i + C3) 1 - C4 Q_i Q_i (Eq. 60).
 
@@ -149,7 +151,7 @@ def compute_stress_rho2(rho, Q, n_rows, pressure_coef, pressure_const, polymer_c
             out[i, a, a] += p * inv2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def compute_rates_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
                      rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv):
     """compute_rates specialised to D = 2 with scalar locals (same arithmetic, faster)."""
@@ -240,7 +242,7 @@ def compute_rates_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
         gradv[i, 1, 1] *= d_inv
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
                      rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv):
     """compute_rates specialised to D = 3 with scalar locals."""
