@@ -52,3 +52,25 @@ def test_paper_coefficients_in_2d_give_25_over_24():
     """Eq. 56's 5 eta/3 [v + e(e.v)] in 2D is a shear viscosity of 25/24 eta (PHYSICS.md sec. 4)."""
     eta_meas, eta = measured_viscosity(2, 40, "paper")
     assert eta_meas == pytest.approx(25 / 24 * eta, rel=0.02)
+
+
+def test_sound_wave_speed():
+    """Longitudinal wave without background pressure: omega = c_s k G(k) (SPH gradient used twice)."""
+    cfg = reduced_config(n_side=40, C4=0.0, eta=0.0, c_s=10.0, t_end=1.0, extra=["fluid.pressure_offset=100.0"])
+    sim = Simulation(cfg)
+    st = sim.state
+    n = st.n_owned
+    k = 2 * math.pi
+    st.v[:n, 0] = 1e-4 * np.sin(k * st.x[:n, 0])
+    st.v_pred[:n] = st.v[:n]
+    t, amp = [], []
+    for _ in range(150):
+        sim.advance(2)
+        t.append(sim.time)
+        amp.append(2.0 / n * np.sum(st.v[:n, 0] * np.sin(k * st.x[:n, 0])))
+    t, amp = np.array(t), np.array(amp)
+    crossings = t[1:][np.sign(amp[1:]) != np.sign(amp[:-1])]
+    omega = math.pi / np.mean(np.diff(crossings))
+    _, G = kernel_factors(2, sim.d.cutoff, k)
+    assert len(crossings) >= 4
+    assert omega == pytest.approx(10.0 * k * G, rel=0.02)
