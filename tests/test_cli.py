@@ -1,0 +1,60 @@
+"""The command line: run, check, defaults, info; errors exit non-zero with a message; runtime guards."""
+import subprocess
+import sys
+import tomllib
+
+import numpy as np
+import pytest
+
+from parsph.errors import RuntimeGuardError
+from parsph.simulation import Simulation
+from util import reduced_config
+
+SMALL = ["box.lengths=[1.0, 1.0]", "sph.n_particles=256", "sph.cutoff=0.25", "sph.skin=0.05",
+         "fluid.input_units=reduced", "fluid.c_s=5.0", "polymer.C2=0.1", "polymer.C4=1.0",
+         "run.t_end=0.2", "run.progress_seconds=0"]
+
+
+def parsph(*args):
+    return subprocess.run([sys.executable, "-m", "parsph", *args], capture_output=True, text=True, timeout=300)
+
+
+def test_run_writes_a_run_folder(tmp_path):
+    sets = [a for s in SMALL for a in ("--set", s)]
+    r = parsph("run", "--out", str(tmp_path / "r"), *sets)
+    assert r.returncode == 0, r.stderr
+    assert "C2 = " in r.stdout and "steady state" in r.stdout  # constants at start, summary at the end
+    for name in ("timeseries.h5", "summary.json", "config.resolved.toml"):
+        assert (tmp_path / "r" / name).is_file()
+
+
+def test_bad_key_exits_2_before_any_work(tmp_path):
+    r = parsph("run", "--out", str(tmp_path / "r"), "--set", "sph.cutof=0.1")
+    assert r.returncode == 2
+    assert "did you mean 'sph.cutoff'" in r.stderr
+    assert not (tmp_path / "r").exists()
+
+
+def test_defaults_and_check():
+    r = parsph("defaults")
+    assert r.returncode == 0
+    data = tomllib.loads(r.stdout)
+    assert data["sph"]["n_particles"] == 2500 and data["sph"]["cutoff"] == 0.08
+    r = parsph("check")
+    assert r.returncode == 0 and "C4 = 188.5" in r.stdout
+
+
+def test_info():
+    r = parsph("info")
+    assert r.returncode == 0 and "h5py" in r.stdout and "MPI-IO" in r.stdout and "numba" in r.stdout
+
+
+def test_non_finite_state_stops_the_run():
+    sim = Simulation(reduced_config(n_side=16, t_end=1.0))
+    sim.advance(2)
+    sim.state.v[3, 0] = np.nan
+    with pytest.raises(RuntimeGuardError, match="non-finite v"):
+        sim.check_state()
+    sim.state.n_owned -= 1
+    with pytest.raises(RuntimeGuardError, match="lost particles: expected 256, found 255"):
+        sim.check_state()
