@@ -116,6 +116,16 @@ class Simulation:
         QQ = s[:D * D].reshape(D, D) / N
         grad_mean = s[D * D + 3 + D:].reshape(D, D) / N
         rho = st.rho[:n]
+        # pressure tensor of the fluid: kinetic (peculiar) part and pair virials, per volume
+        vir_c = np.zeros((D, D))
+        vir_v = np.zeros((D, D))
+        pairs.pair_virial(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, self.domain.nbr_start,
+                          self.domain.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab,
+                          vir_c, vir_v)
+        u = st.v[:n].copy()
+        u[:, 0] -= d.shear_rate * (st.x[:n, 1] - 0.5 * d.lengths[1])
+        kin = d.mass * u.T @ u
+        V = d.volume
         return {
             "step": self.step, "time": self.time, "strain": d.shear_rate * self.time,
             "shear_rate": d.shear_rate, "le_offset": self.box.offset(self.step),
@@ -123,6 +133,7 @@ class Simulation:
             "shear_rate_sph": grad_mean[1, 0],
             "kinetic_energy": s[D * D + 1], "kinetic_energy_peculiar": s[D * D + 2],
             "momentum": s[D * D + 3:D * D + 3 + D].copy(),
+            "pressure_kinetic": kin / V, "pressure_conservative": vir_c / V, "pressure_friction": vir_v / V,
             "density_min": float(rho.min()) if n else math.inf,
             "density_max": float(rho.max()) if n else -math.inf,
             "n_particles": n, "wall_seconds": time.monotonic() - self._t_wall0,

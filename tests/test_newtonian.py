@@ -74,3 +74,17 @@ def test_sound_wave_speed():
     _, G = kernel_factors(2, sim.d.cutoff, k)
     assert len(crossings) >= 4
     assert omega == pytest.approx(10.0 * k * G, rel=0.02)
+
+
+@pytest.mark.parametrize("dim,n_side,neighbours", [(2, 30, 50), (3, 14, 110)])
+def test_couette_friction_stress_is_eta_gdot(dim, n_side, neighbours):
+    """LE Couette, solvent only: the friction pair virial gives P_xy = -eta gdot (V10), D-correct coefficients."""
+    eta, gdot = 0.05, 1.0
+    cfg = reduced_config(n_side=n_side, dim=dim, neighbours=neighbours, C4=0.0, eta=eta, c_s=3.0,
+                         shear_rate=gdot, t_end=1.0)
+    sim = Simulation(cfg)
+    vals = []
+    for _ in range(10):
+        sim.advance(5)
+        vals.append(sim.observables()["pressure_friction"][1, 0])  # flux of x momentum across y planes
+    assert np.mean(vals) == pytest.approx(-eta * gdot, rel=0.02)

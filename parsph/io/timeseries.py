@@ -39,7 +39,7 @@ class TimeSeriesWriter:
 
     def _row_shape(self, name):
         d = self.dim
-        if name in ("polymer_stress", "QQ_mean"):
+        if name in ("polymer_stress", "QQ_mean", "pressure_kinetic", "pressure_conservative", "pressure_friction"):
             return (d, d)
         if name == "momentum":
             return (d,)

@@ -350,3 +350,53 @@ def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
         for a in range(3):
             for b in range(3):
                 gradv[i, a, b] *= d_inv
+
+
+@njit(cache=True, error_model="numpy")
+def pair_virial(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
+                visc_a, visc_ab, out_cons, out_visc):
+    """Pair virial sums (x_ij)_a (f_ij)_b of the conservative and the friction forces [M L^2 T^-2].
+
+    f_ij is the force on i due to j (mass times the pair acceleration of
+    compute_rates). Owned-owned pairs count once; a pair with a ghost counts
+    half, since it appears once from each side. Divided by the volume they are
+    the pair parts of the pressure tensor, P_ab = (sum m u_a u_b + virial_ab)/V.
+    """
+    dim = x.shape[1]
+    rc2 = rc * rc
+    f0 = f_prefactor(kernel_id) * cw / rc2
+    inv_rc = 1.0 / rc
+    out_cons[:, :] = 0.0
+    out_visc[:, :] = 0.0
+    dx = np.empty(dim)
+    dv = np.empty(dim)
+    for i in range(n_owned):
+        for k in range(nbr_start[i], nbr_start[i + 1]):
+            j = nbr_rows[k]
+            r2 = 0.0
+            for a in range(dim):
+                dx[a] = x[i, a] - x[j, a]
+                r2 += dx[a] * dx[a]
+            if r2 >= rc2 or r2 == 0.0:
+                continue
+            omq = 1.0 - math.sqrt(r2) * inv_rc
+            F = f0 * omq * omq
+            if kernel_id == 1:
+                F *= omq
+            vr = 0.0
+            for a in range(dim):
+                dv[a] = v[i, a] - v[j, a]
+                vr += dv[a] * dx[a]
+            w = 1.0 if j < n_owned else 0.5
+            mF = mass * F
+            fvisc = mF / (rho[i] * rho[j])
+            fe = visc_ab * vr / r2
+            for b in range(dim):
+                s = 0.0
+                for c in range(dim):
+                    s += (stress_rho2[i, b, c] + stress_rho2[j, b, c]) * dx[c]
+                fc = mass * mF * s
+                fv = -mass * fvisc * (visc_a * dv[b] + fe * dx[b])
+                for a in range(dim):
+                    out_cons[a, b] += w * dx[a] * fc
+                    out_visc[a, b] += w * dx[a] * fv
