@@ -147,3 +147,33 @@ def test_specialised_dumbbell_update_matches_generic():
     integrate.update_dumbbells(Q1, A, gid, n, 0.01, 0.5, 0.3, np.uint64(4), np.uint64(12))
     integrate.update_dumbbells_2d(Q2, A, gid, n, 0.01, 0.5, 0.3, np.uint64(4), np.uint64(12))
     assert np.allclose(Q1, Q2, rtol=1e-14, atol=1e-15)
+
+
+def test_pair_virial_matches_the_forces_of_the_rate_kernel():
+    """Without ghosts, sum over pairs x_ij f_ij = sum_i x_i (m a_i): ties pair_virial to compute_rates."""
+    rng = np.random.default_rng(21)
+    n = 14
+    h = 0.05
+    g = np.arange(n) * h
+    X, Y = np.meshgrid(g, g, indexing="ij")
+    x = np.stack([X.ravel(), Y.ravel()], axis=1) + rng.normal(scale=0.1 * h, size=(n * n, 2))
+    N = len(x)
+    rc = 3.5 * h
+    cw = lucy_norm(2, rc)
+    v = rng.normal(size=(N, 2))
+    rho = 1 + 0.01 * rng.normal(size=N)
+    Q = rng.normal(scale=0.3, size=(N, 2))
+    S = np.zeros((N, 2, 2))
+    pairs.compute_stress_rho2(rho, Q, N, 10.0, 0.1, 2.0, S)
+    starts, rows = [0], []
+    for i in range(N):
+        rows.extend(j for j in range(i + 1, N) if np.sum((x[i] - x[j]) ** 2) < rc * rc)
+        starts.append(len(rows))
+    starts, rows = np.array(starts), np.array(rows, np.int32)
+    mass, a, ab = h * h, 0.3, 0.2
+    acc, drho, grad = np.zeros((N, 2)), np.zeros(N), np.zeros((N, 2, 2))
+    pairs.compute_rates_2d(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, a, ab, acc, drho, grad)
+    vc, vv = np.zeros((2, 2)), np.zeros((2, 2))
+    pairs.pair_virial(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, a, ab, vc, vv)
+    direct = np.einsum("ia,ib->ab", x, mass * acc)
+    assert np.allclose(vc + vv, direct, rtol=1e-10, atol=1e-12 * np.abs(direct).max())
