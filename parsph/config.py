@@ -53,7 +53,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "kernel": P("lucy", str, "-", "smoothing kernel: 'lucy' (Eq. 58, the paper) or 'wendland_c2' (free of the pairing instability)",
                     ("lucy", "wendland_c2")),
         "cutoff": P(0.08, float, "L0", "kernel cutoff rc (support radius of the kernel)"),
-        "skin": P(0.02, float, "L0", "Verlet-list skin: lists are rebuilt when particles moved skin/2"),
+        "skin": P(0.01, float, "L0", "Verlet-list skin (rebuild criterion relative to the imposed shear, see domain.py)"),
         "density": P("continuity", str, "-", "density by the continuity equation (Eq. 56) or by summation (Eq. 1)",
                      ("continuity", "summation")),
         "cfl": P(0.25, float, "1", "acoustic Courant number for the automatic dt; dt above 2x this limit is refused"),

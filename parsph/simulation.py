@@ -46,7 +46,8 @@ class Simulation:
         self.kernel_id = KERNEL_IDS[cfg['sph']['kernel']]
         self.cw = kernel_norm(cfg['sph']['kernel'], d.dim, d.cutoff)
         self._q_kernel = integrate.update_dumbbells_2d if d.dim == 2 else integrate.update_dumbbells
-        self._rate_kernel = {2: pairs.compute_rates_2d, 3: pairs.compute_rates_3d}[d.dim]
+        self._rows_in = np.empty((0, 8))   # packed-row scratch of the 2D rate kernel
+        self._rows_out = np.empty((0, 8))
         self.box = LeesEdwardsBox(d.lengths, d.shear_rate, d.dt)
         self.domain = SerialDomain(self.box, d.cutoff, d.skin)
         self.state = ParticleState(d.dim, capacity=int(d.n_particles * 1.6))
@@ -78,9 +79,16 @@ class Simulation:
             dom.refresh_density(st)
         pairs.compute_stress_rho2(st.rho_pred, st.Q, st.n_total, d.C5, d.C3 - d.pressure_offset, self.C4_momentum,
                                   st.stress_rho2)
-        self._rate_kernel(st.x, st.v_pred, st.rho_pred, st.stress_rho2, st.n_owned, dom.nbr_start,
-                            dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab,
-                            st.acc, st.drhodt, st.gradv)
+        args = (st.x, st.v_pred, st.rho_pred, st.stress_rho2, st.n_owned, dom.nbr_start, dom.nbr_rows,
+                d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, st.acc, st.drhodt, st.gradv)
+        if self.dim == 2:
+            if self._rows_in.shape[0] != st.n_total:
+                self._rows_in = np.empty((st.n_total, 8))
+            if self._rows_out.shape[0] != st.n_owned:
+                self._rows_out = np.empty((st.n_owned, 8))
+            pairs.compute_rates_2d(*args, self._rows_in, self._rows_out)
+        else:
+            pairs.compute_rates_3d(*args)
 
     def start(self):
         """Neighbour list and rates of the initial state (a^0, drho^0, grad v^0)."""

@@ -52,7 +52,7 @@ def test_sph_gradient_of_linear_field():
     S = np.zeros((N, 2, 2))
     acc, drho, grad = np.zeros((N, 2)), np.zeros(N), np.zeros((N, 2, 2))
     pairs.compute_rates_2d(x, v, rho, S, N, np.array(starts), np.array(rows, np.int32), rc, cw, 0, mass, 0.0, 0.0,
-                           acc, drho, grad)
+                           acc, drho, grad, np.empty((N, 8)), np.empty((N, 8)))
     interior = np.all(np.abs(x) < (n // 2 - 4) * h + 1e-9, axis=1)
     i0 = np.nonzero(interior)[0]
     for i in i0:
@@ -91,7 +91,10 @@ def test_specialised_rate_kernels_match_generic(dim):
             sim.d.cutoff, sim.cw, sim.kernel_id, sim.d.mass, 0.3, 0.2)
     outs = [(np.zeros((n, dim)), np.zeros(n), np.zeros((n, dim, dim))) for _ in range(2)]
     pairs.compute_rates(*args, *outs[0])
-    (pairs.compute_rates_2d if dim == 2 else pairs.compute_rates_3d)(*args, *outs[1])
+    if dim == 2:
+        pairs.compute_rates_2d(*args, *outs[1], np.empty((st.n_total, 8)), np.empty((n, 8)))
+    else:
+        pairs.compute_rates_3d(*args, *outs[1])
     for a, b in zip(*outs):
         assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(a).max())
 
@@ -172,7 +175,8 @@ def test_pair_virial_matches_the_forces_of_the_rate_kernel():
     starts, rows = np.array(starts), np.array(rows, np.int32)
     mass, a, ab = h * h, 0.3, 0.2
     acc, drho, grad = np.zeros((N, 2)), np.zeros(N), np.zeros((N, 2, 2))
-    pairs.compute_rates_2d(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, a, ab, acc, drho, grad)
+    pairs.compute_rates_2d(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, a, ab, acc, drho, grad,
+                           np.empty((N, 8)), np.empty((N, 8)))
     vc, vv = np.zeros((2, 2)), np.zeros((2, 2))
     pairs.pair_virial(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, a, ab, vc, vv)
     direct = np.einsum("ia,ib->ab", x, mass * acc)
