@@ -47,7 +47,13 @@ def main(argv=None):
                                   "several shear rates at once with ./run shear --jobs N")
             from .simulation import Simulation
             sim = Simulation(cfg, out_dir=Path(args.out), log=lambda s: print(s, flush=True))
-            sim.run()
+            try:
+                sim.run()
+            except KeyboardInterrupt:
+                # the time series was flushed by run()'s finally clause
+                print(f"parsph: interrupted at step {sim.step} (t = {sim.time:.4g}); "
+                      f"the time series up to here is in {args.out}/timeseries.h5", file=sys.stderr)
+                return 130
             return 0
     except ParsphError as e:
         print(f"parsph: error: {e}", file=sys.stderr)

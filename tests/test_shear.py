@@ -39,3 +39,27 @@ def test_steady_shear_material_functions(shear_rate, c_s):
     # A_yy stays at C2^2 under shear (V2 internal identity)
     Ayy = analysis.block_mean(ts["time"], (sim.d.C3 - ts["polymer_stress"][:, 1, 1]) / sim.d.C3, 5.0, 5.0)
     assert abs(Ayy[0] - 1.0) <= 3 * Ayy[1] + 0.01
+
+
+def test_steady_shear_3d_q2_ratio():
+    """3D: <Q^2>/<Q^2>_eq = 1 + (2/3) gdot^2 (VALIDATION.md P1), A_zz = A_yy = C2^2."""
+    shear_rate = 1.0
+    cfg = reduced_config(n_side=12, dim=3, neighbours=50, shear_rate=shear_rate, c_s=5.0, eta=0.02, C2=0.1, C4=1.0,
+                         t_end=30.0, seed=8)
+    sim = Simulation(cfg)
+    every = int(round(0.05 / sim.dt))
+    t, q2, qq = [], [], []
+    while sim.time < 30.0 - 1e-9:
+        sim.advance(every)
+        o = sim.observables()
+        t.append(o["time"])
+        q2.append(o["Q2_mean"])
+        qq.append(o["QQ_mean"])
+    qq = np.asarray(qq) / sim.d.C2 ** 2
+    m, se, nb = analysis.block_mean(t, np.asarray(q2) / sim.d.Q2_eq, 5.0, 5.0)
+    expect = 1.0 + 2.0 / 3.0 * shear_rate ** 2
+    assert nb >= 4
+    assert abs(m / expect - 1.0) <= 3 * se / expect + 0.02, f"{m:.4f} +- {se:.4f} vs {expect:.4f}"
+    for comp in ((1, 1), (2, 2)):
+        mc, sec, _ = analysis.block_mean(t, qq[:, comp[0], comp[1]], 5.0, 5.0)
+        assert abs(mc - 1.0) <= 3 * sec + 0.02
