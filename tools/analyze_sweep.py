@@ -451,8 +451,14 @@ def make_figures(d, recs):
         ax.set_xlim(gg[0], gg[-1])
         vals = np.concatenate([eta[np.isfinite(eta)], psi[np.isfinite(psi)], [C3, 2 * C3, 0.0]])
         lo, hi = float(vals.min()), float(vals.max())
-        pad = 0.15 * (hi - lo)
-        ax.set_ylim(lo - pad, hi + 1.6 * pad)  # error bars larger than this are clipped (low-rate Psi_1)
+        nonzero = vals[vals != 0]
+        if nonzero.size and np.all(nonzero > 0) and nonzero.max() / nonzero.min() > 20:
+            # values spread over decades (a run far off theory): a log axis keeps the theory lines readable
+            ax.set_yscale("log")
+            ax.set_ylim(nonzero.min() / 2, nonzero.max() * 2)
+        else:
+            pad = 0.15 * (hi - lo)
+            ax.set_ylim(lo - pad, hi + 1.6 * pad)  # error bars larger than this are clipped (low-rate Psi_1)
         ax.set_xlabel(r"shear rate $\dot\gamma$ [$1/\lambda_H$]")
         ax.set_ylabel(r"$\eta_p$ [$\rho_0 L_0 v_0$],  $\Psi_1$ [$\rho_0 L_0^2$]")
         ax.set_title(f"Fig. 4: $\\eta_p$ and $\\Psi_1$ ({subtitle})", fontsize=10)
