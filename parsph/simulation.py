@@ -233,7 +233,7 @@ class Simulation:
                     self.log(f"  step {self.step}/{n_end}  t = {self.time:.3f}/{n_end * self.dt:.3f}  "
                              f"{rate:.3g} particle-steps/s  {_hms(left)} left")
         finally:
-            ts.flush()
+            ts.flush(final=True)
         wall = time.monotonic() - t_loop0
         rate = (self.step - step_loop0) * d.n_particles / max(wall, 1e-9)
         ts_data = {k: np.asarray(v) for k, v in rows.items()}

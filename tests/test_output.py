@@ -45,3 +45,26 @@ def test_run_folder_contents(tmp_path):
         assert np.all((r >= 0) & (r < 1.0))
         assert abs(s.attrs["time"] - 0.1) < sim.dt
     assert (tmp_path / "summary.json").is_file() and summary["steps"] == sim.step
+
+
+def test_timeseries_append_while_another_process_reads(tmp_path):
+    """A reader holding timeseries.h5 open must not break the run's appends."""
+    import subprocess
+    import sys
+
+    from parsph.io.timeseries import TimeSeriesWriter, read_timeseries
+    from parsph.io.schema import TIMESERIES
+    path = tmp_path / "timeseries.h5"
+    w = TimeSeriesWriter(path, 2, "", {"dim": 2}, flush_seconds=0.0)
+    row = {k: (np.zeros((2, 2)) if k in ("polymer_stress", "QQ_mean", "pressure_kinetic", "pressure_conservative",
+                                         "pressure_friction") else np.zeros(2) if k == "momentum" else 0)
+           for k in TIMESERIES}
+    reader = subprocess.Popen([sys.executable, "-c",
+                               f"import h5py, time; f = h5py.File({str(path)!r}, 'r'); print('open', flush=True); "
+                               "time.sleep(3)"], stdout=subprocess.PIPE, text=True)
+    assert reader.stdout.readline().strip() == "open"
+    for k in range(3):
+        w.append(dict(row, step=k))
+    w.flush(final=True)
+    reader.wait()
+    assert read_timeseries(path)["step"].tolist() == [0, 1, 2]

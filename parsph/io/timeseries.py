@@ -1,9 +1,12 @@
 """timeseries.h5: one row per output step, buffered and appended in blocks.
 
 The file is opened, extended and closed at every flush, so other programs can
-read it while the run goes on (between flushes; at most flush_seconds of rows
-are not yet on disk).
+read it while the run goes on (at most flush_seconds of rows are not yet on
+disk). The writer opens it without HDF5 file locking: with locking, a reader
+that keeps the file open (h5py, HDFView) would make the next append fail.
+A flush that still fails keeps its rows and is retried at the next flush.
 """
+import sys
 import time
 
 import h5py
@@ -20,7 +23,8 @@ class TimeSeriesWriter:
         self.flush_seconds = flush_seconds
         self.rows = []
         self.last_flush = time.monotonic()
-        with h5py.File(path, "w") as f:
+        self._warned = False
+        with _open(path, "w") as f:
             f.attrs["schema"] = "parsph.timeseries"
             f.attrs["schema_version"] = SCHEMA_VERSION
             f.attrs["parsph_version"] = __version__
@@ -50,24 +54,44 @@ class TimeSeriesWriter:
         if time.monotonic() - self.last_flush >= self.flush_seconds:
             self.flush()
 
-    def flush(self):
+    def flush(self, final=False):
         if not self.rows:
             return
-        with h5py.File(self.path, "a") as f:
+        try:
+            self._append()
+        except OSError as e:
+            if final:
+                raise
+            if not self._warned:
+                print(f"parsph: warning: could not append to {self.path} ({e}); keeping the rows and "
+                      "retrying at the next flush", file=sys.stderr, flush=True)
+                self._warned = True
+            self.last_flush = time.monotonic()
+            return
+        self.rows = []
+        self.last_flush = time.monotonic()
+
+    def _append(self):
+        with _open(self.path, "a") as f:
             n0 = f["step"].shape[0]
             n1 = n0 + len(self.rows)
             for name in TIMESERIES:
                 ds = f[name]
                 ds.resize(n1, axis=0)
                 ds[n0:n1] = np.asarray([r[name] for r in self.rows])
-        self.rows = []
-        self.last_flush = time.monotonic()
+
+
+def _open(path, mode):
+    try:
+        return h5py.File(path, mode, locking=False)
+    except TypeError:  # h5py < 3.5 has no locking argument
+        return h5py.File(path, mode)
 
 
 def read_timeseries(path):
     """Dict name -> array of every dataset, plus 'attrs' and 'parameters'."""
     out = {}
-    with h5py.File(path, "r") as f:
+    with _open(path, "r") as f:
         for name in f:
             if isinstance(f[name], h5py.Dataset):
                 out[name] = f[name][()]
