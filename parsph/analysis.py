@@ -97,3 +97,41 @@ def format_summary(s):
     if "shear_rate_sph" in s:
         row("SPH shear rate", "shear_rate_sph", s["shear_rate"])
     return "\n".join(lines)
+
+
+def noise_summary(ts, d, t_min, block_time):
+    """Particle-noise diagnostics of the SPH solvent over t >= t_min.
+
+    u_rms: rms velocity relative to the imposed profile; lattice_stress_yx: the
+    shear part of the conservative pair virial minus the polymer stress, i.e.
+    the stress that the particle arrangement itself carries (zero for an ideal
+    Newtonian solvent). When it exceeds the polymer stress, the polymer
+    statistics are dominated by discretisation noise (see README, Status).
+    """
+    t = np.asarray(ts["time"])
+    out = {}
+    if "kinetic_energy_peculiar" in ts:
+        ke, _, _ = block_mean(t, np.asarray(ts["kinetic_energy_peculiar"]), t_min, block_time)
+        out["u_rms"] = math.sqrt(max(ke, 0.0) * 2.0 / (d.mass * d.n_particles))
+        out["u_rms_over_c_s"] = out["u_rms"] / d.c_s
+    if "pressure_conservative" in ts:
+        pc = np.asarray(ts["pressure_conservative"])[:, 1, 0]
+        tau = np.asarray(ts["polymer_stress"])[:, 0, 1]
+        m, se, _ = block_mean(t, pc - tau, t_min, block_time)
+        out["lattice_stress_yx"] = m
+        out["lattice_stress_yx_se"] = se
+        out["viscous_stress_scale"] = d.eta * abs(d.shear_rate)
+        out["polymer_stress_scale"] = d.C3 * abs(d.shear_rate)
+    return out
+
+
+def format_noise(s):
+    if "lattice_stress_yx" not in s or not np.isfinite(s.get("lattice_stress_yx", np.nan)):
+        return ""
+    lines = [f"solvent particle noise: u_rms = {s['u_rms']:.3g} ({100 * s['u_rms_over_c_s']:.2f} % of c_s); "
+             f"stress carried by the particle arrangement P_yx = {s['lattice_stress_yx']:.3g} "
+             f"(eta_s gdot = {s['viscous_stress_scale']:.3g}, eta_p gdot = {s['polymer_stress_scale']:.3g})"]
+    if s["polymer_stress_scale"] > 0 and abs(s["lattice_stress_yx"]) > s["polymer_stress_scale"]:
+        lines.append("WARNING: the particle arrangement carries more shear stress than the polymers: the dumbbell "
+                     "statistics are dominated by SPH discretisation noise (lower c_s, see README 'Status')")
+    return "\n".join(lines)

@@ -196,7 +196,8 @@ class Simulation:
         t_compile = time.monotonic()
         self.start()
         self.log(f"  initial rates (includes numba compilation or cache load): {time.monotonic() - t_compile:.2f} s")
-        rows = {k: [] for k in ("time", "polymer_stress", "Q2_mean", "shear_rate_sph")}
+        rows = {k: [] for k in ("time", "polymer_stress", "Q2_mean", "shear_rate_sph", "kinetic_energy_peculiar",
+                                "pressure_conservative")}
 
         def output():
             if self.step % every == 0 or self.step == n_end:
@@ -239,6 +240,7 @@ class Simulation:
         ts_data = {k: np.asarray(v) for k, v in rows.items()}
         summary = analysis.steady_summary(ts_data, self.dim, d.shear_rate, d.C2, d.C4,
                                           cfg["output"]["steady_after"], cfg["output"]["block_time"])
+        summary.update(analysis.noise_summary(ts_data, d, cfg["output"]["steady_after"], cfg["output"]["block_time"]))
         summary.update({"particle_steps_per_second": rate, "wall_seconds": wall, "steps": self.step,
                         "neighbour_rebuilds": self.domain.n_builds, "dt": self.dt,
                         "lees_edwards_crossings": [self.domain.crossings_up, self.domain.crossings_down]})
@@ -246,6 +248,9 @@ class Simulation:
         self.log(f"done: {self.step} steps in {_hms(wall)} ({rate:.3g} particle-steps/s, "
                  f"{self.domain.n_builds} list rebuilds)")
         self.log(analysis.format_summary(summary))
+        noise = analysis.format_noise(summary)
+        if noise:
+            self.log(noise)
         return summary
 
 
