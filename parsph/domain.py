@@ -168,19 +168,26 @@ class SerialDomain:
         state.rho_pred[n:n + state.n_ghost] = state.rho_pred[self.ghost_src]
 
     def _build_list(self, state):
+        n = state.n_owned
         nt = state.n_total
+        n_cells_total = len(self.cell_start) - 1
         if len(self.cell_of) < nt:
             self.cell_of = np.zeros(int(nt * 1.5) + 16, np.int64)
         if len(self.cell_rows) < nt:
             self.cell_rows = np.zeros(int(nt * 1.5) + 16, np.int64)
-        if len(self.nbr_start) < state.n_owned + 1:
-            self.nbr_start = np.zeros(int(state.n_owned * 1.5) + 16, np.int64)
+        if len(self.nbr_start) < n + 1:
+            self.nbr_start = np.zeros(int(n * 1.5) + 16, np.int64)
         cells.cell_index(state.x, nt, self.origin, self.cell_size, self.n_cells, self.cell_of)
-        cells.bin_rows(self.cell_of, nt, len(self.cell_start) - 1, self.cell_start, self.cell_rows)
+        # owned rows are sorted by cell (_sort_owned): their cell ranges are contiguous
+        counts = np.bincount(self.cell_of[:n], minlength=n_cells_total)
+        self.owned_start = np.zeros(n_cells_total + 1, np.int64)
+        np.cumsum(counts, out=self.owned_start[1:])
+        ghost_cells = self.cell_of[n:nt]
+        cells.bin_rows(ghost_cells, nt - n, n_cells_total, self.cell_start, self.cell_rows)
+        ghost_rows = self.cell_rows[:nt - n] + n
         while True:
-            k = cells.build_half_list(state.x, state.n_owned, nt, self.cell_of, self.cell_start,
-                                      self.cell_rows, self.n_cells, self.width, self.nbr_start,
-                                      self.nbr_rows)
+            k = cells.build_half_list_sorted(state.x, n, self.cell_of, self.owned_start, self.cell_start,
+                                             ghost_rows, self.n_cells, self.width, self.nbr_start, self.nbr_rows)
             if k >= 0:
                 break
             self.nbr_rows = np.zeros(int(-k * 1.2) + 16, np.int32)

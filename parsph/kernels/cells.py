@@ -40,54 +40,91 @@ def bin_rows(cell_of, n_rows, n_cells_total, cell_start, cell_rows):
 
 
 @njit(cache=True)
-def build_half_list(x, n_owned, n_rows, cell_of, cell_start, cell_rows, n_cells,
-                    r_list, nbr_start, nbr_rows):
-    """Verlet half list for owned rows.
+def half_stencil(dim):
+    """Cell offsets (da, db, de) > 0 in lexicographic order: each neighbour-cell pair once."""
+    out = []
+    for a in range(-1, 2):
+        for b in range(-1, 2):
+            for e in range(-1, 2) if dim == 3 else range(0, 1):
+                if (a, b, e) > (0, 0, 0):
+                    out.append((a, b, e))
+    return out
 
-    Row i (owned) lists j within r_list when j is owned with j > i, or j is a
-    ghost. Pairs of two owned rows appear once (Newton's third law is applied
-    by the pair kernels); pairs with a ghost appear once per owned side.
-    Returns the number of entries, or -needed when nbr_rows is too small.
+
+@njit(cache=True)
+def build_half_list_sorted(x, n_owned, cell_of, owned_start, ghost_start, ghost_rows, n_cells, r_list,
+                           nbr_start, nbr_rows):
+    """Verlet half list with a half stencil; owned rows must be sorted by cell.
+
+    Owned pairs: the same cell (j > i) and the forward half of the neighbour
+    cells, so each owned pair is visited once. Ghosts (binned apart, only near
+    the box faces) are searched in all neighbour cells. Row i lists owned j > i
+    and every ghost within r_list (half the candidate checks of a full
+    stencil). Returns the number of entries, or -needed when nbr_rows is too small.
     """
     dim = x.shape[1]
     r2max = r_list * r_list
     cap = nbr_rows.shape[0]
+    stencil = half_stencil(dim)
+    ns = len(stencil)
+    nc1 = n_cells[1]
+    nc2 = n_cells[2] if dim == 3 else 1
     k = 0
     overflow = False
-    cc = np.empty(3, np.int64)
     for i in range(n_owned):
         nbr_start[i] = k
         c = cell_of[i]
-        # decompose the flat cell index
-        rem = c
-        for d in range(dim - 1, -1, -1):
-            cc[d] = rem % n_cells[d]
-            rem //= n_cells[d]
-        lo0 = max(cc[0] - 1, 0)
-        hi0 = min(cc[0] + 1, n_cells[0] - 1)
-        lo1 = max(cc[1] - 1, 0)
-        hi1 = min(cc[1] + 1, n_cells[1] - 1)
         if dim == 3:
-            lo2 = max(cc[2] - 1, 0)
-            hi2 = min(cc[2] + 1, n_cells[2] - 1)
+            ca = c // (nc1 * nc2)
+            cb = (c // nc2) % nc1
+            ce = c % nc2
         else:
-            lo2 = 0
-            hi2 = 0
-        for a in range(lo0, hi0 + 1):
-            for b in range(lo1, hi1 + 1):
-                for e in range(lo2, hi2 + 1):
-                    if dim == 3:
-                        cflat = (a * n_cells[1] + b) * n_cells[2] + e
+            ca = c // nc1
+            cb = c % nc1
+            ce = 0
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2] if dim == 3 else 0.0
+        # owned rows: the rest of i's own cell, then the forward cells
+        for s in range(-1, ns):
+            if s < 0:
+                lo = i + 1
+                hi = owned_start[c + 1]
+            else:
+                a = ca + stencil[s][0]
+                b = cb + stencil[s][1]
+                e = ce + stencil[s][2]
+                if a < 0 or a >= n_cells[0] or b < 0 or b >= nc1 or e < 0 or e >= nc2:
+                    continue
+                cf = (a * nc1 + b) * nc2 + e
+                lo = owned_start[cf]
+                hi = owned_start[cf + 1]
+            for j in range(lo, hi):
+                d0 = xi0 - x[j, 0]
+                d1 = xi1 - x[j, 1]
+                r2 = d0 * d0 + d1 * d1
+                if dim == 3:
+                    d2 = xi2 - x[j, 2]
+                    r2 += d2 * d2
+                if r2 < r2max:
+                    if k < cap:
+                        nbr_rows[k] = j
                     else:
-                        cflat = a * n_cells[1] + b
-                    for p in range(cell_start[cflat], cell_start[cflat + 1]):
-                        j = cell_rows[p]
-                        if j < n_owned and j <= i:
-                            continue
-                        r2 = 0.0
-                        for d in range(dim):
-                            dx = x[i, d] - x[j, d]
-                            r2 += dx * dx
+                        overflow = True
+                    k += 1
+        # ghost rows in all neighbour cells
+        for a in range(max(ca - 1, 0), min(ca + 1, n_cells[0] - 1) + 1):
+            for b in range(max(cb - 1, 0), min(cb + 1, nc1 - 1) + 1):
+                for e in range(max(ce - 1, 0), min(ce + 1, nc2 - 1) + 1):
+                    cf = (a * nc1 + b) * nc2 + e
+                    for p in range(ghost_start[cf], ghost_start[cf + 1]):
+                        j = ghost_rows[p]
+                        d0 = xi0 - x[j, 0]
+                        d1 = xi1 - x[j, 1]
+                        r2 = d0 * d0 + d1 * d1
+                        if dim == 3:
+                            d2 = xi2 - x[j, 2]
+                            r2 += d2 * d2
                         if r2 < r2max:
                             if k < cap:
                                 nbr_rows[k] = j
@@ -98,19 +135,3 @@ def build_half_list(x, n_owned, n_rows, cell_of, cell_start, cell_rows, n_cells,
     if overflow:
         return -k
     return k
-
-
-@njit(cache=True)
-def brute_force_pairs(x, n_rows, r_cut):
-    """All row pairs (i < j) closer than r_cut, O(n^2): reference for tests."""
-    dim = x.shape[1]
-    out = []
-    for i in range(n_rows):
-        for j in range(i + 1, n_rows):
-            r2 = 0.0
-            for d in range(dim):
-                dx = x[i, d] - x[j, d]
-                r2 += dx * dx
-            if r2 < r_cut * r_cut:
-                out.append((i, j))
-    return out
