@@ -294,6 +294,7 @@ def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
             acc[i, a] = 0.0
             for b in range(3):
                 gradv[i, a, b] = 0.0
+    g = np.zeros((3, 3))  # gradient sums of row i (allocated once)
     for i in range(n_owned):
         xi0 = x[i, 0]
         xi1 = x[i, 1]
@@ -313,7 +314,7 @@ def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
         a1 = 0.0
         a2 = 0.0
         dri = 0.0
-        g = np.zeros((3, 3))
+        g[:, :] = 0.0
         for k in range(nbr_start[i], nbr_start[i + 1]):
             j = nbr_rows[k]
             dx0 = xi0 - x[j, 0]
