@@ -42,6 +42,18 @@ def second_half(v, rho, acc, drhodt, n, dt, evolve_rho):
             rho[i] += h * drhodt[i]
 
 
+@njit(cache=True, inline="always")
+def ou_coefficients(dt, relax_rate, noise_amp):
+    """Exact Ornstein-Uhlenbeck step q <- decay q + sig xi for dq = -relax_rate q dt + noise_amp dU.
+
+    The stationary variance noise_amp^2 / (2 relax_rate) is kept exactly for any dt.
+    """
+    decay = math.exp(-relax_rate * dt)
+    if relax_rate > 0:
+        return decay, noise_amp * math.sqrt((1.0 - decay * decay) / (2.0 * relax_rate))
+    return decay, noise_amp * math.sqrt(dt)
+
+
 @njit(cache=True, error_model="numpy")
 def update_dumbbells(Q, gradv, gid, n, dt, relax_rate, noise_amp, seed, step):
     """Advance Q by one step of dQ = Q.gradv dt - relax_rate Q dt + noise_amp dU.
@@ -55,12 +67,7 @@ def update_dumbbells(Q, gradv, gid, n, dt, relax_rate, noise_amp, seed, step):
     dim = Q.shape[1]
     h = 0.5 * dt
     hh = 0.5 * h * h
-    decay = math.exp(-relax_rate * dt)
-    # exact OU: stationary variance noise_amp^2 / (2 relax_rate)
-    if relax_rate > 0:
-        sig = noise_amp * math.sqrt((1.0 - decay * decay) / (2.0 * relax_rate))
-    else:
-        sig = noise_amp * math.sqrt(dt)
+    decay, sig = ou_coefficients(dt, relax_rate, noise_amp)
     xi = np.empty(dim)
     q = np.empty(dim)
     t1 = np.empty(dim)
@@ -92,11 +99,7 @@ def update_dumbbells_2d(Q, gradv, gid, n, dt, relax_rate, noise_amp, seed, step)
     """update_dumbbells specialised to D = 2 (same arithmetic order, scalar locals)."""
     h = 0.5 * dt
     hh = 0.5 * h * h
-    decay = math.exp(-relax_rate * dt)
-    if relax_rate > 0:
-        sig = noise_amp * math.sqrt((1.0 - decay * decay) / (2.0 * relax_rate))
-    else:
-        sig = noise_amp * math.sqrt(dt)
+    decay, sig = ou_coefficients(dt, relax_rate, noise_amp)
     xi = np.empty(2)
     for i in range(n):
         a00 = gradv[i, 0, 0]
