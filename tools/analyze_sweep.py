@@ -64,7 +64,7 @@ def read_run_timeseries(path, retries=5, wait=0.5):
             kw = {"locking": False} if attempt == retries - 1 else {}
             with h5py.File(path, "r", **kw) as f:
                 ts = {k: f[k][()] for k in NEEDED if k in f}
-                for k in ("step", "strain", "shear_rate"):
+                for k in ("step", "strain", "shear_rate", "kinetic_energy_peculiar", "pressure_conservative"):
                     if k in f:
                         ts[k] = f[k][()]
                 params = dict(f["parameters"].attrs) if "parameters" in f else {}
@@ -183,6 +183,12 @@ def analyse_run(folder, steady_after=None, block_time=None):
     m, se, nb = analysis.block_mean(t, ts["QQ_mean"][:, 1, 1] / C2 ** 2, t_min, bt)
     rec["Ayy_ratio"], rec["Ayy_ratio_se"] = float(m), float(se)
     rec["n_blocks"] = int(s["n_blocks"])
+    # the solvent's particle noise (parsph.analysis.noise_summary), when the run wrote the datasets
+    if "kinetic_energy_peculiar" in ts and "pressure_conservative" in ts and "mass" in par:
+        from types import SimpleNamespace
+        d = SimpleNamespace(mass=float(par["mass"]), n_particles=int(par["n_particles"]), c_s=float(par["c_s"]),
+                            eta=float(par["eta"]), C3=C3, shear_rate=gdot)
+        rec.update({k: float(v) for k, v in analysis.noise_summary(ts, d, t_min, bt).items()})
     t0, t1, ns = _block_span(t, t_min, bt)
     rec.update(steady_from=t0, steady_to=t1, n_samples=ns)
     # start-up from equilibrium at t = 0: A_xy/A_xy(steady) = 1 - e^-t, (A_xx - A_yy)/steady = 1 - (1 + t) e^-t
@@ -323,9 +329,11 @@ def format_table(result):
                 "'dev' = value/theory - 1 and the allowed bound 3 SE/|theory| + tol")
     head.append("# acceptance: eta_p tol 2 %, <Q^2>/<Q^2>_eq tol 2 %, Psi_1 tol 4 % (gdot >= 1 only); "
                 "A_yy/C2^2 and the SPH shear rate are shown for information")
+    head.append("# u_rms: solvent velocity noise relative to the imposed profile; P_yx arr.: shear stress carried by the "
+                "particle arrangement (conservative virial - polymer stress), to compare with eta_s gdot and eta_p gdot")
     cols = ["gdot", "steady t", "blocks", "tau_xy", "theory", "N1=tyy-txx", "theory",
             "eta_p", "dev eta_p", "Psi_1", "dev Psi_1", "<Q2>/<Q2>eq", "theory", "dev Q2",
-            "A_yy/C2^2", "gdot_SPH", "eta", "psi", "Q2", "verdict"]
+            "A_yy/C2^2", "gdot_SPH", "u_rms", "P_yx arr.", "eta", "psi", "Q2", "verdict"]
     rows = []
     for r in recs:
         if "verdict" not in r:
@@ -340,6 +348,8 @@ def format_table(result):
             _pm(r.get("Q2_ratio"), r.get("Q2_ratio_se"), "{:.5g}"), f"{th['Q2_ratio']:.5g}", _dev(acc["Q2_ratio"]),
             _pm(r.get("Ayy_ratio"), r.get("Ayy_ratio_se"), "{:.4f}"),
             _pm(r.get("shear_rate_sph"), r.get("shear_rate_sph_se"), "{:.4f}"),
+            f"{r['u_rms']:.3g}" if "u_rms" in r else "-",
+            f"{r['lattice_stress_yx']:.3g}" if "lattice_stress_yx" in r else "-",
             _mark(acc["eta_p"]), _mark(acc["psi_1"]), _mark(acc["Q2_ratio"]),
             r["verdict"] + (" (partial)" if r["status"] == "partial" else ""),
         ])
