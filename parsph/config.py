@@ -56,6 +56,9 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "skin": P(0.01, float, "L0", "Verlet-list skin (rebuild criterion relative to the imposed shear, see domain.py)"),
         "density": P("continuity", str, "-", "density by the continuity equation (Eq. 56) or by summation (Eq. 1)",
                      ("continuity", "summation")),
+        "shifting": P(0.0, float, "1",
+                      "particle shifting dr = -shifting rc^2 grad C per step (not in the paper; use with "
+                      "fluid.pressure_offset = c_s^2 rho0); 0 = off"),
         "cfl": P(0.25, float, "1", "acoustic Courant number for the automatic dt; dt above 2x this limit is refused"),
         "min_neighbours": P(20, int, "1", "refuse configurations with fewer mean neighbours than this"),
     },
@@ -288,6 +291,9 @@ def resolve(cfg: dict) -> Derived:
         raise ConfigError(f"sph.cutoff = {rc}: must be positive")
     if skin < 0:
         raise ConfigError(f"sph.skin = {skin}: must be >= 0")
+    if not 0.0 <= sph["shifting"] <= 0.05:
+        raise ConfigError(f"sph.shifting = {sph['shifting']}: use 0 (off) or a small coefficient up to 0.05 "
+                          "(0.003 was tested)")
     if rc >= 0.5 * min(lengths):
         raise ConfigError(f"sph.cutoff = {rc} is not smaller than half the smallest box length "
                           f"({0.5 * min(lengths)}): use a smaller cutoff or a larger box")

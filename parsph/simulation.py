@@ -46,6 +46,8 @@ class Simulation:
         self.kernel_id = KERNEL_IDS[cfg['sph']['kernel']]
         self.cw = kernel_norm(cfg['sph']['kernel'], d.dim, d.cutoff)
         self._q_kernel = integrate.update_dumbbells_2d if d.dim == 2 else integrate.update_dumbbells
+        self.shifting = cfg["sph"]["shifting"]
+        self._grad_c = np.zeros((0, d.dim))
         self._rows_in = np.empty((0, 8))   # packed-row scratch of the 2D rate kernel
         self._rows_out = np.empty((0, 8))
         self.box = LeesEdwardsBox(d.lengths, d.shear_rate, d.dt)
@@ -90,6 +92,16 @@ class Simulation:
         else:
             pairs.compute_rates_3d(*args)
 
+    def _shift(self):
+        """Particle shifting (sph.shifting > 0): nudge owned rows away from crowded places."""
+        st, d, dom = self.state, self.d, self.domain
+        n = st.n_owned
+        if self._grad_c.shape[0] < n:
+            self._grad_c = np.zeros((st.capacity, self.dim))
+        pairs.compute_concentration_gradient(st.x, st.rho_pred, n, dom.nbr_start, dom.nbr_rows, d.cutoff,
+                                             self.cw, self.kernel_id, d.mass, self._grad_c)
+        integrate.shift_particles(st.x, st.v, st.gradv, self._grad_c, n, self.shifting, d.cutoff)
+
     def start(self):
         """Neighbour list and rates of the initial state (a^0, drho^0, grad v^0)."""
         if self._started:
@@ -112,6 +124,8 @@ class Simulation:
             self._neighbours()
             self._rates()
             integrate.second_half(st.v, st.rho, st.acc, st.drhodt, n, self.dt, self.evolve_rho)
+            if self.shifting > 0.0:
+                self._shift()
 
     # ------------------------------------------------------------ observables
     def observables(self):

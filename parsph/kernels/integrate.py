@@ -250,3 +250,21 @@ def local_sums(x, v, Q, rho, mass, n, shear_rate, y_mid, gradv):
         out[dim * dim + 1] += 0.5 * mass * ke
         out[dim * dim + 2] += 0.5 * mass * kp
     return out
+
+
+@njit(cache=True, error_model="numpy")
+def shift_particles(x, v, gradv, grad_c, n, coefficient, rc):
+    """Particle shifting: x <- x + dr, v <- v + dr . grad v, with dr = -coefficient rc^2 grad C.
+
+    The velocity is re-interpolated to the new position with the SPH gradient
+    (first order), so the imposed flow is kept; total momentum then changes
+    at second order in the disorder (it is not conserved to round-off).
+    """
+    dim = x.shape[1]
+    s = coefficient * rc * rc
+    for i in range(n):
+        for a in range(dim):
+            d = -s * grad_c[i, a]
+            x[i, a] += d
+            for b in range(dim):
+                v[i, b] += d * gradv[i, a, b]

@@ -440,3 +440,39 @@ def pair_virial(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, ke
                 for a in range(dim):
                     out_cons[a, b] += w * dx[a] * fc
                     out_visc[a, b] += w * dx[a] * fv
+
+
+@njit(cache=True, error_model="numpy")
+def compute_concentration_gradient(x, rho, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, out):
+    """grad C_i = sum_j V_j grad W(r_ij) = -sum_j (m/rho_j) F_ij x_ij for owned rows [L^-1].
+
+    C_i = sum_j V_j W_ij is 1 for an ideal arrangement; its gradient points to
+    where particles crowd (used by particle shifting).
+    """
+    dim = x.shape[1]
+    rc2 = rc * rc
+    f0 = f_prefactor(kernel_id) * cw / rc2
+    inv_rc = 1.0 / rc
+    for i in range(n_owned):
+        for a in range(dim):
+            out[i, a] = 0.0
+    for i in range(n_owned):
+        for k in range(nbr_start[i], nbr_start[i + 1]):
+            j = nbr_rows[k]
+            r2 = 0.0
+            for a in range(dim):
+                d = x[i, a] - x[j, a]
+                r2 += d * d
+            if r2 >= rc2 or r2 == 0.0:
+                continue
+            omq = 1.0 - math.sqrt(r2) * inv_rc
+            F = f0 * omq * omq
+            if kernel_id == 1:
+                F *= omq
+            vj = mass / rho[j]
+            vi = mass / rho[i]
+            for a in range(dim):
+                d = x[i, a] - x[j, a]
+                out[i, a] -= vj * F * d
+                if j < n_owned:
+                    out[j, a] += vi * F * d
