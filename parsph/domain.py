@@ -106,6 +106,7 @@ class SerialDomain:
         cells.cell_index(state.x, n, self.origin, self.cell_size, self.n_cells, self.cell_of)
         order = np.argsort(self.cell_of[:n], kind="stable")
         state.permute_owned(order)
+        self.cell_of[:n] = self.cell_of[:n][order]  # the owned cells stay valid for _build_list
 
     def _build_ghosts(self, state, offset):
         """Images: y phase (with the LE shift), then x (and z) over owned and y images."""
@@ -171,14 +172,16 @@ class SerialDomain:
         n = state.n_owned
         nt = state.n_total
         n_cells_total = len(self.cell_start) - 1
-        if len(self.cell_of) < nt:
-            self.cell_of = np.zeros(int(nt * 1.5) + 16, np.int64)
+        if len(self.cell_of) < nt:  # keep the owned cells of _sort_owned
+            grown = np.zeros(int(nt * 1.5) + 16, np.int64)
+            grown[:n] = self.cell_of[:n]
+            self.cell_of = grown
         if len(self.cell_rows) < nt:
             self.cell_rows = np.zeros(int(nt * 1.5) + 16, np.int64)
         if len(self.nbr_start) < n + 1:
             self.nbr_start = np.zeros(int(n * 1.5) + 16, np.int64)
-        cells.cell_index(state.x, nt, self.origin, self.cell_size, self.n_cells, self.cell_of)
-        # owned rows are sorted by cell (_sort_owned): their cell ranges are contiguous
+        # owned cells come sorted from _sort_owned (their ranges are contiguous); ghosts are binned apart
+        cells.cell_index(state.x[n:nt], nt - n, self.origin, self.cell_size, self.n_cells, self.cell_of[n:nt])
         counts = np.bincount(self.cell_of[:n], minlength=n_cells_total)
         self.owned_start = np.zeros(n_cells_total + 1, np.int64)
         np.cumsum(counts, out=self.owned_start[1:])
@@ -192,3 +195,4 @@ class SerialDomain:
                 break
             self.nbr_rows = np.zeros(int(-k * 1.2) + 16, np.int32)
         self.n_pairs_listed = k
+        self.max_row_length = int(np.max(np.diff(self.nbr_start[:n + 1]))) if n else 0

@@ -8,15 +8,14 @@ Time integration (one rate evaluation per step; PHYSICS.md, Eqs. 56-60):
   2. Q <- Strang(Q; grad v^n): advection dt/2, exact OU step dt, advection dt/2,
      deviates keyed by (seed, step, gid) -- the exact OU step has no
      Euler-Maruyama variance bias (VALIDATION.md V1);
-  3. ghosts refreshed (list rebuilt when 2 max|dx| + LE slide > skin);
+  3. ghosts refreshed, or the list rebuilt when the displacement relative to the
+     imposed shear could have brought a new pair within rc (domain.must_rebuild);
   4. rates a, drho, grad v at the new positions;  v <- v + dt/2 a;  rho <- rho + dt/2 drho.
 Forces are pairwise antisymmetric, so total momentum is conserved to round-off
 in a periodic box whatever dt.
 """
 import json
 import math
-import os
-import sys
 import time
 from pathlib import Path
 
@@ -84,11 +83,10 @@ class Simulation:
         args = (st.x, st.v_pred, st.rho_pred, st.stress_rho2, st.n_owned, dom.nbr_start, dom.nbr_rows,
                 d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, st.acc, st.drhodt, st.gradv)
         if self.dim == 2:
-            if self._rows_in.shape[0] != st.n_total:
-                self._rows_in = np.empty((st.n_total, 8))
-            if self._rows_out.shape[0] != st.n_owned:
-                self._rows_out = np.empty((st.n_owned, 8))
-            pairs.compute_rates_2d(*args, self._rows_in, self._rows_out)
+            if self._rows_in.shape[0] < st.capacity:  # grows with the state, not at every rebuild
+                self._rows_in = np.empty((st.capacity, 8))
+                self._rows_out = np.empty((st.capacity, 8))
+            pairs.compute_rates_2d(*args, self._rows_in, self._rows_out, st.n_total, dom.max_row_length)
         else:
             pairs.compute_rates_3d(*args)
 
@@ -118,8 +116,7 @@ class Simulation:
             n = st.n_owned
             integrate.first_half(st.x, st.v, st.v_pred, st.rho, st.rho_pred, st.acc, st.drhodt, n,
                                  self.dt, self.evolve_rho)
-            self._q_kernel(st.Q, st.gradv, st.gid, n, self.dt, 0.5, d.C2, self.seed,
-                                       np.uint64(self.step))
+            self._q_kernel(st.Q, st.gradv, st.gid, n, self.dt, 0.5, d.C2, self.seed, np.uint64(self.step))
             self.step += 1
             self._neighbours()
             self._rates()
@@ -132,29 +129,29 @@ class Simulation:
         st, d = self.state, self.d
         n = st.n_owned
         D = self.dim
-        s = integrate.local_sums(st.x, st.v, st.Q, st.rho, d.mass, n, d.shear_rate, 0.5 * d.lengths[1],
-                                 st.gradv)
+        s = integrate.local_sums(st.x, st.v, st.Q, d.mass, n, d.shear_rate, 0.5 * d.lengths[1], st.gradv)
         N = d.n_particles
-        QQ = s[:D * D].reshape(D, D) / N
-        grad_mean = s[D * D + 3 + D:].reshape(D, D) / N
+        D2 = D * D
+        QQ = s[:D2].reshape(D, D) / N
+        momentum = s[D2 + 2:D2 + 2 + D].copy()
+        grad_mean = s[D2 + 2 + D:2 * D2 + 2 + D].reshape(D, D) / N
+        kin = s[2 * D2 + 2 + D:].reshape(D, D)  # sum m u u
         rho = st.rho[:n]
-        # pressure tensor of the fluid: kinetic (peculiar) part and pair virials, per volume
+        # pair virials of the last rate evaluation: the generic kernel on the same inputs,
+        # into scratch rates (the integrator's acc, drhodt, gradv are left alone)
         vir_c = np.zeros((D, D))
         vir_v = np.zeros((D, D))
-        pairs.pair_virial(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, self.domain.nbr_start,
-                          self.domain.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab,
-                          vir_c, vir_v)
-        u = st.v[:n].copy()
-        u[:, 0] -= d.shear_rate * (st.x[:n, 1] - 0.5 * d.lengths[1])
-        kin = d.mass * u.T @ u
+        pairs.compute_rates(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, self.domain.nbr_start,
+                            self.domain.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab,
+                            np.empty((n, D)), np.empty(n), np.empty((n, D, D)), vir_c, vir_v)
         V = d.volume
         return {
             "step": self.step, "time": self.time, "strain": d.shear_rate * self.time,
             "shear_rate": d.shear_rate, "le_offset": self.box.offset(self.step),
-            "polymer_stress": d.C3 * np.eye(D) - d.C4 * QQ, "QQ_mean": QQ, "Q2_mean": s[D * D] / N,
+            "polymer_stress": d.C3 * np.eye(D) - d.C4 * QQ, "QQ_mean": QQ, "Q2_mean": s[D2] / N,
             "shear_rate_sph": grad_mean[1, 0],
-            "kinetic_energy": s[D * D + 1], "kinetic_energy_peculiar": s[D * D + 2],
-            "momentum": s[D * D + 3:D * D + 3 + D].copy(),
+            "kinetic_energy": s[D2 + 1], "kinetic_energy_peculiar": 0.5 * np.trace(kin),
+            "momentum": momentum,
             "pressure_kinetic": kin / V, "pressure_conservative": vir_c / V, "pressure_friction": vir_v / V,
             "density_min": float(rho.min()) if n else math.inf,
             "density_max": float(rho.max()) if n else -math.inf,

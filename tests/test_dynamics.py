@@ -51,8 +51,11 @@ def test_sph_gradient_of_linear_field():
     rho = np.ones(N)
     S = np.zeros((N, 2, 2))
     acc, drho, grad = np.zeros((N, 2)), np.zeros(N), np.zeros((N, 2, 2))
-    pairs.compute_rates_2d(x, v, rho, S, N, np.array(starts), np.array(rows, np.int32), rc, cw, 0, mass, 0.0, 0.0,
-                           acc, drho, grad, np.empty((N, 8)), np.empty((N, 8)))
+    rows = np.array(rows, np.int32)
+    starts = np.array(starts)
+    longest = int(np.max(np.diff(starts)))
+    pairs.compute_rates_2d(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, 0.0, 0.0,
+                           acc, drho, grad, np.empty((N, 8)), np.empty((N, 8)), N, longest)
     interior = np.all(np.abs(x) < (n // 2 - 4) * h + 1e-9, axis=1)
     i0 = np.nonzero(interior)[0]
     for i in i0:
@@ -70,8 +73,8 @@ def test_sph_gradient_of_linear_field():
     assert M_sum[0, 0] == pytest.approx(1.0023, abs=2e-4)
     # generic and specialised kernels agree
     acc2, drho2, grad2 = np.zeros((N, 2)), np.zeros(N), np.zeros((N, 2, 2))
-    pairs.compute_rates(x, v, rho, S, N, np.array(starts), np.array(rows, np.int32), rc, cw, 0, mass, 0.0, 0.0,
-                        acc2, drho2, grad2)
+    pairs.compute_rates(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, 0.0, 0.0,
+                        acc2, drho2, grad2, np.zeros((2, 2)), np.zeros((2, 2)))
     assert np.allclose(grad2, grad, rtol=1e-13, atol=1e-14) and np.allclose(drho2, drho, rtol=1e-13, atol=1e-14)
 
 
@@ -90,9 +93,10 @@ def test_specialised_rate_kernels_match_generic(dim):
     args = (st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, sim.domain.nbr_start, sim.domain.nbr_rows,
             sim.d.cutoff, sim.cw, sim.kernel_id, sim.d.mass, 0.3, 0.2)
     outs = [(np.zeros((n, dim)), np.zeros(n), np.zeros((n, dim, dim))) for _ in range(2)]
-    pairs.compute_rates(*args, *outs[0])
+    pairs.compute_rates(*args, *outs[0], np.zeros((dim, dim)), np.zeros((dim, dim)))
     if dim == 2:
-        pairs.compute_rates_2d(*args, *outs[1], np.empty((st.n_total, 8)), np.empty((n, 8)))
+        pairs.compute_rates_2d(*args, *outs[1], np.empty((st.n_total, 8)), np.empty((n, 8)), st.n_total,
+                               sim.domain.max_row_length)
     else:
         pairs.compute_rates_3d(*args, *outs[1])
     for a, b in zip(*outs):
@@ -153,7 +157,7 @@ def test_specialised_dumbbell_update_matches_generic():
 
 
 def test_pair_virial_matches_the_forces_of_the_rate_kernel():
-    """Without ghosts, sum over pairs x_ij f_ij = sum_i x_i (m a_i): ties pair_virial to compute_rates."""
+    """Without ghosts, sum over pairs x_ij f_ij = sum_i x_i (m a_i): ties the virials to the specialised forces."""
     rng = np.random.default_rng(21)
     n = 14
     h = 0.05
@@ -176,8 +180,9 @@ def test_pair_virial_matches_the_forces_of_the_rate_kernel():
     mass, a, ab = h * h, 0.3, 0.2
     acc, drho, grad = np.zeros((N, 2)), np.zeros(N), np.zeros((N, 2, 2))
     pairs.compute_rates_2d(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, a, ab, acc, drho, grad,
-                           np.empty((N, 8)), np.empty((N, 8)))
+                           np.empty((N, 8)), np.empty((N, 8)), N, int(np.max(np.diff(starts))))
     vc, vv = np.zeros((2, 2)), np.zeros((2, 2))
-    pairs.pair_virial(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, a, ab, vc, vv)
+    pairs.compute_rates(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, a, ab,
+                        np.empty((N, 2)), np.empty(N), np.empty((N, 2, 2)), vc, vv)
     direct = np.einsum("ia,ib->ab", x, mass * acc)
     assert np.allclose(vc + vv, direct, rtol=1e-10, atol=1e-12 * np.abs(direct).max())

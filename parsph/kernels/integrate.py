@@ -183,21 +183,6 @@ def update_ghosts(x, v_pred, rho_pred, Q, n_owned, n_ghost, src, shift, image_y,
 
 
 @njit(cache=True, error_model="numpy")
-def max_displacement2(x, x_build, n):
-    """max_i |x_i - x_build_i|^2 over owned rows."""
-    dim = x.shape[1]
-    m = 0.0
-    for i in range(n):
-        s = 0.0
-        for a in range(dim):
-            d = x[i, a] - x_build[i, a]
-            s += d * d
-        if s > m:
-            m = s
-    return m
-
-
-@njit(cache=True, error_model="numpy")
 def max_peculiar_displacement2(x, x_build, n, strain_since_build, y_ref):
     """max_i |x_i - x_build_i - strain (y_build_i - y_ref) e_x|^2: displacement relative to the affine shear.
 
@@ -222,33 +207,35 @@ def max_peculiar_displacement2(x, x_build, n, strain_since_build, y_ref):
 
 
 @njit(cache=True, error_model="numpy")
-def local_sums(x, v, Q, rho, mass, n, shear_rate, y_mid, gradv):
-    """Partial sums over owned rows for the time series.
+def local_sums(x, v, Q, mass, n, shear_rate, y_mid, gradv):
+    """Partial sums over owned rows for the time series, packed in one vector.
 
-    Returns [sum Q_a Q_b (D*D), sum Q.Q, sum m v^2/2, sum m (v - gdot (y - y_mid) e_x)^2 / 2,
-             sum m v_a (D), sum gradv_ab (D*D)].
+    Layout (D = dim): [sum Q_a Q_b (D*D) | sum Q.Q | sum m v^2/2 | sum m v_a (D) |
+    sum gradv_ab (D*D) | sum m u_a u_b (D*D)], u = v - gdot (y - y_mid) e_x.
     """
     dim = x.shape[1]
-    out = np.zeros(2 * dim * dim + dim + 3)
+    d2 = dim * dim
+    o_q2 = d2
+    o_ke = d2 + 1
+    o_mom = d2 + 2
+    o_grad = o_mom + dim
+    o_uu = o_grad + d2
+    out = np.zeros(o_uu + d2)
+    u = np.empty(dim)
     for i in range(n):
-        q2 = 0.0
+        ke = 0.0
         for a in range(dim):
-            q2 += Q[i, a] * Q[i, a]
+            out[o_q2] += Q[i, a] * Q[i, a]
+            ke += v[i, a] * v[i, a]
+            out[o_mom + a] += mass * v[i, a]
+            u[a] = v[i, a]
+        u[0] -= shear_rate * (x[i, 1] - y_mid)
+        out[o_ke] += 0.5 * mass * ke
+        for a in range(dim):
             for b in range(dim):
                 out[a * dim + b] += Q[i, a] * Q[i, b]
-                out[dim * dim + 3 + dim + a * dim + b] += gradv[i, a, b]
-        out[dim * dim] += q2
-        ke = 0.0
-        kp = 0.0
-        for a in range(dim):
-            ke += v[i, a] * v[i, a]
-            u = v[i, a]
-            if a == 0:
-                u -= shear_rate * (x[i, 1] - y_mid)
-            kp += u * u
-            out[dim * dim + 3 + a] += mass * v[i, a]
-        out[dim * dim + 1] += 0.5 * mass * ke
-        out[dim * dim + 2] += 0.5 * mass * kp
+                out[o_grad + a * dim + b] += gradv[i, a, b]
+                out[o_uu + a * dim + b] += mass * u[a] * u[b]
     return out
 
 

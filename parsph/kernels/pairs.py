@@ -14,15 +14,18 @@ import math
 import numpy as np
 from numba import njit
 
-from .sph import f_prefactor
+from .sph import f_prefactor, pair_f, w_of_q
 
 # error_model="numpy": no zero-division checks in the hot loops (IEEE results are otherwise identical)
 
 
 @njit(cache=True, error_model="numpy")
 def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
-                  rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv):
-    """One fused pass: acceleration, continuity rate and SPH velocity gradient.
+                  rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric):
+    """One fused pass: acceleration, continuity rate, SPH velocity gradient and pair virials.
+
+    The reference form for any D; compute_rates_2d/3d are its fast copies for the
+    step, and this one also serves the observables (the virials).
 
     x, v         [L], [L/T]    positions and (predicted) velocities, all rows
     rho          [M L^-D]      densities, all rows
@@ -34,8 +37,14 @@ def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
                   - sum_j m F/(rho_i rho_j) [a v_ij + a b (e.v_ij) e]          [L T^-2]
       drhodt[i] = -rho_i sum_j (m/rho_j) v_ij.omega_ij                         [M L^-D T^-1]
       gradv[i]  = (m/rho_i) sum_j omega_ij (x) v_ij = SPH grad v, (a,b) = d_a v_b  [T^-1]
+      virial_cons, virial_fric (D, D): sum over pairs of x_ij,a f_ij,b for the conservative
+        (pressure + polymer) and the friction part of f_ij = m * (pair acceleration of i),
+        owned pairs once, pairs with a ghost half (they appear from both sides) [M L^2 T^-2];
+        divided by the volume they are the pair parts of the pressure tensor.
     """
     dim = x.shape[1]
+    virial_cons[:, :] = 0.0
+    virial_fric[:, :] = 0.0
     rc2 = rc * rc
     f0 = f_prefactor(kernel_id) * cw / rc2
     inv_rc = 1.0 / rc
@@ -64,10 +73,7 @@ def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
                 r2 += dx[a] * dx[a]
             if r2 >= rc2 or r2 == 0.0:
                 continue
-            omq = 1.0 - math.sqrt(r2) * inv_rc
-            F = f0 * omq * omq
-            if kernel_id == 1:
-                F *= omq
+            F = pair_f(r2, inv_rc, f0, kernel_id)
             vr = 0.0
             for a in range(dim):
                 dv[a] = v[i, a] - v[j, a]
@@ -77,6 +83,7 @@ def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
             fvisc = mF / (rhoi * rhoj)
             fe = visc_ab * vr / r2
             owned_j = j < n_owned
+            weight = mass if owned_j else 0.5 * mass
             drhoi -= mF * vr * rhoi / rhoj
             if owned_j:
                 drhodt[j] -= mF * vr * rhoj / rhoi
@@ -88,10 +95,15 @@ def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
                     gi[a, b] += g
                     if owned_j:
                         gradv[j, a, b] += g
-                f = mF * s - fvisc * (visc_a * dv[a] + fe * dx[a])
+                f_cons = mF * s
+                f_fric = -fvisc * (visc_a * dv[a] + fe * dx[a])
+                f = f_cons + f_fric
                 ai[a] += f
                 if owned_j:
                     acc[j, a] -= f
+                for c in range(dim):
+                    virial_cons[c, a] += weight * dx[c] * f_cons
+                    virial_fric[c, a] += weight * dx[c] * f_fric
         drhodt[i] += drhoi
         for a in range(dim):
             acc[i, a] += ai[a]
@@ -122,12 +134,7 @@ def compute_density_sum(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass
                 r2 += d * d
             if r2 >= rc2:
                 continue
-            q = math.sqrt(r2) * inv_rc
-            omq = 1.0 - q
-            if kernel_id == 1:
-                w = mass * cw * (1.0 + 4.0 * q) * omq * omq * omq * omq
-            else:
-                w = mass * cw * (1.0 + 3.0 * q) * omq * omq * omq
+            w = mass * w_of_q(math.sqrt(r2) * inv_rc, cw, kernel_id)
             s += w
             if j < n_owned:
                 rho[j] += w
@@ -153,20 +160,22 @@ def compute_stress_rho2(rho, Q, n_rows, pressure_coef, pressure_const, polymer_c
 
 @njit(cache=True, error_model="numpy")
 def compute_rates_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
-                     rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv, rows_in, rows_out):
+                     rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv, rows_in, rows_out,
+                     n_rows, max_row_length):
     """compute_rates specialised to D = 2: the same arithmetic in the same order, faster.
 
-    - the per-row inputs are packed into rows_in (n_rows, 8) = [x, y, v_x, v_y,
-      rho, S_xx, S_xy, S_yy] and the Newton's-third-law sums go to rows_out
-      (n_owned, 8): a neighbour costs one cache line to read and one to update;
+    - the inputs of rows [0, n_rows) (owned + ghost) are packed into rows_in
+      (>= n_rows, 8) = [x, y, v_x, v_y, rho, S_xx, S_xy, S_yy] and the
+      Newton's-third-law sums go to rows_out (>= n_owned, 8): a neighbour costs
+      one cache line to read and one to update;
     - the list entries within rc are first compacted without a branch (the
       cut-off test is unpredictable once particles are disordered), then the
       pair terms run over them.
     Together about 30 % faster than the plain form at 4e4 particles (measured
     side by side); results are bit-identical.
+    max_row_length: the longest list row (kept by the domain), sizes the scratch.
     """
-    n_in = rows_in.shape[0]
-    for r in range(n_in):
+    for r in range(n_rows):
         rows_in[r, 0] = x[r, 0]
         rows_in[r, 1] = x[r, 1]
         rows_in[r, 2] = v[r, 0]
@@ -184,15 +193,10 @@ def compute_rates_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
         for c in range(8):
             O[i, c] = 0.0
     # scratch for the entries of one row that lie within rc
-    maxlen = 0
-    for i in range(n_owned):
-        l = nbr_start[i + 1] - nbr_start[i]
-        if l > maxlen:
-            maxlen = l
-    near_row = np.empty(maxlen, np.int64)
-    near_dx0 = np.empty(maxlen)
-    near_dx1 = np.empty(maxlen)
-    near_r2 = np.empty(maxlen)
+    near_row = np.empty(max_row_length, np.int64)
+    near_dx0 = np.empty(max_row_length)
+    near_dx1 = np.empty(max_row_length)
+    near_r2 = np.empty(max_row_length)
     for i in range(n_owned):
         xi0 = P[i, 0]
         xi1 = P[i, 1]
@@ -226,10 +230,7 @@ def compute_rates_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
             dx0 = near_dx0[q]
             dx1 = near_dx1[q]
             r2 = near_r2[q]
-            omq = 1.0 - math.sqrt(r2) * inv_rc
-            F = f0 * omq * omq
-            if kernel_id == 1:
-                F *= omq
+            F = pair_f(r2, inv_rc, f0, kernel_id)
             dv0 = vi0 - P[j, 2]
             dv1 = vi1 - P[j, 3]
             vr = dv0 * dx0 + dv1 * dx1
@@ -323,10 +324,7 @@ def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
             r2 = dx0 * dx0 + dx1 * dx1 + dx2 * dx2
             if r2 >= rc2 or r2 == 0.0:
                 continue
-            omq = 1.0 - math.sqrt(r2) * inv_rc
-            F = f0 * omq * omq
-            if kernel_id == 1:
-                F *= omq
+            F = pair_f(r2, inv_rc, f0, kernel_id)
             dv0 = vi0 - v[j, 0]
             dv1 = vi1 - v[j, 1]
             dv2 = vi2 - v[j, 2]
@@ -393,56 +391,6 @@ def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
 
 
 @njit(cache=True, error_model="numpy")
-def pair_virial(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
-                visc_a, visc_ab, out_cons, out_visc):
-    """Pair virial sums (x_ij)_a (f_ij)_b of the conservative and the friction forces [M L^2 T^-2].
-
-    f_ij is the force on i due to j (mass times the pair acceleration of
-    compute_rates). Owned-owned pairs count once; a pair with a ghost counts
-    half, since it appears once from each side. Divided by the volume they are
-    the pair parts of the pressure tensor, P_ab = (sum m u_a u_b + virial_ab)/V.
-    """
-    dim = x.shape[1]
-    rc2 = rc * rc
-    f0 = f_prefactor(kernel_id) * cw / rc2
-    inv_rc = 1.0 / rc
-    out_cons[:, :] = 0.0
-    out_visc[:, :] = 0.0
-    dx = np.empty(dim)
-    dv = np.empty(dim)
-    for i in range(n_owned):
-        for k in range(nbr_start[i], nbr_start[i + 1]):
-            j = nbr_rows[k]
-            r2 = 0.0
-            for a in range(dim):
-                dx[a] = x[i, a] - x[j, a]
-                r2 += dx[a] * dx[a]
-            if r2 >= rc2 or r2 == 0.0:
-                continue
-            omq = 1.0 - math.sqrt(r2) * inv_rc
-            F = f0 * omq * omq
-            if kernel_id == 1:
-                F *= omq
-            vr = 0.0
-            for a in range(dim):
-                dv[a] = v[i, a] - v[j, a]
-                vr += dv[a] * dx[a]
-            w = 1.0 if j < n_owned else 0.5
-            mF = mass * F
-            fvisc = mF / (rho[i] * rho[j])
-            fe = visc_ab * vr / r2
-            for b in range(dim):
-                s = 0.0
-                for c in range(dim):
-                    s += (stress_rho2[i, b, c] + stress_rho2[j, b, c]) * dx[c]
-                fc = mass * mF * s
-                fv = -mass * fvisc * (visc_a * dv[b] + fe * dx[b])
-                for a in range(dim):
-                    out_cons[a, b] += w * dx[a] * fc
-                    out_visc[a, b] += w * dx[a] * fv
-
-
-@njit(cache=True, error_model="numpy")
 def compute_concentration_gradient(x, rho, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, out):
     """grad C_i = sum_j V_j grad W(r_ij) = -sum_j (m/rho_j) F_ij x_ij for owned rows [L^-1].
 
@@ -465,10 +413,7 @@ def compute_concentration_gradient(x, rho, n_owned, nbr_start, nbr_rows, rc, cw,
                 r2 += d * d
             if r2 >= rc2 or r2 == 0.0:
                 continue
-            omq = 1.0 - math.sqrt(r2) * inv_rc
-            F = f0 * omq * omq
-            if kernel_id == 1:
-                F *= omq
+            F = pair_f(r2, inv_rc, f0, kernel_id)
             vj = mass / rho[j]
             vi = mass / rho[i]
             for a in range(dim):

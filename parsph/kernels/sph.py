@@ -42,15 +42,34 @@ def kernel_norm(kernel, dim, rc):
     raise ValueError(f"unknown kernel {kernel!r}")
 
 
+@njit(cache=True, inline="always")
+def w_of_q(q, cw, kernel_id):
+    """W at q = r/rc < 1 [L^-dim]: the one W formula that every kernel routine uses."""
+    omq = 1.0 - q
+    if kernel_id == 1:
+        return cw * (1.0 + 4.0 * q) * omq * omq * omq * omq
+    return cw * (1.0 + 3.0 * q) * omq * omq * omq
+
+
+@njit(cache=True, inline="always")
+def pair_f(r2, inv_rc, f0, kernel_id):
+    """F = -W'(r)/r at r^2 = r2 < rc^2, with f0 = f_prefactor(kernel_id) c_w / rc^2 [L^-dim-2].
+
+    The one F formula of every pair kernel (scalars only, so inlining costs nothing).
+    """
+    omq = 1.0 - math.sqrt(r2) * inv_rc
+    F = f0 * omq * omq
+    if kernel_id == 1:
+        F *= omq
+    return F
+
+
 @njit(cache=True)
 def kernel_w(r, rc, cw, kernel_id):
     """W(r) of kernel kernel_id [L^-dim]."""
     if r >= rc:
         return 0.0
-    q = r / rc
-    if kernel_id == 1:
-        return cw * (1.0 + 4.0 * q) * (1.0 - q) ** 4
-    return cw * (1.0 + 3.0 * q) * (1.0 - q) ** 3
+    return w_of_q(r / rc, cw, kernel_id)
 
 
 @njit(cache=True)
@@ -58,10 +77,7 @@ def kernel_f(r, rc, cw, kernel_id):
     """F(r) = -W'(r)/r of kernel kernel_id [L^-dim-2]."""
     if r >= rc:
         return 0.0
-    q = r / rc
-    if kernel_id == 1:
-        return 20.0 * cw * (1.0 - q) ** 3 / (rc * rc)
-    return 12.0 * cw * (1.0 - q) ** 2 / (rc * rc)
+    return pair_f(r * r, 1.0 / rc, f_prefactor(kernel_id) * cw / (rc * rc), kernel_id)
 
 
 def lucy_norm(dim, rc):
@@ -77,16 +93,13 @@ def lucy_norm(dim, rc):
 
 @njit(cache=True)
 def lucy_w(r, rc, cw):
-    """W(r) [L^-dim]."""
-    if r >= rc:
-        return 0.0
-    q = r / rc
-    return cw * (1.0 + 3.0 * q) * (1.0 - q) ** 3
+    """W(r) of the Lucy kernel [L^-dim]."""
+    return kernel_w(r, rc, cw, 0)
 
 
 @njit(cache=True)
 def lucy_dw(r, rc, cw):
-    """dW/dr [L^-dim-1]."""
+    """dW/dr of the Lucy kernel [L^-dim-1]: -12 c_w q (1 - q)^2 / rc."""
     if r >= rc:
         return 0.0
     q = r / rc
@@ -95,11 +108,8 @@ def lucy_dw(r, rc, cw):
 
 @njit(cache=True)
 def lucy_f(r, rc, cw):
-    """F(r) = -W'(r)/r [L^-dim-2]; finite at r = 0."""
-    if r >= rc:
-        return 0.0
-    q = r / rc
-    return 12.0 * cw * (1.0 - q) ** 2 / (rc * rc)
+    """F(r) = -W'(r)/r of the Lucy kernel [L^-dim-2]; finite at r = 0."""
+    return kernel_f(r, rc, cw, 0)
 
 
 def kernel_factors(dim, rc, k, n_quad=4000, kernel="lucy"):
