@@ -243,7 +243,7 @@ class Simulation:
                     rate = (self.step - step_loop0) * d.n_particles / (now - t_loop0)
                     left = (n_end - self.step) * d.n_particles / rate
                     self.log(f"  step {self.step}/{n_end}  t = {self.time:.3f}/{n_end * self.dt:.3f}  "
-                             f"{rate:.3g} particle-steps/s  {_hms(left)} left")
+                             f"{rate:.3g} particle-steps/s  {format_duration(left)} left")
         finally:
             ts.flush(final=True)
         wall = time.monotonic() - t_loop0
@@ -256,7 +256,7 @@ class Simulation:
                         "neighbour_rebuilds": self.domain.n_builds, "dt": self.dt,
                         "lees_edwards_crossings": [self.domain.crossings_up, self.domain.crossings_down]})
         (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2))
-        self.log(f"done: {self.step} steps in {_hms(wall)} ({rate:.3g} particle-steps/s, "
+        self.log(f"done: {self.step} steps in {format_duration(wall)} ({rate:.3g} particle-steps/s, "
                  f"{self.domain.n_builds} list rebuilds)")
         self.log(analysis.format_summary(summary))
         noise = analysis.format_noise(summary)
@@ -265,7 +265,8 @@ class Simulation:
         return summary
 
 
-def _hms(sec):
+def format_duration(sec):
+    """Seconds as 1h02m03s or 2m03s (progress lines of runs and sweeps)."""
     sec = max(0, int(sec))
     h, r = divmod(sec, 3600)
     m, s = divmod(r, 60)

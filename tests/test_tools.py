@@ -1,6 +1,6 @@
 """Fast tests of tools/analyze_sweep.py, tools/sweep.py (input checks, plan) and tools/startup.py
 (analysis), on synthetic run folders written with h5py in the parsph output schema."""
-import importlib.util
+import importlib
 import json
 import math
 import subprocess
@@ -22,13 +22,10 @@ C3 = C4 * C2 ** 2
 
 
 def load_tool(name):
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, TOOLS / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    """Import tools/<name>.py (the tools import each other the same way, with tools/ on sys.path)."""
+    if str(TOOLS) not in sys.path:
+        sys.path.insert(0, str(TOOLS))
+    return importlib.import_module(name)
 
 
 @pytest.fixture(scope="module")

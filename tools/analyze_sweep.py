@@ -426,27 +426,23 @@ def make_figures(d, recs):
         Q2eq = st[0]["theory"]["Q2_eq"]
         subtitle = f"{dim}D, t >= {st[0]['steady_after']:g}, block SE"
 
-        # Fig. 2: -tau_xy
-        fig, ax = plt.subplots(figsize=(6, 4.5))
-        ax.plot(gg, C3 * gg, "-", color="k", label=r"theory $-\tau_{xy} = C_3\,\dot\gamma$ (Eq. 65)")
-        _loglog_signed(ax, g, -_arr(st, "tau_xy"), _arr(st, "tau_xy_se"), "parsph", "^", "C0")
-        ax.set_xscale("log"); ax.set_yscale("log")
-        ax.set_xlabel(r"shear rate $\dot\gamma$ [$1/\lambda_H$]")
-        ax.set_ylabel(r"$-\tau_{xy}$ [$\rho_0 v_0^2$]")
-        ax.set_title(f"Fig. 2: polymer shear stress ({subtitle})", fontsize=10)
-        ax.legend(fontsize=8); ax.grid(True, which="both", alpha=0.3)
-        files["fig2"] = _save(fig, d / "fig2_tau_xy.png", plt)
+        def loglog_figure(name, title, theory, theory_label, key, sign, marker, color, ylabel):
+            fig, ax = plt.subplots(figsize=(6, 4.5))
+            ax.plot(gg, theory, "-", color="k", label=theory_label)
+            _loglog_signed(ax, g, sign * _arr(st, key), _arr(st, key + "_se"), "parsph", marker, color)
+            ax.set_xscale("log"); ax.set_yscale("log")
+            ax.set_xlabel(r"shear rate $\dot\gamma$ [$1/\lambda_H$]")
+            ax.set_ylabel(ylabel)
+            ax.set_title(f"{title} ({subtitle})", fontsize=10)
+            ax.legend(fontsize=8); ax.grid(True, which="both", alpha=0.3)
+            files[name] = _save(fig, d / f"{name}_{key}.png", plt)
 
-        # Fig. 3: N1
-        fig, ax = plt.subplots(figsize=(6, 4.5))
-        ax.plot(gg, 2 * C3 * gg ** 2, "-", color="k", label=r"theory $2 C_3 \dot\gamma^2$ (Eq. 66)")
-        _loglog_signed(ax, g, _arr(st, "N1"), _arr(st, "N1_se"), "parsph", "o", "C3")
-        ax.set_xscale("log"); ax.set_yscale("log")
-        ax.set_xlabel(r"shear rate $\dot\gamma$ [$1/\lambda_H$]")
-        ax.set_ylabel(r"$\tau_{yy} - \tau_{xx}$ [$\rho_0 v_0^2$]")
-        ax.set_title(f"Fig. 3: first normal stress difference ({subtitle})", fontsize=10)
-        ax.legend(fontsize=8); ax.grid(True, which="both", alpha=0.3)
-        files["fig3"] = _save(fig, d / "fig3_N1.png", plt)
+        loglog_figure("fig2", "Fig. 2: polymer shear stress", C3 * gg,
+                      r"theory $-\tau_{xy} = C_3\,\dot\gamma$ (Eq. 65)", "tau_xy", -1, "^", "C0",
+                      r"$-\tau_{xy}$ [$\rho_0 v_0^2$]")
+        loglog_figure("fig3", "Fig. 3: first normal stress difference", 2 * C3 * gg ** 2,
+                      r"theory $2 C_3 \dot\gamma^2$ (Eq. 66)", "N1", +1, "o", "C3",
+                      r"$\tau_{yy} - \tau_{xx}$ [$\rho_0 v_0^2$]")
 
         # Fig. 4: eta_p and Psi_1
         fig, ax = plt.subplots(figsize=(6, 4.5))
@@ -632,6 +628,16 @@ def _positive(s):
     return v
 
 
+def print_result(res, d):
+    """Print the table, the figure notes and where the files are (analyse(d)'s result)."""
+    print(res["table"])
+    for n in res["figure_notes"]:
+        print(n)
+    if res["figures"]:
+        print("figures: " + ", ".join(Path(f).name for f in res["figures"].values()) + f" in {d}")
+    print(f"table: {Path(d) / 'table.txt'}, {Path(d) / 'table.json'}")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 epilog="Reads DIR/gdot_*/timeseries.h5 (or DIR/timeseries.h5).")
@@ -655,12 +661,7 @@ def main(argv=None):
     if not res["runs"]:
         print(f"analyze_sweep: no run folders (gdot_*/ or timeseries.h5) in {d}", file=sys.stderr)
         return 1
-    print(res["table"])
-    for n in res["figure_notes"]:
-        print(n)
-    if res["figures"]:
-        print("figures: " + ", ".join(Path(f).name for f in res["figures"].values()) + f" in {d}")
-    print(f"table: {d / 'table.txt'}, {d / 'table.json'}")
+    print_result(res, d)
     if res["n_analysed"] == 0:
         return 1
     return 1 if res["n_failed"] else 0

@@ -30,7 +30,6 @@ analysed, 2 on bad input, 130 when interrupted.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import math
 import os
@@ -46,17 +45,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 
-def _load_tool(name):
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, TOOLS / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
-sweep = _load_tool("sweep")
+import sweep  # noqa: E402  (tools/ is sys.path[0] of a tool script)
 FORBIDDEN = {"lees_edwards.shear_rate": "--rate", "run.t_end": "--t-end", "run.seed": "--seed-base"}
 
 
@@ -64,7 +53,7 @@ FORBIDDEN = {"lees_edwards.shear_rate": "--rate", "run.t_end": "--t-end", "run.s
 def read_replicas(directory):
     """Replica folders DIR/rep_* -> (t, {name: array (R, n)}, info, notes)."""
     from parsph.analysis import startup_theory  # noqa: F401  (import check)
-    asw = _load_tool("analyze_sweep")
+    import analyze_sweep as asw
     d = Path(directory)
     notes = []
     series, params, cfgs, names = [], [], [], []

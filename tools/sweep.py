@@ -24,7 +24,6 @@ interrupted. (The physics verdict of the table is printed, it does not set the s
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import math
 import os
@@ -132,10 +131,11 @@ def child_env():
 
 # ----------------------------------------------------------------------------- running jobs
 def _fmt_time(sec):
-    sec = max(0, int(sec))
-    h, r = divmod(sec, 3600)
-    m, s = divmod(r, 60)
-    return f"{h}h{m:02d}m{s:02d}s" if h else f"{m}m{s:02d}s"
+    """parsph's duration format (imported here: parsph is importable only once REPO is on sys.path)."""
+    if str(REPO) not in sys.path:
+        sys.path.insert(0, str(REPO))
+    from parsph.simulation import format_duration
+    return format_duration(sec)
 
 
 def tail_lines(path, n=20, max_bytes=16384):
@@ -329,15 +329,6 @@ def report_failure(j, log, n=15):
         log(f"  > {s}")
 
 
-def load_tool(name):
-    """Import tools/<name>.py by path (tools/ is not a package)."""
-    spec = importlib.util.spec_from_file_location(name, TOOLS / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault(name, mod)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 # ----------------------------------------------------------------------------- main
 def build_parser():
     p = argparse.ArgumentParser(prog="tools/sweep.py", description=__doc__.split("\n\n")[0],
@@ -431,13 +422,8 @@ def main(argv=None):
     print()
     if any((j.folder / "timeseries.h5").is_file() for j in jobs):
         try:
-            res = load_tool("analyze_sweep").analyse(out)
-            print(res["table"])
-            for n in res["figure_notes"]:
-                print(n)
-            if res["figures"]:
-                print("figures: " + ", ".join(Path(f).name for f in res["figures"].values()) + f" in {out}")
-            print(f"table: {out / 'table.txt'}, {out / 'table.json'}")
+            import analyze_sweep  # tools/ is sys.path[0] of every tool script
+            analyze_sweep.print_result(analyze_sweep.analyse(out), out)
         except Exception as e:  # the runs' outcome matters more than a plotting problem
             import traceback
             traceback.print_exc()
