@@ -46,7 +46,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
     },
     "box": {
         "dim": P(2, int, "1", "space dimension", (2, 3)),
-        "lengths": P([1.0, 1.0], list, "L0", "box edge lengths (x: flow, y: gradient, z: vorticity)"),
+        "lengths": P([], list, "L0", "box edge lengths (x: flow, y: gradient, z: vorticity); [] = the unit box L0^dim"),
     },
     "sph": {
         "n_particles": P(2500, int, "1", "number of fluid particles M (placed on a square/cubic lattice)"),
@@ -208,7 +208,7 @@ def load(path=None, assignments=None, text=None) -> dict:
     if assignments:
         upd = parse_set(assignments)
         cfg = merge(cfg, upd, "--set")
-    resolve(cfg)  # validates
+    cfg["box"]["lengths"] = list(resolve(cfg).lengths)  # validates; the stored config names the box
     return cfg
 
 
@@ -266,12 +266,9 @@ def resolve(cfg: dict) -> Derived:
     """Validate cfg and derive the reduced constants; raises ConfigError saying what to change."""
     run, box, sph, fl, po, le, out = (cfg[s] for s in ("run", "box", "sph", "fluid", "polymer", "lees_edwards", "output"))
     dim = box["dim"]
-    lengths = tuple(box["lengths"])
+    lengths = tuple(box["lengths"]) or (1.0,) * dim
     if len(lengths) != dim:
-        if len(lengths) == 2 and dim == 3 and tuple(lengths) == (1.0, 1.0):
-            lengths = (1.0, 1.0, 1.0)  # the default box follows the dimension
-        else:
-            raise ConfigError(f"box.lengths has {len(lengths)} entries but box.dim = {dim}: give {dim} lengths")
+        raise ConfigError(f"box.lengths has {len(lengths)} entries but box.dim = {dim}: give {dim} lengths")
     if any(L <= 0 for L in lengths):
         raise ConfigError(f"box.lengths = {list(lengths)}: lengths must be positive")
     volume = math.prod(lengths)

@@ -194,5 +194,4 @@ class SerialDomain:
             if k >= 0:
                 break
             self.nbr_rows = np.zeros(int(-k * 1.2) + 16, np.int32)
-        self.n_pairs_listed = k
         self.max_row_length = int(np.max(np.diff(self.nbr_start[:n + 1]))) if n else 0

@@ -80,6 +80,3 @@ class ParticleState:
             arr = getattr(self, name)
             arr[:n] = arr[:n][order]
         self.n_ghost = 0
-
-    def owned(self, name):
-        return getattr(self, name)[: self.n_owned]
