@@ -53,12 +53,10 @@ def test_timeseries_append_while_another_process_reads(tmp_path):
     import sys
 
     from parsph.io.timeseries import TimeSeriesWriter, read_timeseries
-    from parsph.io.schema import TIMESERIES
+    from parsph.io.schema import TIMESERIES, timeseries_row_shape
     path = tmp_path / "timeseries.h5"
     w = TimeSeriesWriter(path, 2, "", {"dim": 2}, flush_seconds=0.0)
-    row = {k: (np.zeros((2, 2)) if k in ("polymer_stress", "QQ_mean", "pressure_kinetic", "pressure_conservative",
-                                         "pressure_friction") else np.zeros(2) if k == "momentum" else 0)
-           for k in TIMESERIES}
+    row = {k: np.zeros(timeseries_row_shape(k, 2)) for k in TIMESERIES}
     reader = subprocess.Popen([sys.executable, "-c",
                                f"import h5py, time; f = h5py.File({str(path)!r}, 'r'); print('open', flush=True); "
                                "time.sleep(3)"], stdout=subprocess.PIPE, text=True)

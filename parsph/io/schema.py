@@ -25,6 +25,17 @@ TIMESERIES = {
     "wall_seconds": ("s", "wall-clock seconds since the run started"),
 }
 
+# rank of one time-series row beyond the scalar: 1 = (D,), 2 = (D, D); integer datasets
+TIMESERIES_ROW_RANK = {"polymer_stress": 2, "QQ_mean": 2, "momentum": 1, "pressure_kinetic": 2,
+                       "pressure_conservative": 2, "pressure_friction": 2}
+TIMESERIES_INTEGER = ("step", "n_particles")
+
+
+def timeseries_row_shape(name, dim):
+    """Shape of one row of time-series dataset `name` in `dim` dimensions."""
+    return (dim,) * TIMESERIES_ROW_RANK.get(name, 0)
+
+
 SNAPSHOT = {
     "id": ("1", "global particle id (rows sorted by id)"),
     "r": ("L0", "position, wrapped into the box, shape (N, D)"),

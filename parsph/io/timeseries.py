@@ -13,13 +13,12 @@ import h5py
 import numpy as np
 
 from .. import __version__
-from .schema import SCHEMA_VERSION, TIMESERIES
+from .schema import SCHEMA_VERSION, TIMESERIES, TIMESERIES_INTEGER, timeseries_row_shape
 
 
 class TimeSeriesWriter:
     def __init__(self, path, dim, config_toml, derived_attrs, flush_seconds=10.0):
         self.path = path
-        self.dim = dim
         self.flush_seconds = flush_seconds
         self.rows = []
         self.last_flush = time.monotonic()
@@ -34,20 +33,12 @@ class TimeSeriesWriter:
             for k, v in derived_attrs.items():
                 par.attrs[k] = v
             for name, (units, desc) in TIMESERIES.items():
-                shape = self._row_shape(name)
-                dtype = np.int64 if name in ("step", "n_particles") else np.float64
+                shape = timeseries_row_shape(name, dim)
+                dtype = np.int64 if name in TIMESERIES_INTEGER else np.float64
                 ds = f.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape, dtype=dtype,
                                       chunks=(512,) + shape)
                 ds.attrs["units"] = units
                 ds.attrs["description"] = desc
-
-    def _row_shape(self, name):
-        d = self.dim
-        if name in ("polymer_stress", "QQ_mean", "pressure_kinetic", "pressure_conservative", "pressure_friction"):
-            return (d, d)
-        if name == "momentum":
-            return (d,)
-        return ()
 
     def append(self, row: dict):
         self.rows.append(row)
