@@ -11,3 +11,7 @@ class ConfigError(ParsphError):
 
 class RuntimeGuardError(ParsphError):
     """A run-time check failed (NaN, lost particles, ...)."""
+
+
+class CheckpointError(ParsphError):
+    """A checkpoint or particle file cannot be used: the message says what differs or is broken."""
