@@ -43,6 +43,12 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "dt": P(0.0, float, "lambda_H", "time step; 0 = automatic (0.25 rc/(c_s + max|v|), see sph.cfl)"),
         "seed": P(20031015, int, "1", "seed of the counter-based noise (keyed by seed, step, particle id)"),
         "progress_seconds": P(15.0, float, "s", "wall-clock interval between progress lines; 0 = quiet"),
+        "deterministic": P(False, bool, "-",
+                           "sum every particle's pair terms in particle-id order (full lists, gather kernels): "
+                           "results bitwise independent of the number of ranks and of restarts onto other rank "
+                           "counts, at ~2x the pair cost; false = half lists (same physics, round-off differs)"),
+        "max_wall_hours": P(0.0, float, "h", "write a checkpoint and stop with exit code 3 after this wall time "
+                            "(for job scripts that resubmit); 0 = no limit"),
     },
     "box": {
         "dim": P(2, int, "1", "space dimension", (2, 3)),
@@ -102,6 +108,11 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "flush_seconds": P(10.0, float, "s", "wall-clock interval for writing buffered rows to timeseries.h5"),
         "steady_after": P(5.0, float, "lambda_H", "summary statistics use t >= steady_after"),
         "block_time": P(5.0, float, "lambda_H", "block length of the block-average standard errors"),
+        "checkpoint_every_steps": P(0, int, "1", "checkpoint interval in steps; 0 = none (wall-clock, signals, STOP and the end still checkpoint)"),
+        "checkpoint_wall_hours": P(1.0, float, "h", "checkpoint after this much wall time since the last one; 0 = never"),
+        "checkpoint_keep": P(2, int, "1", "how many checkpoints to keep (older ones are deleted)"),
+        "io_backend": P("auto", str, "-", "particle files on > 1 rank: 'mpio' (parallel HDF5), 'gather' (through rank 0), "
+                        "'auto' (mpio when h5py has MPI-IO)", ("auto", "mpio", "gather")),
     },
 }
 
@@ -384,6 +395,11 @@ def resolve(cfg: dict) -> Derived:
         raise ConfigError("output intervals must be >= 0")
     if out["block_time"] <= 0:
         raise ConfigError(f"output.block_time = {out['block_time']}: must be positive")
+    if out["checkpoint_every_steps"] < 0 or out["checkpoint_wall_hours"] < 0 or run["max_wall_hours"] < 0:
+        raise ConfigError("output.checkpoint_every_steps, output.checkpoint_wall_hours and run.max_wall_hours "
+                          "must be >= 0 (0 = off)")
+    if out["checkpoint_keep"] < 1:
+        raise ConfigError(f"output.checkpoint_keep = {out['checkpoint_keep']}: keep at least 1 checkpoint")
     mass = 1.0 * volume / n
     C1 = 5.0 * eta / 3.0
     return Derived(dim=dim, lengths=lengths, volume=volume, n_particles=n, lattice=shape, spacing=spacing,
@@ -417,6 +433,11 @@ def _toml_value(v):
     return str(v)
 
 
+def max_ranks(lengths, cutoff, skin) -> int:
+    """Largest rank count whose y slabs are at least one halo width (rc + skin) thick."""
+    return max(1, int(math.floor(lengths[1] / (cutoff + skin) * (1 + 1e-12))))
+
+
 def describe(d: Derived) -> str:
     """Human-readable summary of the derived constants, printed at start."""
     s = [
@@ -428,6 +449,7 @@ def describe(d: Derived) -> str:
         f"  theory (Hookean): eta_p = {d.eta_p:.5g}, Psi_1 = {d.psi_1:.5g}, <Q^2>_eq = {d.Q2_eq:.5g}",
         f"  shear rate {d.shear_rate:g}, dt = {d.dt:.5g} (limit {d.dt_limit:.4g}), {d.n_steps} steps, "
         f"time series every {d.timeseries_every} steps",
+        f"  MPI: slabs along y, at most {max_ranks(d.lengths, d.cutoff, d.skin)} ranks (slab >= rc + skin)",
     ]
     if d.si:
         s.append(f"  SI: v0 = {d.si['v0']:.4g} m/s, zeta = {d.si['zeta']:.4g} kg/s, H = {d.si['H']:.4g} kg/s^2, "

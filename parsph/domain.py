@@ -1,19 +1,35 @@
-"""Periodic and Lees-Edwards boundaries as ghost images (PHYSICS.md sec. 6).
+"""Slab decomposition with periodic and Lees-Edwards boundaries as ghost images (PHYSICS.md sec. 6).
 
 Flow along x, gradient along y. The image above the box (y + Ly) is shifted
 by +offset in x and moves with +gdot Ly; offset = (gdot Ly t) mod Lx is
 computed from the integer step, never accumulated. Pair kernels then see
-plain Euclidean neighbours. Ghost rows are rebuilt at every neighbour-list
-rebuild and refreshed in place between rebuilds with the *current* offset.
+plain Euclidean neighbours.
 
-This is the one-rank domain: the y images are local copies. The
-multi-rank slab decomposition replaces the y phase by halo messages.
+Rank r of P owns the slab bounds[r] <= y < bounds[r+1] (DESIGN-NOTES 8.6).
+At every neighbour-list rebuild:
+  1. wrap: owned rows leaving the box through y = 0 or Ly get the LE remap
+     (x -/+ offset, v_x -/+ gdot Ly), x and z are plainly periodic;
+  2. migrate: rows outside the slab go to their owner (any distance);
+  3. sort the owned rows by cell;
+  4. halo, phase y: rows within w = rc + skin of the slab faces go to the
+     rank above / below; messages that cross the global y wrap carry the LE
+     image transform (shift and image index), applied by the receiver;
+     phase x (and z): local periodic copies of the owned and phase-y rows;
+  5. the Verlet list (half list, or in deterministic mode a full list sorted
+     by particle id for the gather kernels).
+Between rebuilds the halo is refreshed from the stored send lists with the
+*current* slide. One rank is the same code with messages to itself, so one
+rank and P ranks do the same arithmetic on every image.
 """
 import math
 
 import numpy as np
 
+from .config import max_ranks
+from .errors import ConfigError
 from .kernels import cells, integrate
+from .parallel.comm import SelfComm, float_as_ids, ids_as_float
+from .state import CHECKPOINT_FIELDS, PARTICLE_FIELDS
 
 
 class LeesEdwardsBox:
@@ -41,30 +57,62 @@ class LeesEdwardsBox:
         return s - math.floor(s / Lx) * Lx
 
 
-class SerialDomain:
-    """Ghost images, cell-ordered owned rows and the Verlet list on one rank."""
+class SlabDomain:
+    """Slabs along y over a ring of ranks: ownership, migration, halo, cell-ordered rows, Verlet list.
 
-    def __init__(self, box: LeesEdwardsBox, cutoff, skin):
+    comm: a parallel.comm communicator (SelfComm for one rank).
+    deterministic: full lists sorted by particle id, for the gather kernels
+      (results independent of the decomposition, bitwise).
+    """
+
+    def __init__(self, box: LeesEdwardsBox, cutoff, skin, comm=None, deterministic=False):
         self.box = box
+        self.comm = comm if comm is not None else SelfComm()
+        self.deterministic = bool(deterministic)
         self.cutoff = float(cutoff)
         self.skin = float(skin)
         self.width = self.cutoff + self.skin  # halo width and list radius
+        P = self.comm.size
+        r = self.comm.rank
+        Ly = box.lengths[1]
+        if P > max_ranks(box.lengths, cutoff, skin):
+            raise ConfigError(
+                f"{P} ranks give slabs of {Ly / P:.4g} L0, thinner than the halo width rc + skin = "
+                f"{self.width:.4g}: use at most {max_ranks(box.lengths, cutoff, skin)} ranks for this box and cutoff")
+        self.bounds = Ly * np.arange(P + 1) / P
+        self.bounds[-1] = Ly
+        self.y_lo = float(self.bounds[r])
+        self.y_hi = float(self.bounds[r + 1])
         self.step_build = None
         self.n_builds = 0
         self.crossings_up = 0
         self.crossings_down = 0
         dim = box.dim
-        self.n_cells = np.maximum(1, np.floor((box.lengths + 2 * self.width) / self.width)).astype(np.int64)
-        self.cell_size = (box.lengths + 2 * self.width) / self.n_cells
-        self.origin = -self.width * np.ones(dim)
+        w = self.width
+        extent = box.lengths + 2 * w
+        extent[1] = (self.y_hi - self.y_lo) + 2 * w
+        self.origin = -w * np.ones(dim)
+        self.origin[1] = self.y_lo - w
+        self.n_cells = np.maximum(1, np.floor(extent / w)).astype(np.int64)
+        self.cell_size = extent / self.n_cells
         self.cell_start = np.zeros(int(np.prod(self.n_cells)) + 1, np.int64)
         self.nbr_start = np.zeros(16, np.int64)
         self.nbr_rows = np.zeros(16, np.int32)
         self.cell_of = np.zeros(16, np.int64)
         self.cell_rows = np.zeros(16, np.int64)
-        self.ghost_src = np.zeros(0, np.int64)
-        self.ghost_shift = np.zeros((0, dim))
-        self.ghost_iy = np.zeros(0, np.int64)
+        self.max_row_length = 0
+        # halo (phase y): send lists, and per received row its image shift and y image index
+        self.send_up = np.zeros(0, np.int64)
+        self.send_down = np.zeros(0, np.int64)
+        self.n_from_below = 0
+        self.n_halo = 0
+        self.halo_shift = np.zeros((0, dim))
+        self.halo_iy = np.zeros(0, np.int64)
+        # periodic copies (phase x, z): source row and shift of each
+        self.copy_src = np.zeros(0, np.int64)
+        self.copy_shift = np.zeros((0, dim))
+        self.copy_phase_sizes = []
+        self.ghost_iy = np.zeros(0, np.int64)  # y image index of every ghost row (tests, diagnostics)
 
     # --- rebuild decision -------------------------------------------------
     def must_rebuild(self, state, step):
@@ -73,100 +121,191 @@ class SerialDomain:
         A pair not in the list (|x_ij| >= rc + skin at the build) can come within rc
         only if 2 m (1 + |gdot| dt_b) + |gdot| (rc + skin) dt_b > skin, with m the
         largest displacement relative to the affine flow and dt_b the time since
-        the build. Without shear this is the usual 2 max|dx| > skin.
+        the build. Without shear this is the usual 2 max|dx| > skin. A collective:
+        m is the maximum over all ranks, so every rank takes the same decision.
         """
         if self.step_build is None:
             return True
         strain = self.box.shear_rate * (step - self.step_build) * self.box.dt
-        m = math.sqrt(integrate.max_peculiar_displacement2(state.x, state.x_build, state.n_owned, strain,
-                                                           0.5 * self.box.lengths[1]))
+        m2 = integrate.max_peculiar_displacement2(state.x, state.x_build, state.n_owned, strain,
+                                                  0.5 * self.box.lengths[1])
+        m = math.sqrt(self.comm.allreduce_max(m2))
         return 2.0 * m * (1.0 + abs(strain)) + abs(strain) * self.width > self.skin
 
     # --- rebuild ----------------------------------------------------------
     def rebuild(self, state, step):
+        """Wrap, migrate, sort, halo and list at `step` (a collective)."""
         box = self.box
         offset = box.offset(step)
         up, down = integrate.wrap_lees_edwards(state.x, state.v, state.v_pred, state.n_owned,
                                                box.lengths, offset, box.shear_velocity)
         self.crossings_up += up
         self.crossings_down += down
+        self.migrate(state)
         self._sort_owned(state)
-        self._build_ghosts(state, offset)
+        self._build_halo(state, offset)
         self._build_list(state)
         n = state.n_owned
         state.x_build[:n] = state.x[:n]
         self.step_build = step
         self.n_builds += 1
 
-    def _sort_owned(self, state):
+    def owner_of(self, y):
+        """Rank owning each y (positions inside [0, Ly); edges clamp)."""
+        return np.clip(np.searchsorted(self.bounds, y, side="right") - 1, 0, self.comm.size - 1)
+
+    def migrate(self, state, fields=PARTICLE_FIELDS):
+        """Send owned rows outside this slab to their owners (ghosts are dropped)."""
+        if self.comm.size == 1:
+            state.n_ghost = 0
+            return
+        n = state.n_owned
+        owner = self.owner_of(state.x[:n, 1])
+        leave = owner != self.comm.rank
+        rows = np.nonzero(leave)[0]
+        received = self.comm.route(state.pack_rows(rows, fields), owner[rows])
+        state.remove_and_append(~leave, received, fields)
+
+    def reconstruct(self, state, step_build, step):
+        """Rebuild the halo and list exactly as they were built at step_build (restart; a collective).
+
+        The rows hold the state at `step` and, in x_build, the positions of the
+        build. Ownership, cell order, halo and list are made from x_build with the
+        build's offset, without a wrap; then the ghosts are refreshed to `step`.
+        On the rank count of the checkpoint (rows in their stored order) this is
+        the very list of the interrupted run, so the continuation is bitwise; on
+        another rank count, rows first move to the owners of their build positions.
+        """
+        state.x, state.x_build = state.x_build, state.x  # work on the build positions
+        self.migrate(state, CHECKPOINT_FIELDS)
+        self._sort_owned(state, CHECKPOINT_FIELDS)
+        self._build_halo(state, self.box.offset(step_build))
+        self._build_list(state)
+        state.x, state.x_build = state.x_build, state.x
+        self.step_build = step_build
+        self.update(state, step)
+
+    def _sort_owned(self, state, fields=PARTICLE_FIELDS):
         n = state.n_owned
         if len(self.cell_of) < n:
             self.cell_of = np.zeros(int(n * 1.5) + 16, np.int64)
         state.n_ghost = 0
         cells.cell_index(state.x, n, self.origin, self.cell_size, self.n_cells, self.cell_of)
         order = np.argsort(self.cell_of[:n], kind="stable")
-        state.permute_owned(order)
+        state.permute_owned(order, fields)
         self.cell_of[:n] = self.cell_of[:n][order]  # the owned cells stay valid for _build_list
 
-    def _build_ghosts(self, state, offset):
-        """Images: y phase (with the LE shift), then x (and z) over owned and y images."""
+    def _halo_message(self, state, rows, sign, offset):
+        """Build message for `rows`: [x, v_pred, rho_pred, Q | shift | image_y | gid]; sign = LE image crossed."""
+        dim = self.box.dim
+        L = self.box.lengths
+        k = len(rows)
+        msg = np.empty((k, 3 * dim + 1 + dim + 2))
+        integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.Q, rows, msg)
+        shift = msg[:, 3 * dim + 1:4 * dim + 1]
+        shift[:] = 0.0
+        if sign != 0:
+            xs = state.x[rows, 0] + sign * offset
+            shift[:, 0] = sign * offset - np.floor(xs / L[0]) * L[0]
+            shift[:, 1] = sign * L[1]
+        msg[:, 4 * dim + 1] = sign
+        msg[:, 4 * dim + 2] = ids_as_float(state.gid[rows])
+        return msg
+
+    def _build_halo(self, state, offset):
+        """Phase y by messages (LE transform on the wrap), then local x (and z) copies."""
         box = self.box
+        comm = self.comm
+        dim = box.dim
         L = box.lengths
         w = self.width
         n = state.n_owned
-        x = state.x[:n]
-        src = [np.arange(n)]
-        shift = [np.zeros((n, box.dim))]
-        iy = [np.zeros(n, np.int64)]
-        # y phase: rows near the bottom go to the upper image, rows near the top to the lower
-        for sign, mask in ((+1, x[:, 1] < w), (-1, x[:, 1] >= L[1] - w)):
-            idx = np.nonzero(mask)[0]
-            sh = np.zeros((len(idx), box.dim))
-            sh[:, 1] = sign * L[1]
-            xs = x[idx, 0] + sign * offset
-            sh[:, 0] = sign * offset - np.floor(xs / L[0]) * L[0]
-            src.append(idx)
-            shift.append(sh)
-            iy.append(np.full(len(idx), sign, np.int64))
-        src = np.concatenate(src)
-        shift = np.concatenate(shift)
-        iy = np.concatenate(iy)
-        # x phase, then z: periodic copies of everything so far (covers corners)
-        for axis in [0] + ([2] if box.dim == 3 else []):
-            pos = state.x[src, axis] + shift[:, axis]
-            new_src, new_shift, new_iy = [src], [shift], [iy]
+        y = state.x[:n, 1]
+        top = comm.rank == comm.size - 1
+        bottom = comm.rank == 0
+        self.send_up = np.ascontiguousarray(np.nonzero(y >= self.y_hi - w)[0])
+        self.send_down = np.ascontiguousarray(np.nonzero(y < self.y_lo + w)[0])
+        # going up through the top the image lands below the box (sign -1), and vice versa
+        msg_up = self._halo_message(state, self.send_up, -1 if top else 0, offset)
+        msg_down = self._halo_message(state, self.send_down, +1 if bottom else 0, offset)
+        from_below, from_above = comm.exchange(msg_up, msg_down, kind="halo")
+        received = np.vstack([from_below, from_above])
+        self.n_from_below = from_below.shape[0]
+        self.n_halo = received.shape[0]
+        self.halo_shift = np.ascontiguousarray(received[:, 3 * dim + 1:4 * dim + 1])
+        self.halo_iy = np.ascontiguousarray(received[:, 4 * dim + 1]).astype(np.int64)
+        halo_gid = float_as_ids(received[:, 4 * dim + 2])
+        # x phase, then z: periodic copies of owned + halo rows (and of the x copies for z: corners)
+        state.reserve(n + self.n_halo)
+        state.n_ghost = self.n_halo
+        integrate.unpack_halo(np.ascontiguousarray(received[:, :3 * dim + 1]), state.x, state.v_pred,
+                              state.rho_pred, state.Q, n, self.halo_shift, self.halo_iy, 0.0, box.shear_velocity)
+        gid = [state.gid[:n], halo_gid]
+        iy_all = [np.zeros(n, np.int64), self.halo_iy]
+        src_all, shift_all = [], []
+        n_rows = n + self.n_halo
+        for axis in [0] + ([2] if dim == 3 else []):
+            pos = state.x[:n_rows, axis]
+            iy_rows = np.concatenate(iy_all)
+            gid_rows = np.concatenate(gid)
+            new_src, new_shift = [], []
             for sign, mask in ((+1, pos < w), (-1, pos >= L[axis] - w)):
                 idx = np.nonzero(mask)[0]
-                sh = shift[idx].copy()
-                sh[:, axis] += sign * L[axis]
-                new_src.append(src[idx])
+                sh = np.zeros((len(idx), dim))
+                sh[:, axis] = sign * L[axis]
+                new_src.append(idx)
                 new_shift.append(sh)
-                new_iy.append(iy[idx])
             src = np.concatenate(new_src)
-            shift = np.concatenate(new_shift)
-            iy = np.concatenate(new_iy)
-        self.ghost_src = np.ascontiguousarray(src[n:])
-        self.ghost_shift = np.ascontiguousarray(shift[n:])
-        self.ghost_iy = np.ascontiguousarray(iy[n:])
-        ng = len(self.ghost_src)
-        state.reserve(n + ng)
-        state.n_ghost = ng
-        state.gid[n:n + ng] = state.gid[self.ghost_src]
-        self._refresh(state, 0.0)
+            sh = np.concatenate(new_shift)
+            state.reserve(n_rows + len(src))
+            integrate.copy_images(state.x, state.v_pred, state.rho_pred, state.Q, n_rows, src, sh)
+            src_all.append(src)
+            shift_all.append(sh)
+            gid.append(gid_rows[src])
+            iy_all.append(iy_rows[src])
+            n_rows += len(src)
+        self.copy_phase_sizes = [len(a) for a in src_all]
+        self.copy_src = np.ascontiguousarray(np.concatenate(src_all))
+        self.copy_shift = np.ascontiguousarray(np.concatenate(shift_all))
+        state.n_ghost = n_rows - n
+        state.gid[n:n_rows] = np.concatenate(gid)[n:]
+        self.ghost_iy = np.concatenate(iy_all)[n:]
 
     def update(self, state, step):
-        """Refresh ghost rows (x, v_pred, rho_pred, Q) with the current image transform."""
+        """Refresh the ghost rows (x, v_pred, rho_pred, Q) with the current image transform (a collective)."""
         self._refresh(state, self.box.slide(step) - self.box.slide(self.step_build))
 
     def _refresh(self, state, slide):
-        integrate.update_ghosts(state.x, state.v_pred, state.rho_pred, state.Q, state.n_owned,
-                                state.n_ghost, self.ghost_src, self.ghost_shift, self.ghost_iy,
-                                slide, self.box.shear_velocity)
+        dim = self.box.dim
+        n = state.n_owned
+        ncol = 3 * dim + 1
+        msg_up = np.empty((len(self.send_up), ncol))
+        msg_down = np.empty((len(self.send_down), ncol))
+        integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.Q, self.send_up, msg_up)
+        integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.Q, self.send_down, msg_down)
+        from_below, from_above = self.comm.exchange(msg_up, msg_down, kind="halo")
+        nb = self.n_from_below
+        integrate.unpack_halo(from_below, state.x, state.v_pred, state.rho_pred, state.Q, n,
+                              self.halo_shift[:nb], self.halo_iy[:nb], slide, self.box.shear_velocity)
+        integrate.unpack_halo(from_above, state.x, state.v_pred, state.rho_pred, state.Q, n + nb,
+                              self.halo_shift[nb:], self.halo_iy[nb:], slide, self.box.shear_velocity)
+        integrate.copy_images(state.x, state.v_pred, state.rho_pred, state.Q, n + self.n_halo,
+                              self.copy_src, self.copy_shift)
 
     def refresh_density(self, state):
-        """Copy rho_pred of owned rows to their ghosts (after a summation-density pass)."""
+        """Copy rho_pred of owned rows to their ghosts (after a summation-density pass; a collective)."""
         n = state.n_owned
-        state.rho_pred[n:n + state.n_ghost] = state.rho_pred[self.ghost_src]
+        up = state.rho_pred[self.send_up].reshape(-1, 1)
+        down = state.rho_pred[self.send_down].reshape(-1, 1)
+        from_below, from_above = self.comm.exchange(up, down, kind="halo")
+        nb = self.n_from_below
+        state.rho_pred[n:n + nb] = from_below[:, 0]
+        state.rho_pred[n + nb:n + self.n_halo] = from_above[:, 0]
+        first = n + self.n_halo
+        lo = 0
+        for size in self.copy_phase_sizes:  # phase by phase: a z copy may copy an x copy (corners)
+            state.rho_pred[first + lo:first + lo + size] = state.rho_pred[self.copy_src[lo:lo + size]]
+            lo += size
 
     def _build_list(self, state):
         n = state.n_owned
@@ -188,10 +327,17 @@ class SerialDomain:
         ghost_cells = self.cell_of[n:nt]
         cells.bin_rows(ghost_cells, nt - n, n_cells_total, self.cell_start, self.cell_rows)
         ghost_rows = self.cell_rows[:nt - n] + n
+        build = cells.build_full_list_sorted if self.deterministic else cells.build_half_list_sorted
         while True:
-            k = cells.build_half_list_sorted(state.x, n, self.cell_of, self.owned_start, self.cell_start,
-                                             ghost_rows, self.n_cells, self.width, self.nbr_start, self.nbr_rows)
+            k = build(state.x, n, self.cell_of, self.owned_start, self.cell_start,
+                      ghost_rows, self.n_cells, self.width, self.nbr_start, self.nbr_rows)
             if k >= 0:
                 break
             self.nbr_rows = np.zeros(int(-k * 1.2) + 16, np.int32)
+        if self.deterministic:
+            cells.sort_rows_by_gid(self.nbr_start, self.nbr_rows, state.gid, n)
         self.max_row_length = int(np.max(np.diff(self.nbr_start[:n + 1]))) if n else 0
+
+
+# the one-rank case keeps its historical name for callers that never use MPI
+SerialDomain = SlabDomain

@@ -13,28 +13,51 @@ Time integration (one rate evaluation per step; PHYSICS.md, Eqs. 56-60):
   4. rates a, drho, grad v at the new positions;  v <- v + dt/2 a;  rho <- rho + dt/2 drho.
 Forces are pairwise antisymmetric, so total momentum is conserved to round-off
 in a periodic box whatever dt.
+
+Parallel runs: every rank runs this same driver on its slab (domain.SlabDomain);
+observables are reduced over ranks; rank 0 writes the time series and logs.
+With run.deterministic the pair sums run over full lists in particle-id order
+(gather kernels), so the state does not depend on the number of ranks.
 """
 import json
 import math
+import os
+import signal
 import time
+import uuid
 from pathlib import Path
 
 import numpy as np
 
 from . import __version__, analysis, config as config_mod
-from .domain import LeesEdwardsBox, SerialDomain
-from .errors import RuntimeGuardError
+from .domain import LeesEdwardsBox, SlabDomain
+from .errors import CheckpointError, RuntimeGuardError
 from .initial import make_initial
 from .kernels import integrate, pairs
 from .kernels.sph import KERNEL_IDS, kernel_norm
-from .state import ParticleState
+from .parallel.comm import make_comm
+from .state import CHECKPOINT_FIELDS, ParticleState
+
+# configuration keys a restart may change (everything else is physics and must match the checkpoint)
+RESTART_MAY_CHANGE = {"run": ("t_end", "progress_seconds", "max_wall_hours"), "output": "*"}
+EXIT_STOPPED = 3  # exit code of a run stopped for resubmission (signal, STOP file, max_wall_hours)
+POLL_STEPS = 100  # steps between polls of signals, STOP file and wall clock (one small allreduce)
 
 
 class Simulation:
-    def __init__(self, cfg: dict, out_dir=None, log=print):
+    """One simulation on the ranks of `comm` (None: COMM_WORLD under mpiexec, else one rank).
+
+    initial: optional (gid, x, v, Q, rho) of all particles instead of the lattice start
+      (every rank passes the same arrays; each keeps its slab's rows).
+    restart: a checkpoint file to continue from (see from_checkpoint checks).
+    """
+
+    def __init__(self, cfg: dict, out_dir=None, log=print, comm=None, initial=None, restart=None):
         self.cfg = cfg
         self.d = config_mod.resolve(cfg)
-        self.log = log
+        self.comm = comm if comm is not None and not hasattr(comm, "Get_rank") else make_comm(comm)
+        self.rank = self.comm.rank
+        self.log = log if self.rank == 0 else (lambda *a, **k: None)
         d = self.d
         self.dim = d.dim
         self.dt = d.dt
@@ -49,15 +72,23 @@ class Simulation:
         self._grad_c = np.zeros((0, d.dim))
         self._rows_in = np.empty((0, 8))   # packed-row scratch of the 2D rate kernel
         self._rows_out = np.empty((0, 8))
+        self._virial_scratch = np.zeros((2, d.dim, d.dim))
+        self.deterministic = bool(cfg["run"]["deterministic"])
         self.box = LeesEdwardsBox(d.lengths, d.shear_rate, d.dt)
-        self.domain = SerialDomain(self.box, d.cutoff, d.skin)
-        self.state = ParticleState(d.dim, capacity=int(d.n_particles * 1.6))
-        gid, x, v, Q, rho = make_initial(d, cfg)
-        self.state.set_owned(gid, x, v, Q, rho)
+        self.domain = SlabDomain(self.box, d.cutoff, d.skin, self.comm, self.deterministic)
+        self.state = ParticleState(d.dim, capacity=int(d.n_particles / self.comm.size * 1.6) + 16)
         self.step = 0
         self.out_dir = Path(out_dir) if out_dir else None
         self._started = False
         self._t_wall0 = time.monotonic()
+        self.run_id = None
+        self.restart_attrs = None
+        if restart is not None:
+            self._load_checkpoint(Path(restart))
+        else:
+            gid, x, v, Q, rho = initial if initial is not None else make_initial(d, cfg)
+            mine = self.domain.owner_of(np.asarray(x)[:, 1]) == self.rank
+            self.state.set_owned(gid[mine], x[mine], v[mine], Q[mine], rho[mine])
 
     # ------------------------------------------------------------------ core
     @property
@@ -74,15 +105,17 @@ class Simulation:
     def _rates(self):
         st, d, dom = self.state, self.d, self.domain
         if not self.evolve_rho:
-            pairs.compute_density_sum(st.x, st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw,
-                                      self.kernel_id, d.mass, st.rho)
+            density = pairs.compute_density_sum_gather if self.deterministic else pairs.compute_density_sum
+            density(st.x, st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, st.rho)
             st.rho_pred[:st.n_owned] = st.rho[:st.n_owned]
             dom.refresh_density(st)
         pairs.compute_stress_rho2(st.rho_pred, st.Q, st.n_total, d.C5, d.C3 - d.pressure_offset, self.C4_momentum,
                                   st.stress_rho2)
         args = (st.x, st.v_pred, st.rho_pred, st.stress_rho2, st.n_owned, dom.nbr_start, dom.nbr_rows,
                 d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, st.acc, st.drhodt, st.gradv)
-        if self.dim == 2:
+        if self.deterministic:
+            pairs.compute_rates_gather(*args, self._virial_scratch[0], self._virial_scratch[1])
+        elif self.dim == 2:
             if self._rows_in.shape[0] < st.capacity:  # grows with the state, not at every rebuild
                 self._rows_in = np.empty((st.capacity, 8))
                 self._rows_out = np.empty((st.capacity, 8))
@@ -96,8 +129,10 @@ class Simulation:
         n = st.n_owned
         if self._grad_c.shape[0] < n:
             self._grad_c = np.zeros((st.capacity, self.dim))
-        pairs.compute_concentration_gradient(st.x, st.rho_pred, n, dom.nbr_start, dom.nbr_rows, d.cutoff,
-                                             self.cw, self.kernel_id, d.mass, self._grad_c)
+        grad_c = (pairs.compute_concentration_gradient_gather if self.deterministic
+                  else pairs.compute_concentration_gradient)
+        grad_c(st.x, st.rho_pred, n, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass,
+               self._grad_c)
         integrate.shift_particles(st.x, st.v, st.gradv, self._grad_c, n, self.shifting, d.cutoff)
 
     def start(self):
@@ -126,24 +161,33 @@ class Simulation:
 
     # ------------------------------------------------------------ observables
     def observables(self):
-        st, d = self.state, self.d
+        """One time-series row: local partial sums reduced over all ranks (a collective)."""
+        st, d, dom = self.state, self.d, self.domain
         n = st.n_owned
         D = self.dim
         s = integrate.local_sums(st.x, st.v, st.Q, d.mass, n, d.shear_rate, 0.5 * d.lengths[1], st.gradv)
+        # pair virials of the last rate evaluation, recomputed on the same inputs into scratch
+        # rates (the integrator's acc, drhodt, gradv are left alone)
+        vir_c = np.zeros((D, D))
+        vir_v = np.zeros((D, D))
+        virial = pairs.compute_rates_gather if self.deterministic else pairs.compute_rates
+        virial(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw,
+               self.kernel_id, d.mass, d.visc_a, d.visc_ab, np.empty((n, D)), np.empty(n), np.empty((n, D, D)),
+               vir_c, vir_v)
+        total = self.comm.allreduce_sum(np.concatenate([s, vir_c.ravel(), vir_v.ravel(), [n]]))
+        s = total[:len(s)]
+        vir_c = total[len(s):len(s) + D * D].reshape(D, D)
+        vir_v = total[len(s) + D * D:len(s) + 2 * D * D].reshape(D, D)
+        n_global = int(round(total[-1]))
+        rho = st.rho[:n]
+        rho_min = self.comm.allreduce_min(float(rho.min()) if n else math.inf)
+        rho_max = self.comm.allreduce_max(float(rho.max()) if n else -math.inf)
         N = d.n_particles
         D2 = D * D
         QQ = s[:D2].reshape(D, D) / N
         momentum = s[D2 + 2:D2 + 2 + D].copy()
         grad_mean = s[D2 + 2 + D:2 * D2 + 2 + D].reshape(D, D) / N
         kin = s[2 * D2 + 2 + D:].reshape(D, D)  # sum m u u
-        rho = st.rho[:n]
-        # pair virials of the last rate evaluation: the generic kernel on the same inputs,
-        # into scratch rates (the integrator's acc, drhodt, gradv are left alone)
-        vir_c = np.zeros((D, D))
-        vir_v = np.zeros((D, D))
-        pairs.compute_rates(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, self.domain.nbr_start,
-                            self.domain.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab,
-                            np.empty((n, D)), np.empty(n), np.empty((n, D, D)), vir_c, vir_v)
         V = d.volume
         return {
             "step": self.step, "time": self.time, "strain": d.shear_rate * self.time,
@@ -153,24 +197,54 @@ class Simulation:
             "kinetic_energy": s[D2 + 1], "kinetic_energy_peculiar": 0.5 * np.trace(kin),
             "momentum": momentum,
             "pressure_kinetic": kin / V, "pressure_conservative": vir_c / V, "pressure_friction": vir_v / V,
-            "density_min": float(rho.min()) if n else math.inf,
-            "density_max": float(rho.max()) if n else -math.inf,
-            "n_particles": n, "wall_seconds": time.monotonic() - self._t_wall0,
+            "density_min": rho_min, "density_max": rho_max,
+            "n_particles": n_global, "wall_seconds": time.monotonic() - self._t_wall0,
         }
 
+    # --------------------------------------------------------------- guards
     def check_state(self):
+        """Global particle count and finite fields (collectives); RuntimeGuardError on every rank."""
         st = self.state
         n = st.n_owned
-        if n != self.d.n_particles:
-            raise RuntimeGuardError(f"lost particles: expected {self.d.n_particles}, found {n}")
+        problems = []
         for name in ("x", "v", "Q", "rho"):
             arr = getattr(st, name)[:n]
             if not np.all(np.isfinite(arr)):
                 bad = np.nonzero(~np.isfinite(arr.reshape(n, -1)).all(axis=1))[0][:5]
-                raise RuntimeGuardError(f"non-finite {name} at step {self.step} (t = {self.time:.4g}) for "
-                                        f"particle ids {st.gid[bad].tolist()}: the time step may be too large "
-                                        f"(run.dt = {self.dt:.4g})")
+                problems.append(f"non-finite {name} at step {self.step} (t = {self.time:.4g}) on rank {self.rank} "
+                                f"for particle ids {st.gid[bad].tolist()}: the time step may be too large "
+                                f"(run.dt = {self.dt:.4g})")
+        n_global = self.comm.sum_int(n)
+        if n_global != self.d.n_particles:
+            problems.append(self._lost_particles_message(n_global))
+        gathered = self.comm.gather(problems)
+        message = "; ".join(p for ps in gathered for p in ps) if self.rank == 0 else None
+        message = self.comm.bcast(message)
+        if message:
+            self.failure = message
+            raise RuntimeGuardError(message)
 
+    def _lost_particles_message(self, n_global):
+        """'lost particles: expected N, found M' with the missing and duplicated ids (collective)."""
+        N = self.d.n_particles
+        st = self.state
+        gids = st.gid[:st.n_owned]
+        counts = np.bincount(gids[(gids >= 0) & (gids < N)], minlength=N).astype(np.float64)
+        counts = self.comm.allreduce_sum(counts)
+        missing = np.nonzero(counts == 0)[0][:10].tolist()
+        dup = np.nonzero(counts > 1)[0][:10]
+        where = [f"{g} at {st.x[k].round(6).tolist()} on rank {self.rank}"
+                 for g in dup for k in np.nonzero(gids == g)[0][:1]]
+        return (f"lost particles: expected {N}, found {n_global} at step {self.step}; missing ids {missing}"
+                + (f"; duplicated ids {', '.join(where)}" if where else ""))
+
+    def _all_finite(self):
+        st = self.state
+        n = st.n_owned
+        ok = all(np.all(np.isfinite(getattr(st, f)[:n])) for f in CHECKPOINT_FIELDS if f != "gid")
+        return not self.comm.any(not ok)
+
+    # ---------------------------------------------------------------- files
     def snapshot_arrays(self):
         """Owned rows with positions wrapped into the box (Lees-Edwards remap applied)."""
         st = self.state
@@ -182,61 +256,177 @@ class Simulation:
                                     self.box.shear_velocity)
         return st.gid[:n].copy(), x, v, st.Q[:n].copy(), st.rho[:n].copy()
 
+    def write_snapshot(self, path):
+        """Collective snapshot: rows routed to ranks by id range, so the file is sorted by id."""
+        from .io.snapshot import write_snapshot
+        gid, x, v, Q, rho = self.snapshot_arrays()
+        D = self.dim
+        packed = np.hstack([gid.view(np.float64).reshape(-1, 1), x, v, Q, rho.reshape(-1, 1)])
+        P = self.comm.size
+        dest = np.minimum((gid * P) // max(1, self.d.n_particles), P - 1).astype(np.int64)
+        got = self.comm.route(packed, dest)
+        order = np.argsort(np.ascontiguousarray(got[:, 0]).view(np.int64), kind="stable")
+        got = got[order]
+        attrs = {"step": self.step, "time": self.time, "strain": self.d.shear_rate * self.time,
+                 "le_offset": self.box.offset(self.step), "config": config_mod.to_toml(self.cfg)}
+        if self.run_id:
+            attrs["run_id"] = self.run_id
+        return write_snapshot(path, self.comm.mpi, np.ascontiguousarray(got[:, 0]).view(np.int64).copy(),
+                              got[:, 1:1 + D].copy(), got[:, 1 + D:1 + 2 * D].copy(),
+                              got[:, 1 + 2 * D:1 + 3 * D].copy(), got[:, 1 + 3 * D].copy(), attrs,
+                              backend=self.cfg["output"]["io_backend"])
+
+    def checkpoint_attrs(self):
+        dom = self.domain
+        return {"step": self.step, "time": self.time, "dt": self.dt, "seed": int(self.seed),
+                "step_build": -1 if dom.step_build is None else dom.step_build, "n_builds": dom.n_builds,
+                "crossings_up": dom.crossings_up, "crossings_down": dom.crossings_down,
+                "le_offset": self.box.offset(self.step), "n_particles": self.d.n_particles, "dim": self.dim,
+                "lengths": np.asarray(self.d.lengths), "deterministic": self.deterministic,
+                "config": config_mod.to_toml(self.cfg), "run_id": self.run_id or ""}
+
+    def write_checkpoint(self, folder):
+        """Collective checkpoint into folder (atomic; refused for a state holding NaN or Inf)."""
+        from .io.checkpoint import write_checkpoint
+        self.start()
+        if not self._all_finite():
+            raise RuntimeGuardError(f"state at step {self.step} holds NaN or Inf: no checkpoint written "
+                                    f"(the last good checkpoint in {folder} is kept)")
+        n = self.state.n_owned
+        fields = {f: getattr(self.state, f)[:n] for f in CHECKPOINT_FIELDS}
+        keep = self.cfg["output"]["checkpoint_keep"]
+        path, backend = write_checkpoint(folder, self.comm.mpi, fields, self.checkpoint_attrs(), keep=keep,
+                                         backend=self.cfg["output"]["io_backend"])
+        return path
+
+    def _load_checkpoint(self, path):
+        """State, step and domain bookkeeping from a checkpoint (collective; CheckpointError if unusable)."""
+        from .io.checkpoint import read_checkpoint
+        from .io.particles import read_particle_file
+        # attributes first (every rank), to refuse a mismatch before reading the particles
+        _, attrs = read_particle_file(path, self.comm.mpi, names=["gid"], block="even")
+        check_compatible(path, attrs, self.cfg, self.d)
+        same_layout = int(attrs["n_ranks"]) == self.comm.size
+        fields, attrs = read_checkpoint(path, self.comm.mpi, block="own" if same_layout else "even")
+        st = self.state
+        n = len(fields["gid"])
+        st.reserve(n)
+        st.n_owned = n
+        st.n_ghost = 0
+        for f in CHECKPOINT_FIELDS:
+            getattr(st, f)[:n] = fields[f]
+        self.step = int(attrs["step"])
+        self.run_id = str(attrs.get("run_id", "")) or None
+        self.restart_attrs = attrs
+        dom = self.domain
+        dom.n_builds = int(attrs["n_builds"])
+        dom.crossings_up = int(attrs["crossings_up"])
+        dom.crossings_down = int(attrs["crossings_down"])
+        step_build = int(attrs["step_build"])
+        if step_build < 0:  # written before the first step's list existed: start afresh
+            return
+        dom.reconstruct(st, step_build, self.step)
+        d = self.d
+        pairs.compute_stress_rho2(st.rho_pred, st.Q, st.n_total, d.C5, d.C3 - d.pressure_offset, self.C4_momentum,
+                                  st.stress_rho2)
+        self._started = True  # the rates of the last step come from the checkpoint
+
     # ------------------------------------------------------------------- run
     def run(self):
-        """Run to run.t_end with output, progress and the closing summary. Returns the summary dict."""
-        from .io.snapshot import write_snapshot
+        """Run to run.t_end with output, checkpoints, progress and the closing summary (collective).
+
+        Returns the summary dict; summary["stopped"] names the reason when the run
+        stopped early for resubmission (signal, STOP file, run.max_wall_hours), after
+        writing a checkpoint.
+        """
         from .io.timeseries import TimeSeriesWriter
 
-        cfg, d = self.cfg, self.d
+        cfg, d, comm = self.cfg, self.d, self.comm
         out = self.out_dir
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "snapshots").mkdir(exist_ok=True)
+        restarted = self.restart_attrs is not None
+        if self.run_id is None:
+            self.run_id = comm.bcast(uuid.uuid4().hex if self.rank == 0 else None)
         toml_text = config_mod.to_toml(cfg)
-        (out / "config.resolved.toml").write_text(toml_text)
-        attrs = {k: (np.asarray(v) if isinstance(v, tuple) else v) for k, v in d.as_dict().items()
-                 if k != "si" and v is not None}
-        ts = TimeSeriesWriter(out / "timeseries.h5", self.dim, toml_text, attrs, cfg["output"]["flush_seconds"])
-        self.log(f"parsph {__version__}: run folder {out}")
+        ts = None
+        if self.rank == 0:
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "snapshots").mkdir(exist_ok=True)
+            (out / "config.resolved.toml").write_text(toml_text)
+        rows = {k: [] for k in ("time", "polymer_stress", "Q2_mean", "shear_rate_sph", "kinetic_energy_peculiar",
+                                "pressure_conservative")}
+        failure = None
+        if self.rank == 0:
+            try:
+                attrs = {k: (np.asarray(v) if isinstance(v, tuple) else v) for k, v in d.as_dict().items()
+                         if k != "si" and v is not None}
+                ts = TimeSeriesWriter(out / "timeseries.h5", self.dim, toml_text, attrs, cfg["output"]["flush_seconds"],
+                                      resume_step=self.step if restarted else None,
+                                      root_attrs={"run_id": self.run_id, "n_ranks": comm.size})
+                if ts.kept is not None:
+                    for k in rows:
+                        rows[k] = list(ts.kept[k])
+            except CheckpointError as e:
+                failure = str(e)
+        failure = comm.bcast(failure)
+        if failure:
+            raise CheckpointError(failure)
+        ckpt_dir = out / "checkpoints"
+        self.log(f"parsph {__version__}: run folder {out}, {comm.size} rank{'s' if comm.size > 1 else ''}"
+                 f"{', deterministic pair sums' if self.deterministic else ''}")
+        if restarted:
+            self.log(f"  restarted at step {self.step} (t = {self.time:.6g}) from a checkpoint written on "
+                     f"{int(self.restart_attrs['n_ranks'])} rank(s)")
         self.log(config_mod.describe(d))
         every = d.timeseries_every
-        snap_every = int(round(cfg["output"]["snapshot_every"] / self.dt)) if cfg["output"]["snapshot_every"] > 0 else 0
-        snap_steps = {int(round(t / self.dt)) for t in cfg["output"]["snapshot_times"]}
+        o = cfg["output"]
+        snap_every = int(round(o["snapshot_every"] / self.dt)) if o["snapshot_every"] > 0 else 0
+        snap_steps = {int(round(t / self.dt)) for t in o["snapshot_times"]}
+        ckpt_every = o["checkpoint_every_steps"]
         n_end = d.n_steps
         self._t_wall0 = time.monotonic()
         t_compile = time.monotonic()
         self.start()
         self.log(f"  initial rates (includes numba compilation or cache load): {time.monotonic() - t_compile:.2f} s")
-        rows = {k: [] for k in ("time", "polymer_stress", "Q2_mean", "shear_rate_sph", "kinetic_energy_peculiar",
-                                "pressure_conservative")}
 
         def output():
             if self.step % every == 0 or self.step == n_end:
                 row = self.observables()
-                ts.append(row)
-                for k in rows:
-                    rows[k].append(row[k])
+                if ts is not None:
+                    ts.append(row)
+                    for k in rows:
+                        rows[k].append(row[k])
             if self.step in snap_steps or (snap_every and self.step % snap_every == 0):
-                gid, x, v, Q, rho = self.snapshot_arrays()
-                write_snapshot(out / "snapshots" / f"snap_{self.step:09d}.h5", gid, x, v, Q, rho,
-                               {"step": self.step, "time": self.time, "strain": d.shear_rate * self.time,
-                                "le_offset": self.box.offset(self.step), "config": toml_text})
+                self.write_snapshot(out / "snapshots" / f"snap_{self.step:09d}.h5")
 
-        output()
+        if not restarted:
+            output()
         prog = cfg["run"]["progress_seconds"]
         t_last = time.monotonic()
         t_loop0 = time.monotonic()
+        t_ckpt = time.monotonic()
         step_loop0 = self.step
-        next_out = {*(range(every, n_end + 1, every)), *(s for s in snap_steps if 0 < s <= n_end)}
+        wanted = {*(range(every, n_end + 1, every)), *(s for s in snap_steps if 0 < s <= n_end)}
         if snap_every:
-            next_out |= set(range(snap_every, n_end + 1, snap_every))
-        next_out.add(n_end)
-        stops = sorted(next_out)
+            wanted |= set(range(snap_every, n_end + 1, snap_every))
+        if ckpt_every:
+            wanted |= set(range(ckpt_every, n_end + 1, ckpt_every))
+        wanted.add(n_end)
+        stops = sorted(s for s in wanted if s > self.step)
+        stopper = _Stopper(out, comm, cfg["run"]["max_wall_hours"])
+        stopped = None
         try:
             for target in stops:
-                self.advance(target - self.step)
+                while self.step < target and stopped is None:
+                    self.advance(min(target - self.step, POLL_STEPS))
+                    stopped = stopper.poll()
                 self.check_state()
                 output()
+                wall_due = o["checkpoint_wall_hours"] > 0 and time.monotonic() - t_ckpt >= 3600 * o["checkpoint_wall_hours"]
+                if stopped or (ckpt_every and self.step % ckpt_every == 0) or comm.any(wall_due):
+                    self.write_checkpoint(ckpt_dir)
+                    t_ckpt = time.monotonic()
+                if stopped:
+                    break
                 now = time.monotonic()
                 if prog > 0 and now - t_last >= prog:
                     t_last = now
@@ -244,25 +434,126 @@ class Simulation:
                     left = (n_end - self.step) * d.n_particles / rate
                     self.log(f"  step {self.step}/{n_end}  t = {self.time:.3f}/{n_end * self.dt:.3f}  "
                              f"{rate:.3g} particle-steps/s  {format_duration(left)} left")
+            if stopped is None:
+                self.write_checkpoint(ckpt_dir)
+        except RuntimeGuardError:
+            self._diagnostic_snapshot()
+            raise
         finally:
-            ts.flush(final=True)
+            stopper.restore()
+            if ts is not None:
+                ts.flush(final=True)
         wall = time.monotonic() - t_loop0
         rate = (self.step - step_loop0) * d.n_particles / max(wall, 1e-9)
+        summary = {"particle_steps_per_second": rate, "wall_seconds": wall, "steps": self.step,
+                   "neighbour_rebuilds": self.domain.n_builds, "dt": self.dt, "n_ranks": comm.size,
+                   "lees_edwards_crossings": [self.domain.crossings_up, self.domain.crossings_down],
+                   "stopped": stopped}
+        if stopped:
+            self.log(f"stopped at step {self.step} (t = {self.time:.6g}): {stopped}; checkpoint written, "
+                     f"continue with --restart")
+            return summary
         ts_data = {k: np.asarray(v) for k, v in rows.items()}
-        summary = analysis.steady_summary(ts_data, self.dim, d.shear_rate, d.C2, d.C4,
-                                          cfg["output"]["steady_after"], cfg["output"]["block_time"])
-        summary.update(analysis.noise_summary(ts_data, d, cfg["output"]["steady_after"], cfg["output"]["block_time"]))
-        summary.update({"particle_steps_per_second": rate, "wall_seconds": wall, "steps": self.step,
-                        "neighbour_rebuilds": self.domain.n_builds, "dt": self.dt,
-                        "lees_edwards_crossings": [self.domain.crossings_up, self.domain.crossings_down]})
-        (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2))
+        if self.rank == 0:
+            summary.update(analysis.steady_summary(ts_data, self.dim, d.shear_rate, d.C2, d.C4,
+                                                   o["steady_after"], o["block_time"]))
+            summary.update(analysis.noise_summary(ts_data, d, o["steady_after"], o["block_time"]))
+            (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2))
         self.log(f"done: {self.step} steps in {format_duration(wall)} ({rate:.3g} particle-steps/s, "
                  f"{self.domain.n_builds} list rebuilds)")
-        self.log(analysis.format_summary(summary))
-        noise = analysis.format_noise(summary)
-        if noise:
-            self.log(noise)
+        if self.rank == 0:
+            self.log(analysis.format_summary(summary))
+            noise = analysis.format_noise(summary)
+            if noise:
+                self.log(noise)
         return summary
+
+    def _diagnostic_snapshot(self):
+        """After a failed guard: write the state (as it is) to snapshots/diagnostic_<step>.h5 (collective)."""
+        path = self.out_dir / "snapshots" / f"diagnostic_{self.step:09d}.h5"
+        try:
+            self.write_snapshot(path)
+            self.log(f"parsph: diagnostic snapshot written to {path}")
+        except Exception as e:  # the guard's message matters more than this file
+            self.log(f"parsph: could not write the diagnostic snapshot {path}: {e}")
+
+
+def check_compatible(path, attrs, cfg, d):
+    """CheckpointError naming every physics setting in which the checkpoint differs from cfg."""
+    import tomllib
+    if not attrs.get("complete", False):
+        raise CheckpointError(f"{path} was not completely written: restart from an earlier checkpoint")
+    try:
+        saved = tomllib.loads(str(attrs["config"]))
+    except (KeyError, tomllib.TOMLDecodeError) as e:
+        raise CheckpointError(f"{path} holds no readable configuration ({e}): it is not a parsph checkpoint")
+    diffs = []
+    for section, keys in cfg.items():
+        allowed = RESTART_MAY_CHANGE.get(section, ())
+        if allowed == "*":
+            continue
+        for key, value in keys.items():
+            if key in allowed:
+                continue
+            old = saved.get(section, {}).get(key, "<absent>")
+            if old != value and not (isinstance(old, (int, float)) and isinstance(value, (int, float))
+                                     and float(old) == float(value)):
+                diffs.append(f"{section}.{key} = {old!r} in the checkpoint, {value!r} now")
+    if int(attrs.get("dim", -1)) != d.dim and not any(s.startswith("box.dim") for s in diffs):
+        diffs.append(f"dimension {attrs.get('dim')} in the checkpoint, {d.dim} now")
+    if int(attrs.get("n_particles", -1)) != d.n_particles or int(attrs["rank_offsets"][-1]) != d.n_particles:
+        if not any(s.startswith("sph.n_particles") for s in diffs):
+            diffs.append(f"{int(attrs['rank_offsets'][-1])} particles in the checkpoint, {d.n_particles} now")
+    if abs(float(attrs.get("dt", d.dt)) - d.dt) > 1e-15 * d.dt and not any(s.startswith("run.dt") for s in diffs):
+        diffs.append(f"time step {float(attrs['dt'])!r} in the checkpoint, {d.dt!r} now")
+    if diffs:
+        raise CheckpointError(f"{path} does not match this configuration: " + "; ".join(diffs)
+                              + ". Only run.t_end, run.progress_seconds, run.max_wall_hours, output.* and the "
+                              "number of ranks may change on a restart; start a new run for other changes")
+
+
+class _Stopper:
+    """SIGTERM/SIGUSR1, a STOP file in the run folder and run.max_wall_hours, polled collectively."""
+
+    def __init__(self, out_dir, comm, max_wall_hours):
+        self.comm = comm
+        self.stop_file = Path(out_dir) / "STOP"
+        self.deadline = time.monotonic() + 3600 * max_wall_hours if max_wall_hours > 0 else None
+        self.signalled = None
+        self.previous = {}
+        try:
+            for sig in (signal.SIGTERM, signal.SIGUSR1):
+                self.previous[sig] = signal.signal(sig, self._on_signal)
+        except ValueError:  # not the main thread (e.g. a test runner thread): no handlers
+            self.previous = {}
+
+    def _on_signal(self, signum, frame):
+        self.signalled = signal.Signals(signum).name
+
+    def restore(self):
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+        self.previous = {}
+
+    def poll(self):
+        """None, or why to stop (the same answer on every rank)."""
+        reasons = []
+        if self.signalled:
+            reasons.append(f"received {self.signalled}")
+        if self.comm.rank == 0 and self.stop_file.exists():
+            reasons.append(f"found {self.stop_file}")
+            try:
+                self.stop_file.unlink()
+            except OSError:
+                pass
+        if self.deadline is not None and time.monotonic() >= self.deadline:
+            reasons.append("reached run.max_wall_hours")
+        stop = self.comm.any(bool(reasons))
+        if not stop:
+            return None
+        gathered = self.comm.gather(reasons)
+        text = "; ".join(sorted({r for rs in gathered for r in rs})) if self.comm.rank == 0 else None
+        return self.comm.bcast(text)
 
 
 def format_duration(sec):

@@ -19,6 +19,9 @@ import numpy as np
 
 # fields that belong to a particle and move with it (sorting, migration, checkpoints)
 PARTICLE_FIELDS = ("gid", "x", "v", "v_pred", "Q", "rho", "rho_pred", "acc", "drhodt", "gradv")
+# what a checkpoint holds per particle: the above plus the positions of the last list build
+# (the rebuild criterion and the restart's reconstruction of that build read them)
+CHECKPOINT_FIELDS = PARTICLE_FIELDS + ("x_build",)
 
 
 class ParticleState:
@@ -73,10 +76,45 @@ class ParticleState:
         self.drhodt[:n] = 0.0
         self.gradv[:n] = 0.0
 
-    def permute_owned(self, order):
+    def field_columns(self, fields):
+        """Number of float64 columns of each field in a packed row (gid travels as a bit view)."""
+        return [int(np.prod(self._shapes()[f][0], dtype=np.int64)) for f in fields]
+
+    def pack_rows(self, rows, fields=PARTICLE_FIELDS):
+        """Owned rows `rows` as one float64 matrix (for migration messages); ids bit-exact."""
+        cols = []
+        for f, width in zip(fields, self.field_columns(fields)):
+            arr = getattr(self, f)[rows]
+            if arr.dtype == np.int64:
+                arr = arr.view(np.float64)
+            cols.append(arr.reshape(len(rows), width))
+        return np.hstack(cols) if cols else np.empty((len(rows), 0))
+
+    def remove_and_append(self, keep, packed, fields=PARTICLE_FIELDS):
+        """Keep owned rows where `keep` is True (in order), then append the packed rows; ghosts dropped."""
+        n_keep = int(np.count_nonzero(keep))
+        n_new = packed.shape[0]
+        idx = np.nonzero(keep)[0]
+        if n_keep < self.n_owned:
+            for f in fields:
+                arr = getattr(self, f)
+                arr[:n_keep] = arr[idx]
+        self.reserve(n_keep + n_new)
+        col = 0
+        for f, width in zip(fields, self.field_columns(fields)):
+            arr = getattr(self, f)
+            block = np.ascontiguousarray(packed[:, col:col + width])
+            if arr.dtype == np.int64:
+                block = block.view(np.int64)
+            arr[n_keep:n_keep + n_new] = block.reshape((n_new,) + arr.shape[1:])
+            col += width
+        self.n_owned = n_keep + n_new
+        self.n_ghost = 0
+
+    def permute_owned(self, order, fields=PARTICLE_FIELDS):
         """Reorder owned rows: new row k = old row order[k] (ghosts are dropped)."""
         n = self.n_owned
-        for name in PARTICLE_FIELDS:
+        for name in fields:
             arr = getattr(self, name)
             arr[:n] = arr[:n][order]
         self.n_ghost = 0

@@ -71,7 +71,9 @@ def test_pair_set_equals_brute_force(dim, offset_fraction):
     assert got == ref
     # ghosts carry the Lees-Edwards velocity jump and unchanged Q, rho
     ng = st.n_ghost
-    src = dom.ghost_src
+    row_of_gid = np.empty(n, np.int64)
+    row_of_gid[st.gid[:n]] = np.arange(n)
+    src = row_of_gid[st.gid[n:n + ng]]
     dv = st.v_pred[n:n + ng] - st.v_pred[src]
     assert np.allclose(dv[:, 0], dom.ghost_iy * gdot * lengths[1], atol=1e-14)
     assert np.allclose(dv[:, 1:], 0.0)

@@ -1,31 +1,32 @@
-"""Particle snapshots: snapshots/snap_<step>.h5 with id, r, v, Q, rho sorted by id."""
-import h5py
+"""Particle snapshots: snapshots/snap_<step>.h5 with id, r, v, Q, rho.
+
+Written collectively by all ranks (io/particles.py); the caller hands every
+rank the particles of a contiguous id range, in id order, so the file is sorted
+by id whatever the number of ranks.
+"""
 import numpy as np
 
 from .. import __version__
+from .particles import read_particle_file, write_particle_file
 from .schema import SCHEMA_VERSION, SNAPSHOT
 
 
-def write_snapshot(path, gid, r, v, Q, rho, attrs):
-    order = np.argsort(gid, kind="stable")
-    data = {"id": gid[order], "r": r[order], "v": v[order], "Q": Q[order], "rho": rho[order]}
-    tmp = str(path) + ".tmp"
-    with h5py.File(tmp, "w") as f:
-        f.attrs["schema"] = "parsph.snapshot"
-        f.attrs["schema_version"] = SCHEMA_VERSION
-        f.attrs["parsph_version"] = __version__
-        for k, val in attrs.items():
-            f.attrs[k] = val
-        for name, (units, desc) in SNAPSHOT.items():
-            ds = f.create_dataset(name, data=data[name])
-            ds.attrs["units"] = units
-            ds.attrs["description"] = desc
-    import os
-    os.replace(tmp, path)
+def write_snapshot(path, comm, gid, r, v, Q, rho, attrs, backend="auto"):
+    """Collective write of this rank's rows (already in global id order); returns the backend used."""
+    fields = {"id": gid, "r": r, "v": v, "Q": Q, "rho": rho}
+    meta = {"schema": "parsph.snapshot", "schema_version": SCHEMA_VERSION, "parsph_version": __version__,
+            **attrs}
+    ds_attrs = {name: {"units": units, "description": desc} for name, (units, desc) in SNAPSHOT.items()}
+    return write_particle_file(path, comm, fields, meta, dataset_attrs=ds_attrs, backend=backend)
 
 
-def read_snapshot(path):
-    with h5py.File(path, "r") as f:
-        out = {k: f[k][()] for k in SNAPSHOT}
-        out["attrs"] = dict(f.attrs)
+def read_snapshot(path, comm=None):
+    """All rows of a snapshot, sorted by id, plus 'attrs' (serial read when comm is None)."""
+    if comm is None:
+        from mpi4py import MPI
+        comm = MPI.COMM_SELF
+    fields, attrs = read_particle_file(path, comm, names=list(SNAPSHOT), block="all")
+    order = np.argsort(fields["id"], kind="stable")
+    out = {k: v[order] for k, v in fields.items()}
+    out["attrs"] = attrs
     return out

@@ -17,13 +17,27 @@ from .schema import SCHEMA_VERSION, TIMESERIES, TIMESERIES_INTEGER, timeseries_r
 
 
 class TimeSeriesWriter:
-    def __init__(self, path, dim, config_toml, derived_attrs, flush_seconds=10.0):
+    """Rank 0's writer of timeseries.h5 (the other ranks contribute through reductions).
+
+    resume_step: continue an existing file after a restart: rows with step >
+    resume_step (written after the checkpoint by the interrupted run) are cut,
+    so the continued series has neither duplicated nor missing rows.
+    """
+
+    def __init__(self, path, dim, config_toml, derived_attrs, flush_seconds=10.0, resume_step=None,
+                 root_attrs=None):
         self.path = path
         self.flush_seconds = flush_seconds
         self.rows = []
         self.last_flush = time.monotonic()
         self._warned = False
+        if resume_step is not None:
+            self.kept = self._resume(dim, int(resume_step))
+            return
+        self.kept = None
         with _open(path, "w") as f:
+            for k, v in (root_attrs or {}).items():
+                f.attrs[k] = v
             f.attrs["schema"] = "parsph.timeseries"
             f.attrs["schema_version"] = SCHEMA_VERSION
             f.attrs["parsph_version"] = __version__
@@ -39,6 +53,27 @@ class TimeSeriesWriter:
                                       chunks=(512,) + shape)
                 ds.attrs["units"] = units
                 ds.attrs["description"] = desc
+
+    def _resume(self, dim, step):
+        """Cut rows after `step`; returns the kept rows as a dict of arrays (for the closing summary)."""
+        from ..errors import CheckpointError
+        try:
+            f = _open(self.path, "a")
+        except (OSError, FileNotFoundError) as e:
+            raise CheckpointError(f"cannot continue {self.path} ({e}): the restart needs the run folder's "
+                                  f"time series; restart with --out pointing to the original run folder")
+        with f:
+            names = [n for n in TIMESERIES if n in f]
+            if sorted(names) != sorted(TIMESERIES) or f["polymer_stress"].shape[1:] != (dim, dim):
+                raise CheckpointError(f"{self.path} does not have this parsph's time-series layout in {dim}D "
+                                      f"(datasets {sorted(f.keys())}): continue in a new run folder")
+            steps = f["step"][()]
+            keep = int(np.searchsorted(steps, step, side="right"))
+            kept = {}
+            for name in TIMESERIES:
+                f[name].resize(keep, axis=0)
+                kept[name] = f[name][()]
+        return kept
 
     def append(self, row: dict):
         self.rows.append(row)

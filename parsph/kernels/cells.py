@@ -136,3 +136,107 @@ def build_half_list_sorted(x, n_owned, cell_of, owned_start, ghost_start, ghost_
     if overflow:
         return -k
     return k
+
+
+@njit(cache=True)
+def build_full_list_sorted(x, n_owned, cell_of, owned_start, ghost_start, ghost_rows, n_cells, r_list,
+                           nbr_start, nbr_rows):
+    """Verlet full list (deterministic mode); the inputs are those of build_half_list_sorted.
+
+    Row i lists every other owned row and every ghost row within r_list, found in
+    all 3^D neighbour cells (never i itself): each owned pair appears in both
+    rows. The entries come in cell order; sort_rows_by_gid puts them in the
+    order that makes a gather kernel's sums independent of the storage order.
+    Returns the number of entries, or -needed when nbr_rows is too small.
+    """
+    dim = x.shape[1]
+    r2max = r_list * r_list
+    cap = nbr_rows.shape[0]
+    nc1 = n_cells[1]
+    nc2 = n_cells[2] if dim == 3 else 1
+    k = 0
+    overflow = False
+    for i in range(n_owned):
+        nbr_start[i] = k
+        c = cell_of[i]
+        if dim == 3:
+            ca = c // (nc1 * nc2)
+            cb = (c // nc2) % nc1
+            ce = c % nc2
+        else:
+            ca = c // nc1
+            cb = c % nc1
+            ce = 0
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2] if dim == 3 else 0.0
+        for a in range(max(ca - 1, 0), min(ca + 1, n_cells[0] - 1) + 1):
+            for b in range(max(cb - 1, 0), min(cb + 1, nc1 - 1) + 1):
+                for e in range(max(ce - 1, 0), min(ce + 1, nc2 - 1) + 1):
+                    cf = (a * nc1 + b) * nc2 + e
+                    # owned rows of cell cf (contiguous), then its ghosts
+                    for j in range(owned_start[cf], owned_start[cf + 1]):
+                        if j == i:
+                            continue
+                        d0 = xi0 - x[j, 0]
+                        d1 = xi1 - x[j, 1]
+                        r2 = d0 * d0 + d1 * d1
+                        if dim == 3:
+                            d2 = xi2 - x[j, 2]
+                            r2 += d2 * d2
+                        if r2 < r2max:
+                            if k < cap:
+                                nbr_rows[k] = j
+                            else:
+                                overflow = True
+                            k += 1
+                    for p in range(ghost_start[cf], ghost_start[cf + 1]):
+                        j = ghost_rows[p]
+                        d0 = xi0 - x[j, 0]
+                        d1 = xi1 - x[j, 1]
+                        r2 = d0 * d0 + d1 * d1
+                        if dim == 3:
+                            d2 = xi2 - x[j, 2]
+                            r2 += d2 * d2
+                        if r2 < r2max:
+                            if k < cap:
+                                nbr_rows[k] = j
+                            else:
+                                overflow = True
+                            k += 1
+    nbr_start[n_owned] = k
+    if overflow:
+        return -k
+    return k
+
+
+@njit(cache=True)
+def sort_rows_by_gid(nbr_start, nbr_rows, gid, n_owned):
+    """Sort the entries of each row i < n_owned in place by gid[j] ascending (stable).
+
+    Insertion sort on a copy of the keys (rows hold ~20-120 entries). With every
+    row in gid order a gather kernel sums row i's terms in an order fixed by the
+    particles, not by their storage or by the decomposition. Within a valid box
+    (lengths > 2 r_list) a gid appears at most once per row, so there are no ties.
+    """
+    longest = 0
+    for i in range(n_owned):
+        m = nbr_start[i + 1] - nbr_start[i]
+        if m > longest:
+            longest = m
+    keys = np.empty(longest, np.int64)
+    for i in range(n_owned):
+        lo = nbr_start[i]
+        m = nbr_start[i + 1] - lo
+        for q in range(m):
+            keys[q] = gid[nbr_rows[lo + q]]
+        for q in range(1, m):
+            key = keys[q]
+            row = nbr_rows[lo + q]
+            p = q - 1
+            while p >= 0 and keys[p] > key:
+                keys[p + 1] = keys[p]
+                nbr_rows[lo + p + 1] = nbr_rows[lo + p]
+                p -= 1
+            keys[p + 1] = key
+            nbr_rows[lo + p + 1] = row

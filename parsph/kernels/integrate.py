@@ -161,24 +161,49 @@ def wrap_lees_edwards(x, v, v_pred, n, lengths, offset, shear_velocity):
 
 
 @njit(cache=True, error_model="numpy")
-def update_ghosts(x, v_pred, rho_pred, Q, n_owned, n_ghost, src, shift, image_y,
-                  slide, shear_velocity):
-    """Refresh ghost rows from their owned sources with the current image transform.
+def pack_halo(x, v_pred, rho_pred, Q, rows, out):
+    """out[k] = [x, v_pred, rho_pred, Q] of row rows[k] (a halo message, 3 D + 1 columns)."""
+    dim = x.shape[1]
+    for k in range(rows.shape[0]):
+        r = rows[k]
+        for a in range(dim):
+            out[k, a] = x[r, a]
+            out[k, dim + a] = v_pred[r, a]
+            out[k, 2 * dim + 1 + a] = Q[r, a]
+        out[k, 2 * dim] = rho_pred[r]
 
-    x_g = x_src + shift_g + image_y_g * slide e_x   (slide: offset change since the build)
-    v_g = v_src + image_y_g * shear_velocity e_x; rho and Q are copied unchanged.
+
+@njit(cache=True, error_model="numpy")
+def unpack_halo(buf, x, v_pred, rho_pred, Q, first_row, shift, image_y, slide, shear_velocity):
+    """Write halo message rows into ghost rows first_row... with the image transform.
+
+    x_g = (x_src + shift_g) + image_y_g * slide e_x   (slide: image displacement since the build)
+    v_g = v_src + image_y_g * shear_velocity e_x;  rho and Q unchanged.
+    The same arithmetic in the same order on any number of ranks.
     """
     dim = x.shape[1]
-    for g in range(n_ghost):
-        r = n_owned + g
-        s = src[g]
-        iy = image_y[g]
+    for k in range(buf.shape[0]):
+        r = first_row + k
         for a in range(dim):
-            x[r, a] = x[s, a] + shift[g, a]
+            x[r, a] = buf[k, a] + shift[k, a]
+            v_pred[r, a] = buf[k, dim + a]
+            Q[r, a] = buf[k, 2 * dim + 1 + a]
+        x[r, 0] += image_y[k] * slide
+        v_pred[r, 0] += image_y[k] * shear_velocity
+        rho_pred[r] = buf[k, 2 * dim]
+
+
+@njit(cache=True, error_model="numpy")
+def copy_images(x, v_pred, rho_pred, Q, first_row, src, shift):
+    """Periodic copies: row first_row + k = row src[k] shifted by shift[k] (src rows precede first_row)."""
+    dim = x.shape[1]
+    for k in range(src.shape[0]):
+        r = first_row + k
+        s = src[k]
+        for a in range(dim):
+            x[r, a] = x[s, a] + shift[k, a]
             v_pred[r, a] = v_pred[s, a]
             Q[r, a] = Q[s, a]
-        x[r, 0] += iy * slide
-        v_pred[r, 0] += iy * shear_velocity
         rho_pred[r] = rho_pred[s]
 
 

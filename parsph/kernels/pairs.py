@@ -421,3 +421,426 @@ def compute_concentration_gradient(x, rho, n_owned, nbr_start, nbr_rows, rc, cw,
                 out[i, a] -= vj * F * d
                 if j < n_owned:
                     out[j, a] += vi * F * d
+
+
+# --- gather kernels (deterministic mode) ------------------------------------------------
+# Over a full list whose rows are sorted by gid (cells.build_full_list_sorted +
+# cells.sort_rows_by_gid): each owned row i sums only its own pair terms, in list
+# order, and writes nothing to other rows. The result of row i then depends only on
+# the ordered values of its neighbours, the same on any number of ranks and for any
+# storage order. Each pair is evaluated from both sides (twice the pair work of the
+# half list); the momentum pair term is written so that the term of (j, i) is the
+# exact negative of that of (i, j): differences x_i - x_j, v_i - v_j, sums S_i + S_j,
+# products symmetric in i and j (1/rho_i * 1/rho_j).
+
+
+@njit(cache=True, error_model="numpy")
+def compute_rates_gather(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
+                         rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric):
+    """compute_rates in gather form over a full list: the same physics, inputs and outputs.
+
+    acc[i], drhodt[i], gradv[i] accumulate only the terms of row i, in list order:
+      acc[i]    = sum_j f_ij,  f_ij = m F (S_i + S_j).x_ij - m F (1/rho_i)(1/rho_j) [a v_ij + a b (e.v_ij) e]
+                  with f_ji = -f_ij exactly (bitwise), so total momentum is conserved to round-off;
+      drhodt[i] = -rho_i sum_j (m F v_ij.x_ij) (1/rho_j);
+      gradv[i]  = (m/rho_i) sum_j F x_ij (x) v_ij.
+    virial_cons, virial_fric: every listed pair (i, j) within rc with weight 0.5 m (each
+    pair is seen from both sides, on this or another rank); summed over rows in storage
+    order, so (unlike the per-row rates) they are equal to round-off, not bitwise,
+    across decompositions. Pass virial_cons and virial_fric of shape (0, 0) to skip them
+    (the step: they cost ~25 % of the kernel); acc, drhodt, gradv are the same either way.
+    D = 2 and D = 3 run specialised paths with scalar locals (bit-identical to the generic one).
+    """
+    if x.shape[1] == 2:
+        _rates_gather_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
+                         visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric)
+    elif x.shape[1] == 3:
+        _rates_gather_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
+                         visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric)
+    else:
+        _rates_gather_nd(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
+                         visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric)
+
+
+@njit(cache=True, error_model="numpy")
+def _rates_gather_nd(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
+                     rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric):
+    """compute_rates_gather for any D (the reference form; _rates_gather_2d is its fast copy)."""
+    dim = x.shape[1]
+    with_virials = virial_cons.shape[0] > 0 and virial_fric.shape[0] > 0
+    if with_virials:
+        virial_cons[:, :] = 0.0
+        virial_fric[:, :] = 0.0
+    rc2 = rc * rc
+    f0 = f_prefactor(kernel_id) * cw / rc2
+    inv_rc = 1.0 / rc
+    half_m = 0.5 * mass
+    dx = np.empty(dim)
+    dv = np.empty(dim)
+    ai = np.empty(dim)
+    gi = np.empty((dim, dim))
+    vc = np.empty((dim, dim))
+    vf = np.empty((dim, dim))
+    for i in range(n_owned):
+        inv_rhoi = 1.0 / rho[i]
+        for a in range(dim):
+            ai[a] = 0.0
+            for b in range(dim):
+                gi[a, b] = 0.0
+                vc[a, b] = 0.0
+                vf[a, b] = 0.0
+        dri = 0.0
+        for k in range(nbr_start[i], nbr_start[i + 1]):
+            j = nbr_rows[k]
+            r2 = 0.0
+            for a in range(dim):
+                dx[a] = x[i, a] - x[j, a]
+                r2 += dx[a] * dx[a]
+            if r2 >= rc2 or r2 == 0.0:
+                continue
+            F = pair_f(r2, inv_rc, f0, kernel_id)
+            vr = 0.0
+            for a in range(dim):
+                dv[a] = v[i, a] - v[j, a]
+                vr += dv[a] * dx[a]
+            inv_rhoj = 1.0 / rho[j]
+            mF = mass * F
+            cv = mF * (inv_rhoi * inv_rhoj)
+            fe = visc_ab * vr / r2
+            dri += mF * vr * inv_rhoj
+            for a in range(dim):
+                s = 0.0
+                for b in range(dim):
+                    s += (stress_rho2[i, a, b] + stress_rho2[j, a, b]) * dx[b]
+                    gi[a, b] += F * dx[a] * dv[b]
+                f_cons = mF * s
+                f_fric = -(cv * (visc_a * dv[a] + fe * dx[a]))
+                ai[a] += f_cons + f_fric
+                if with_virials:
+                    for c in range(dim):
+                        vc[c, a] += dx[c] * f_cons
+                        vf[c, a] += dx[c] * f_fric
+        drhodt[i] = -(rho[i] * dri)
+        d_inv = mass * inv_rhoi
+        for a in range(dim):
+            acc[i, a] = ai[a]
+            for b in range(dim):
+                gradv[i, a, b] = gi[a, b] * d_inv
+                if with_virials:
+                    virial_cons[a, b] += half_m * vc[a, b]
+                    virial_fric[a, b] += half_m * vf[a, b]
+
+
+@njit(cache=True, error_model="numpy")
+def _rates_gather_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
+                     rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric):
+    """compute_rates_gather for D = 2: scalar locals; the entries within rc are first
+    compacted without a branch (as in compute_rates_2d), then the pair terms run over them.
+    The same arithmetic in the same order as _rates_gather_nd: bit-identical results.
+    The body is inlined twice with a constant flag, so the step (no virials) does not
+    pay for them (they cost ~25 % of the kernel, measured)."""
+    if virial_cons.shape[0] > 0 and virial_fric.shape[0] > 0:
+        _rates_gather_2d_body(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
+                              visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric, True)
+    else:
+        _rates_gather_2d_body(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
+                              visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric, False)
+
+
+@njit(inline="always", error_model="numpy")
+def _rates_gather_2d_body(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
+                          visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric, with_virials):
+    if with_virials:
+        virial_cons[:, :] = 0.0
+        virial_fric[:, :] = 0.0
+    rc2 = rc * rc
+    f0 = f_prefactor(kernel_id) * cw / rc2
+    inv_rc = 1.0 / rc
+    half_m = 0.5 * mass
+    longest = 0
+    for i in range(n_owned):
+        m = nbr_start[i + 1] - nbr_start[i]
+        if m > longest:
+            longest = m
+    near_row = np.empty(longest, np.int64)
+    near_dx0 = np.empty(longest)
+    near_dx1 = np.empty(longest)
+    near_r2 = np.empty(longest)
+    for i in range(n_owned):
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        m = 0
+        for k in range(nbr_start[i], nbr_start[i + 1]):
+            j = nbr_rows[k]
+            dx0 = xi0 - x[j, 0]
+            dx1 = xi1 - x[j, 1]
+            r2 = dx0 * dx0 + dx1 * dx1
+            near_row[m] = j
+            near_dx0[m] = dx0
+            near_dx1[m] = dx1
+            near_r2[m] = r2
+            m += 1 if (r2 < rc2 and r2 > 0.0) else 0  # branch-free compaction, list order kept
+        vi0 = v[i, 0]
+        vi1 = v[i, 1]
+        inv_rhoi = 1.0 / rho[i]
+        sxx = stress_rho2[i, 0, 0]
+        sxy = stress_rho2[i, 0, 1]
+        syx = stress_rho2[i, 1, 0]
+        syy = stress_rho2[i, 1, 1]
+        a0 = 0.0
+        a1 = 0.0
+        dri = 0.0
+        g00 = 0.0
+        g01 = 0.0
+        g10 = 0.0
+        g11 = 0.0
+        c00 = 0.0
+        c01 = 0.0
+        c10 = 0.0
+        c11 = 0.0
+        e00 = 0.0
+        e01 = 0.0
+        e10 = 0.0
+        e11 = 0.0
+        for q in range(m):
+            j = near_row[q]
+            dx0 = near_dx0[q]
+            dx1 = near_dx1[q]
+            r2 = near_r2[q]
+            F = pair_f(r2, inv_rc, f0, kernel_id)
+            dv0 = vi0 - v[j, 0]
+            dv1 = vi1 - v[j, 1]
+            vr = dv0 * dx0 + dv1 * dx1
+            inv_rhoj = 1.0 / rho[j]
+            mF = mass * F
+            cv = mF * (inv_rhoi * inv_rhoj)
+            fe = visc_ab * vr / r2
+            txx = sxx + stress_rho2[j, 0, 0]
+            txy = sxy + stress_rho2[j, 0, 1]
+            tyx = syx + stress_rho2[j, 1, 0]
+            tyy = syy + stress_rho2[j, 1, 1]
+            fc0 = mF * (txx * dx0 + txy * dx1)
+            fc1 = mF * (tyx * dx0 + tyy * dx1)
+            ff0 = -(cv * (visc_a * dv0 + fe * dx0))
+            ff1 = -(cv * (visc_a * dv1 + fe * dx1))
+            a0 += fc0 + ff0
+            a1 += fc1 + ff1
+            dri += mF * vr * inv_rhoj
+            Fd0 = F * dx0
+            Fd1 = F * dx1
+            g00 += Fd0 * dv0
+            g01 += Fd0 * dv1
+            g10 += Fd1 * dv0
+            g11 += Fd1 * dv1
+            if with_virials:
+                c00 += dx0 * fc0
+                c01 += dx0 * fc1
+                c10 += dx1 * fc0
+                c11 += dx1 * fc1
+                e00 += dx0 * ff0
+                e01 += dx0 * ff1
+                e10 += dx1 * ff0
+                e11 += dx1 * ff1
+        acc[i, 0] = a0
+        acc[i, 1] = a1
+        drhodt[i] = -(rho[i] * dri)
+        d_inv = mass * inv_rhoi
+        gradv[i, 0, 0] = g00 * d_inv
+        gradv[i, 0, 1] = g01 * d_inv
+        gradv[i, 1, 0] = g10 * d_inv
+        gradv[i, 1, 1] = g11 * d_inv
+        if with_virials:
+            virial_cons[0, 0] += half_m * c00
+            virial_cons[0, 1] += half_m * c01
+            virial_cons[1, 0] += half_m * c10
+            virial_cons[1, 1] += half_m * c11
+            virial_fric[0, 0] += half_m * e00
+            virial_fric[0, 1] += half_m * e01
+            virial_fric[1, 0] += half_m * e10
+            virial_fric[1, 1] += half_m * e11
+
+
+@njit(cache=True, error_model="numpy")
+def _rates_gather_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
+                     rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric):
+    """compute_rates_gather for D = 3 with scalar locals (as compute_rates_3d), the same
+    arithmetic in the same order as _rates_gather_nd: bit-identical results."""
+    if virial_cons.shape[0] > 0 and virial_fric.shape[0] > 0:
+        _rates_gather_3d_body(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
+                              visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric, True)
+    else:
+        _rates_gather_3d_body(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
+                              visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric, False)
+
+
+@njit(inline="always", error_model="numpy")
+def _rates_gather_3d_body(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
+                          visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric, with_virials):
+    if with_virials:
+        virial_cons[:, :] = 0.0
+        virial_fric[:, :] = 0.0
+    rc2 = rc * rc
+    f0 = f_prefactor(kernel_id) * cw / rc2
+    inv_rc = 1.0 / rc
+    half_m = 0.5 * mass
+    vc = np.zeros((3, 3))  # virial sums of row i (conservative, friction)
+    vf = np.zeros((3, 3))
+    for i in range(n_owned):
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2]
+        vi0 = v[i, 0]
+        vi1 = v[i, 1]
+        vi2 = v[i, 2]
+        inv_rhoi = 1.0 / rho[i]
+        s00 = stress_rho2[i, 0, 0]
+        s01 = stress_rho2[i, 0, 1]
+        s02 = stress_rho2[i, 0, 2]
+        s10 = stress_rho2[i, 1, 0]
+        s11 = stress_rho2[i, 1, 1]
+        s12 = stress_rho2[i, 1, 2]
+        s20 = stress_rho2[i, 2, 0]
+        s21 = stress_rho2[i, 2, 1]
+        s22 = stress_rho2[i, 2, 2]
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        dri = 0.0
+        g00 = 0.0
+        g01 = 0.0
+        g02 = 0.0
+        g10 = 0.0
+        g11 = 0.0
+        g12 = 0.0
+        g20 = 0.0
+        g21 = 0.0
+        g22 = 0.0
+        if with_virials:
+            vc[:, :] = 0.0
+            vf[:, :] = 0.0
+        for k in range(nbr_start[i], nbr_start[i + 1]):
+            j = nbr_rows[k]
+            dx0 = xi0 - x[j, 0]
+            dx1 = xi1 - x[j, 1]
+            dx2 = xi2 - x[j, 2]
+            r2 = dx0 * dx0 + dx1 * dx1 + dx2 * dx2
+            if r2 >= rc2 or r2 == 0.0:
+                continue
+            F = pair_f(r2, inv_rc, f0, kernel_id)
+            dv0 = vi0 - v[j, 0]
+            dv1 = vi1 - v[j, 1]
+            dv2 = vi2 - v[j, 2]
+            vr = dv0 * dx0 + dv1 * dx1 + dv2 * dx2
+            inv_rhoj = 1.0 / rho[j]
+            mF = mass * F
+            cv = mF * (inv_rhoi * inv_rhoj)
+            fe = visc_ab * vr / r2
+            dri += mF * vr * inv_rhoj
+            fc0 = mF * ((s00 + stress_rho2[j, 0, 0]) * dx0 + (s01 + stress_rho2[j, 0, 1]) * dx1
+                        + (s02 + stress_rho2[j, 0, 2]) * dx2)
+            fc1 = mF * ((s10 + stress_rho2[j, 1, 0]) * dx0 + (s11 + stress_rho2[j, 1, 1]) * dx1
+                        + (s12 + stress_rho2[j, 1, 2]) * dx2)
+            fc2 = mF * ((s20 + stress_rho2[j, 2, 0]) * dx0 + (s21 + stress_rho2[j, 2, 1]) * dx1
+                        + (s22 + stress_rho2[j, 2, 2]) * dx2)
+            ff0 = -(cv * (visc_a * dv0 + fe * dx0))
+            ff1 = -(cv * (visc_a * dv1 + fe * dx1))
+            ff2 = -(cv * (visc_a * dv2 + fe * dx2))
+            a0 += fc0 + ff0
+            a1 += fc1 + ff1
+            a2 += fc2 + ff2
+            Fd0 = F * dx0
+            Fd1 = F * dx1
+            Fd2 = F * dx2
+            g00 += Fd0 * dv0
+            g01 += Fd0 * dv1
+            g02 += Fd0 * dv2
+            g10 += Fd1 * dv0
+            g11 += Fd1 * dv1
+            g12 += Fd1 * dv2
+            g20 += Fd2 * dv0
+            g21 += Fd2 * dv1
+            g22 += Fd2 * dv2
+            if with_virials:
+                vc[0, 0] += dx0 * fc0
+                vc[0, 1] += dx0 * fc1
+                vc[0, 2] += dx0 * fc2
+                vc[1, 0] += dx1 * fc0
+                vc[1, 1] += dx1 * fc1
+                vc[1, 2] += dx1 * fc2
+                vc[2, 0] += dx2 * fc0
+                vc[2, 1] += dx2 * fc1
+                vc[2, 2] += dx2 * fc2
+                vf[0, 0] += dx0 * ff0
+                vf[0, 1] += dx0 * ff1
+                vf[0, 2] += dx0 * ff2
+                vf[1, 0] += dx1 * ff0
+                vf[1, 1] += dx1 * ff1
+                vf[1, 2] += dx1 * ff2
+                vf[2, 0] += dx2 * ff0
+                vf[2, 1] += dx2 * ff1
+                vf[2, 2] += dx2 * ff2
+        acc[i, 0] = a0
+        acc[i, 1] = a1
+        acc[i, 2] = a2
+        drhodt[i] = -(rho[i] * dri)
+        d_inv = mass * inv_rhoi
+        gradv[i, 0, 0] = g00 * d_inv
+        gradv[i, 0, 1] = g01 * d_inv
+        gradv[i, 0, 2] = g02 * d_inv
+        gradv[i, 1, 0] = g10 * d_inv
+        gradv[i, 1, 1] = g11 * d_inv
+        gradv[i, 1, 2] = g12 * d_inv
+        gradv[i, 2, 0] = g20 * d_inv
+        gradv[i, 2, 1] = g21 * d_inv
+        gradv[i, 2, 2] = g22 * d_inv
+        if with_virials:
+            for c in range(3):
+                for a in range(3):
+                    virial_cons[c, a] += half_m * vc[c, a]
+                    virial_fric[c, a] += half_m * vf[c, a]
+
+
+@njit(cache=True, error_model="numpy")
+def compute_density_sum_gather(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho):
+    """compute_density_sum in gather form: rho_i = m W(0) + sum_j m W(r_ij), self term first,
+    then the full list of row i in order; only rho[i] of owned rows is written."""
+    dim = x.shape[1]
+    rc2 = rc * rc
+    inv_rc = 1.0 / rc
+    for i in range(n_owned):
+        s = mass * cw
+        for k in range(nbr_start[i], nbr_start[i + 1]):
+            j = nbr_rows[k]
+            r2 = 0.0
+            for a in range(dim):
+                d = x[i, a] - x[j, a]
+                r2 += d * d
+            if r2 >= rc2:
+                continue
+            s += mass * w_of_q(math.sqrt(r2) * inv_rc, cw, kernel_id)
+        rho[i] = s
+
+
+@njit(cache=True, error_model="numpy")
+def compute_concentration_gradient_gather(x, rho, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, out):
+    """compute_concentration_gradient in gather form over a full list:
+    out[i] = -sum_j (m/rho_j) F_ij x_ij, the terms of row i in list order [L^-1]."""
+    dim = x.shape[1]
+    rc2 = rc * rc
+    f0 = f_prefactor(kernel_id) * cw / rc2
+    inv_rc = 1.0 / rc
+    for i in range(n_owned):
+        for a in range(dim):
+            out[i, a] = 0.0
+        for k in range(nbr_start[i], nbr_start[i + 1]):
+            j = nbr_rows[k]
+            r2 = 0.0
+            for a in range(dim):
+                d = x[i, a] - x[j, a]
+                r2 += d * d
+            if r2 >= rc2 or r2 == 0.0:
+                continue
+            F = pair_f(r2, inv_rc, f0, kernel_id)
+            vjF = mass / rho[j] * F
+            for a in range(dim):
+                out[i, a] -= vjF * (x[i, a] - x[j, a])

@@ -1,0 +1,79 @@
+"""Checkpoints: checkpoints/ckpt_<step>.h5 with everything a bitwise continuation needs.
+
+Layout (root of the file, rank blocks; see io/particles.py):
+  datasets  gid, x, v, v_pred, Q, rho, rho_pred, acc, drhodt, gradv, x_build
+            (state.CHECKPOINT_FIELDS: the particle state, the rates of the last
+            step and the positions of the last neighbour-list build)
+  attrs     schema = "parsph.checkpoint", checkpoint_version, step, time, dt,
+            seed, step_build, n_builds, crossings_up, crossings_down,
+            le_offset, n_particles, dim, config (resolved TOML), run_id,
+            parsph_version, and from the writer: rank_offsets, n_ranks,
+            io_backend, complete.
+Writing goes to a temporary name and is renamed when complete; then rank 0
+replaces checkpoints/LATEST (one line: the file name) and deletes all but the
+newest `keep` checkpoints. A job killed at any moment leaves the last good
+checkpoint and LATEST intact.
+"""
+import os
+from pathlib import Path
+
+from .. import __version__
+from ..errors import CheckpointError
+from .particles import read_particle_file, write_particle_file
+
+CHECKPOINT_SCHEMA = "parsph.checkpoint"
+CHECKPOINT_VERSION = 1
+LATEST = "LATEST"
+
+
+def checkpoint_name(step):
+    return f"ckpt_{step:012d}.h5"
+
+
+def write_checkpoint(folder, comm, fields, attrs, keep=2, backend="auto"):
+    """Write one checkpoint collectively; returns its path (every rank calls this)."""
+    folder = Path(folder)
+    if comm.Get_rank() == 0:
+        folder.mkdir(parents=True, exist_ok=True)
+    comm.Barrier()
+    path = folder / checkpoint_name(int(attrs["step"]))
+    full = dict(attrs, schema=CHECKPOINT_SCHEMA, checkpoint_version=CHECKPOINT_VERSION,
+                parsph_version=__version__)
+    used = write_particle_file(path, comm, fields, full, backend=backend)
+    if comm.Get_rank() == 0:
+        tmp = folder / (LATEST + ".tmp")
+        tmp.write_text(path.name + "\n")
+        os.replace(tmp, folder / LATEST)
+        old = sorted(folder.glob("ckpt_*.h5"))
+        for p in old[:-keep]:
+            if p != path:
+                p.unlink(missing_ok=True)
+    comm.Barrier()
+    return path, used
+
+
+def latest_checkpoint(folder):
+    """Path named by folder/LATEST; CheckpointError when there is none."""
+    folder = Path(folder)
+    pointer = folder / LATEST
+    if not pointer.is_file():
+        found = sorted(folder.glob("ckpt_*.h5"))
+        hint = f" (found {found[-1].name}: pass it with --restart FILE)" if found else ""
+        raise CheckpointError(f"no checkpoint to restart from: {pointer} does not exist{hint}")
+    path = folder / pointer.read_text().strip()
+    if not path.is_file():
+        raise CheckpointError(f"{pointer} names {path.name}, which does not exist: pass a checkpoint with "
+                              f"--restart FILE")
+    return path
+
+
+def read_checkpoint(path, comm, block):
+    """(fields, attrs) of this rank's block; CheckpointError for a file that is not a parsph checkpoint."""
+    fields, attrs = read_particle_file(path, comm, block=block)
+    if attrs.get("schema") != CHECKPOINT_SCHEMA:
+        raise CheckpointError(f"{path} is not a parsph checkpoint (schema = {attrs.get('schema')!r})")
+    version = int(attrs.get("checkpoint_version", -1))
+    if version != CHECKPOINT_VERSION:
+        raise CheckpointError(f"{path} has checkpoint format version {version}; this parsph reads version "
+                              f"{CHECKPOINT_VERSION}")
+    return fields, attrs

@@ -1,0 +1,189 @@
+"""The communicator of the slab decomposition: the only place where the domain talks MPI.
+
+Ranks are arranged on a 1-D periodic ring along the gradient axis y: rank r owns
+the slab [bounds[r], bounds[r+1]) and exchanges halo rows with the rank above
+(r+1 mod P) and the rank below (r-1 mod P). Every method is a collective of the
+whole ring and must be called by every rank in the same order, also by a rank
+that holds no particles (its messages are simply empty).
+
+Two implementations with one interface:
+- `SelfComm`: one rank, no mpi4py import (serial runs and the one-rank tests);
+  the messages to "the rank above/below" are local copies.
+- `MPIComm`: an mpi4py communicator wrapped in a periodic Cartesian topology.
+The domain code is the same for both, so one rank and P ranks do the same
+arithmetic.
+
+Messages are float64 matrices (rows x columns); integer ids travel bit-exact
+as float64 views (`ids_as_float`, `float_as_ids`).
+"""
+import time
+
+import numpy as np
+
+
+def ids_as_float(ids):
+    """int64 ids reinterpreted (not converted) as float64, to travel in a float message."""
+    return np.ascontiguousarray(ids, dtype=np.int64).view(np.float64)
+
+
+def float_as_ids(col):
+    """Inverse of ids_as_float."""
+    return np.ascontiguousarray(col).view(np.int64)
+
+
+class _Timed:
+    """Accumulates the wall time spent in halo and migration messages (for tools/bench)."""
+
+    def __init__(self):
+        self.seconds = {"halo": 0.0, "migrate": 0.0, "reduce": 0.0}
+
+    def reset_timers(self):
+        for k in self.seconds:
+            self.seconds[k] = 0.0
+
+
+class SelfComm(_Timed):
+    """The ring of one rank: rank 0 is its own upper and lower neighbour."""
+
+    size = 1
+    rank = 0
+
+    @property
+    def mpi(self):
+        """MPI.COMM_SELF, imported only when a caller (the parallel HDF5 writer) needs a real communicator."""
+        from mpi4py import MPI
+        return MPI.COMM_SELF
+
+    def allreduce_sum(self, values):
+        return np.array(values, dtype=np.float64, copy=True)
+
+    def allreduce_max(self, value):
+        return value
+
+    def allreduce_min(self, value):
+        return value
+
+    def any(self, flag):
+        return bool(flag)
+
+    def sum_int(self, value):
+        return int(value)
+
+    def bcast(self, obj):
+        return obj
+
+    def gather(self, obj):
+        return [obj]
+
+    def barrier(self):
+        pass
+
+    def exchange(self, send_up, send_down, kind="halo"):
+        """Send a matrix up and one down; return (received from below, received from above)."""
+        return send_up, send_down
+
+    def route(self, rows, dest):
+        """Send each row to rank dest[row] (any distance); return the rows received."""
+        return rows
+
+    def abort(self, code=1):
+        raise SystemExit(code)
+
+
+class MPIComm(_Timed):
+    """A periodic 1-D Cartesian ring over an mpi4py communicator."""
+
+    def __init__(self, base=None):
+        super().__init__()
+        from mpi4py import MPI
+        self._MPI = MPI
+        base = MPI.COMM_WORLD if base is None else base
+        self.mpi = base.Create_cart([base.Get_size()], periods=[True], reorder=False)
+        self.size = self.mpi.Get_size()
+        self.rank = self.mpi.Get_rank()
+        self.below, self.above = self.mpi.Shift(0, 1)
+
+    def allreduce_sum(self, values):
+        t0 = time.perf_counter()
+        send = np.ascontiguousarray(values, dtype=np.float64)
+        out = np.empty_like(send)
+        self.mpi.Allreduce(send, out, op=self._MPI.SUM)
+        self.seconds["reduce"] += time.perf_counter() - t0
+        return out
+
+    def allreduce_max(self, value):
+        return self.mpi.allreduce(value, op=self._MPI.MAX)
+
+    def allreduce_min(self, value):
+        return self.mpi.allreduce(value, op=self._MPI.MIN)
+
+    def any(self, flag):
+        return bool(self.mpi.allreduce(bool(flag), op=self._MPI.LOR))
+
+    def sum_int(self, value):
+        return int(self.mpi.allreduce(int(value), op=self._MPI.SUM))
+
+    def bcast(self, obj):
+        return self.mpi.bcast(obj, root=0)
+
+    def gather(self, obj):
+        return self.mpi.gather(obj, root=0)
+
+    def barrier(self):
+        self.mpi.Barrier()
+
+    def _sendrecv(self, send, dest, source, ncol, tag):
+        counts = np.array([send.shape[0]], np.int64)
+        recv_count = np.empty(1, np.int64)
+        self.mpi.Sendrecv(counts, dest=dest, sendtag=tag, recvbuf=recv_count, source=source, recvtag=tag)
+        recv = np.empty((int(recv_count[0]), ncol))
+        self.mpi.Sendrecv(np.ascontiguousarray(send), dest=dest, sendtag=tag + 1, recvbuf=recv, source=source,
+                          recvtag=tag + 1)
+        return recv
+
+    def exchange(self, send_up, send_down, kind="halo"):
+        """Send a matrix up and one down; return (received from below, received from above).
+
+        Two Sendrecv phases (up, then down), each preceded by the row count, so
+        the receiver needs no prior knowledge of the message size.
+        """
+        t0 = time.perf_counter()
+        ncol = send_up.shape[1]
+        from_below = self._sendrecv(send_up, self.above, self.below, ncol, 10)
+        from_above = self._sendrecv(send_down, self.below, self.above, ncol, 20)
+        self.seconds[kind] += time.perf_counter() - t0
+        return from_below, from_above
+
+    def route(self, rows, dest):
+        """Send each row to rank dest[row] (any distance) with one Alltoallv; return the rows received."""
+        t0 = time.perf_counter()
+        rows = np.ascontiguousarray(rows, dtype=np.float64)
+        ncol = rows.shape[1]
+        order = np.argsort(dest, kind="stable")
+        rows = np.ascontiguousarray(rows[order])
+        send_counts = np.bincount(dest, minlength=self.size).astype(np.int64)
+        recv_counts = np.empty(self.size, np.int64)
+        self.mpi.Alltoall(send_counts, recv_counts)
+        recv = np.empty((int(recv_counts.sum()), ncol))
+        sc = send_counts * ncol
+        rcnt = recv_counts * ncol
+        sd = np.concatenate([[0], np.cumsum(sc)[:-1]])
+        rd = np.concatenate([[0], np.cumsum(rcnt)[:-1]])
+        self.mpi.Alltoallv([rows, (sc, sd), self._MPI.DOUBLE], [recv, (rcnt, rd), self._MPI.DOUBLE])
+        self.seconds["migrate"] += time.perf_counter() - t0
+        return recv
+
+    def abort(self, code=1):
+        self.mpi.Abort(code)
+
+
+def make_comm(mpi_comm=None):
+    """MPIComm over mpi_comm (or COMM_WORLD when launched by mpiexec with > 1 rank), else SelfComm."""
+    if mpi_comm is None:
+        from . import world_size
+        if world_size() == 1:
+            return SelfComm()
+        return MPIComm()
+    if mpi_comm.Get_size() == 1:
+        return SelfComm()
+    return MPIComm(mpi_comm)
