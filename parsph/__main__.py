@@ -14,6 +14,10 @@ def _parser():
     r.add_argument("--out", default="out", help="run folder (default: out)")
     r.add_argument("--set", dest="assign", action="append", default=[], metavar="KEY=VALUE",
                    help="override a configuration key, e.g. --set lees_edwards.shear_rate=2")
+    r.add_argument("--restart", nargs="?", const="LATEST", default=None, metavar="FILE",
+                   help="continue from a checkpoint (default: the one named by OUT/checkpoints/LATEST); "
+                        "without CONFIG the checkpoint's configuration is used, --set may change run.t_end "
+                        "and output.*")
     c = sub.add_parser("check", help="validate a configuration and print the derived constants")
     c.add_argument("config", nargs="?")
     c.add_argument("--set", dest="assign", action="append", default=[], metavar="KEY=VALUE")
@@ -35,30 +39,81 @@ def main(argv=None):
             return 0
         if args.command == "info":
             return _info()
-        cfg = config.load(args.config, args.assign)
         if args.command == "check":
+            cfg = config.load(args.config, args.assign)
             print(config.describe(config.resolve(cfg)))
             return 0
         if args.command == "run":
-            from .parallel import world_size
-            if world_size() > 1:
-                raise ParsphError("this build runs on one MPI rank per simulation; the slab domain "
-                                  "decomposition is not there yet: launch without mpiexec, or run "
-                                  "several shear rates at once with ./run shear --jobs N")
-            from .simulation import Simulation
-            sim = Simulation(cfg, out_dir=Path(args.out), log=lambda s: print(s, flush=True))
-            try:
-                sim.run()
-            except KeyboardInterrupt:
-                # the time series was flushed by run()'s finally clause
-                print(f"parsph: interrupted at step {sim.step} (t = {sim.time:.4g}); "
-                      f"the time series up to here is in {args.out}/timeseries.h5", file=sys.stderr)
-                return 130
-            return 0
+            return _run(args)
     except ParsphError as e:
-        print(f"parsph: error: {e}", file=sys.stderr)
+        # parsph's checks are collective: every rank raises the same error, rank 0 reports it
+        if _rank() == 0:
+            print(f"parsph: error: {e}", file=sys.stderr)
         return 2
     return 0
+
+
+def _rank():
+    from .parallel import world_size
+    if world_size() == 1:
+        return 0
+    from mpi4py import MPI
+    return MPI.COMM_WORLD.Get_rank()
+
+
+def _run(args):
+    """python -m parsph run: on every rank of COMM_WORLD; an unexpected exception on any rank aborts the job."""
+    from . import config
+    from .parallel.comm import make_comm
+    from .simulation import EXIT_STOPPED, Simulation
+    comm = make_comm()
+    try:
+        out = Path(args.out)
+        restart = None
+        if args.restart is not None:
+            from .io.checkpoint import latest_checkpoint
+            restart = latest_checkpoint(out / "checkpoints") if args.restart == "LATEST" else Path(args.restart)
+            if args.config is None:
+                cfg = config.load(text=_checkpoint_config(restart, comm), assignments=args.assign)
+            else:
+                cfg = config.load(args.config, args.assign)
+        else:
+            cfg = config.load(args.config, args.assign)
+        sim = Simulation(cfg, out_dir=out, log=lambda s: print(s, flush=True), comm=comm, restart=restart)
+        try:
+            summary = sim.run()
+        except KeyboardInterrupt:
+            if comm.rank == 0:
+                print(f"parsph: interrupted at step {sim.step} (t = {sim.time:.4g}); the time series up to "
+                      f"here is in {out}/timeseries.h5", file=sys.stderr)
+            return 130
+        return EXIT_STOPPED if summary.get("stopped") else 0
+    except Exception as e:
+        from .errors import ParsphError
+        if isinstance(e, ParsphError) or comm.size == 1:
+            raise
+        import traceback
+        traceback.print_exc()
+        print(f"parsph: rank {comm.rank} failed; aborting all {comm.size} ranks", file=sys.stderr, flush=True)
+        comm.abort(1)
+
+
+def _checkpoint_config(path, comm):
+    """The resolved configuration stored in a checkpoint (read by rank 0, broadcast)."""
+    from .errors import CheckpointError
+    text = err = None
+    if comm.rank == 0:
+        try:
+            import h5py
+            with h5py.File(path, "r") as f:
+                text = str(f.attrs["config"])
+        except (OSError, KeyError) as e:
+            err = f"{path}: cannot read the configuration of this checkpoint ({e}); the file may be truncated " \
+                  f"or not a parsph checkpoint"
+    text, err = comm.bcast((text, err))
+    if err:
+        raise CheckpointError(err)
+    return text
 
 
 def _info():

@@ -72,7 +72,7 @@ class Simulation:
         self._grad_c = np.zeros((0, d.dim))
         self._rows_in = np.empty((0, 8))   # packed-row scratch of the 2D rate kernel
         self._rows_out = np.empty((0, 8))
-        self._virial_scratch = np.zeros((2, d.dim, d.dim))
+        self._no_virials = np.zeros((0, 0))  # (0, 0) virial arrays: the gather kernel skips them in the step
         self.deterministic = bool(cfg["run"]["deterministic"])
         self.box = LeesEdwardsBox(d.lengths, d.shear_rate, d.dt)
         self.domain = SlabDomain(self.box, d.cutoff, d.skin, self.comm, self.deterministic)
@@ -114,7 +114,7 @@ class Simulation:
         args = (st.x, st.v_pred, st.rho_pred, st.stress_rho2, st.n_owned, dom.nbr_start, dom.nbr_rows,
                 d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, st.acc, st.drhodt, st.gradv)
         if self.deterministic:
-            pairs.compute_rates_gather(*args, self._virial_scratch[0], self._virial_scratch[1])
+            pairs.compute_rates_gather(*args, self._no_virials, self._no_virials)
         elif self.dim == 2:
             if self._rows_in.shape[0] < st.capacity:  # grows with the state, not at every rebuild
                 self._rows_in = np.empty((st.capacity, 8))
@@ -155,13 +155,14 @@ class Simulation:
             self.step += 1
             self._neighbours()
             self._rates()
-            integrate.second_half(st.v, st.rho, st.acc, st.drhodt, n, self.dt, self.evolve_rho)
+            integrate.second_half(st.v, st.rho, st.acc, st.drhodt, st.n_owned, self.dt, self.evolve_rho)  # n changes on migration
             if self.shifting > 0.0:
                 self._shift()
 
     # ------------------------------------------------------------ observables
     def observables(self):
         """One time-series row: local partial sums reduced over all ranks (a collective)."""
+        self.start()  # the virials read the list and the rates of the current state
         st, d, dom = self.state, self.d, self.domain
         n = st.n_owned
         D = self.dim

@@ -18,3 +18,25 @@ def reduced_config(n_side=30, dim=2, neighbours=50, shear_rate=0.0, c_s=10.0, et
             f"polymer.C2={C2}", f"polymer.C4={C4}", f"lees_edwards.shear_rate={shear_rate}",
             f"run.t_end={t_end}", f"run.seed={seed}", "run.progress_seconds=0", *extra]
     return config.load(assignments=sets)
+
+
+def gather_state(sim, fields=("x", "v", "Q", "rho", "acc", "gradv")):
+    """Every particle's fields from all ranks of sim, sorted by id (dict name -> array; 'gid' too)."""
+    import numpy as np
+    st = sim.state
+    n = st.n_owned
+    mine = {f: getattr(st, f)[:n].copy() for f in ("gid",) + tuple(fields)}
+    if sim.comm.size == 1:
+        parts = [mine]
+    else:
+        parts = sim.comm.mpi.allgather(mine)
+    out = {f: np.concatenate([p[f] for p in parts]) for f in mine}
+    order = np.argsort(out["gid"], kind="stable")
+    return {f: a[order] for f, a in out.items()}
+
+
+def max_relative_difference(a, b, fields=("x", "v", "Q", "rho")):
+    """max over fields of max|a - b| / max|a| (gathered states of the same particles)."""
+    import numpy as np
+    assert np.array_equal(a["gid"], b["gid"]), "the particle sets differ"
+    return max(float(np.max(np.abs(a[f] - b[f])) / max(float(np.max(np.abs(a[f]))), 1e-300)) for f in fields)
