@@ -149,3 +149,51 @@ def test_slabs_thinner_than_the_halo_are_refused():
         size, rank = 10, 0
     with pytest.raises(ConfigError, match=r"at most 8 ranks"):
         SlabDomain(LeesEdwardsBox([1.0, 1.0], 0.0, 0.01), 0.11, 0.01, comm=TenRanks())
+
+
+@pytest.mark.mpi(min_size=2)
+@pytest.mark.mpi3
+def test_empty_rank_takes_part_and_snapshot_matches_one_rank(comm, shared_tmp_path):
+    """Particles only in 0.05 <= y < 0.30: the top slab is empty on 2 and 3 ranks. Steps, time
+    series, snapshots and checkpoints work, and the snapshot equals the one-rank snapshot.
+
+    The block is 4x denser than the configured lattice, so it starts at rho = 4 with the
+    pressure offset that makes its surface stress-free (P = c_s^2 (rho - 4)).
+    """
+    from parsph.io.snapshot import read_snapshot
+    nx, ny = 24, 6  # 144 particles = a 12x12 lattice for the configuration check
+    gx, gy = np.meshgrid((np.arange(nx) + 0.5) / nx, 0.05 + (np.arange(ny) + 0.5) / 24, indexing="ij")
+    x = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    n = len(x)
+    rng = np.random.default_rng(2)
+    initial = (np.arange(n), x, 0.1 * rng.normal(size=(n, 2)), 0.3 * rng.normal(size=(n, 2)), np.full(n, 4.0))
+    cfg = reduced_config(n_side=12, shear_rate=0.5, C2=0.3, C4=3.0,
+                         extra=["sph.cutoff=0.12", "sph.skin=0.02", "sph.min_neighbours=1", "fluid.pressure_offset=400", "run.dt=0.002",
+                                "run.t_end=0.0405", "run.deterministic=true", "output.timeseries_every=0.01",
+                                "output.snapshot_times=[0.02, 0.04]", "output.checkpoint_wall_hours=0"])
+    one = shared_dir(comm, shared_tmp_path, "one")
+    if comm.Get_rank() == 0:
+        Simulation(cfg, out_dir=one, comm=MPI.COMM_SELF, initial=initial, **quiet).run()
+    comm.Barrier()
+    many = shared_dir(comm, shared_tmp_path, "many")
+    sim = Simulation(cfg, out_dir=many, comm=comm, initial=initial, **quiet)
+    summary = sim.run()
+    assert np.abs(sim.state.v[:sim.state.n_owned]).max(initial=0.0) < 1.0  # a sane flow, not an explosion
+    counts = comm.allgather(sim.state.n_owned)
+    assert counts[-1] == 0 and sum(counts) == n, counts  # the top rank stayed empty
+    assert summary["steps"] == 20
+    for name in ("snap_000000010.h5", "snap_000000020.h5"):
+        a = read_snapshot(one / "snapshots" / name)
+        b = read_snapshot(many / "snapshots" / name)
+        assert b["attrs"]["io_backend"] in ("mpio", "gather")
+        for k in ("id", "r", "v", "Q", "rho"):
+            assert np.array_equal(a[k], b[k]), k
+    assert (many / "checkpoints" / "ckpt_000000000020.h5").is_file()
+
+
+def shared_dir(comm, base, name):
+    path = base / name
+    if comm.Get_rank() == 0:
+        path.mkdir(parents=True, exist_ok=True)
+    comm.Barrier()
+    return path

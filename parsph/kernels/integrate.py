@@ -137,6 +137,14 @@ def wrap_lees_edwards(x, v, v_pred, n, lengths, offset, shear_velocity):
     n_up = 0
     n_down = 0
     for i in range(n):
+        if not (abs(x[i, 1]) < 4.0 * Ly):  # non-finite or far away: a broken state the guards report
+            if math.isfinite(x[i, 1]):
+                k = math.floor(x[i, 1] / Ly)
+                x[i, 1] -= k * Ly
+                x[i, 0] -= k * offset
+                v[i, 0] -= k * shear_velocity
+                v_pred[i, 0] -= k * shear_velocity
+            continue
         while x[i, 1] >= Ly:
             x[i, 1] -= Ly
             x[i, 0] -= offset
@@ -153,6 +161,8 @@ def wrap_lees_edwards(x, v, v_pred, n, lengths, offset, shear_velocity):
             if a == 1:
                 continue
             La = lengths[a]
+            if not math.isfinite(x[i, a]):
+                continue
             xa = x[i, a] - math.floor(x[i, a] / La) * La
             if xa >= La:  # round-off guard
                 xa -= La
