@@ -2,24 +2,27 @@
 """Shear-rate sweep of parsph: the steady-shear experiment of Ellero et al. (2003), Figs. 2-7.
 
 usage: python tools/sweep.py [CONFIG] [--rates R1,R2,...] [--np N] [--jobs J] [--out DIR]
-                             [--set KEY=VALUE ...] [--status-seconds S] [--dry-run]
+                             [--set KEY=VALUE ...] [--restart [FILE]] [--status-seconds S] [--dry-run]
 
 Runs one simulation per shear rate,
     python -m parsph run [CONFIG] --out DIR/gdot_<rate> --set lees_edwards.shear_rate=<rate> [--set ...]
 as subprocesses (J at once, the largest rates first: they are the slowest), each writing
 its output to DIR/gdot_<rate>/run.log. With --np N > 1 every run is launched as
     <repo>/.venv/bin/mpiexec -n N python -m mpi4py -m parsph run ...
+(srun -n N ... inside a SLURM allocation); -m mpi4py turns an exception on any rank into
+an abort of the job instead of a hang. --restart continues every rate from its
+checkpoints/LATEST (--restart FILE: one rate, from FILE); the run folders are kept.
 The largest rate also writes the particle snapshots of Fig. 7
 (output.snapshot_times = [0.1, 0.3, 0.6, 1, 2, 4]) unless the configuration sets
-snapshot_times. A previous run in DIR/gdot_<rate> is replaced.
+snapshot_times. Without --restart a previous run in DIR/gdot_<rate> is replaced.
 
 The rates and the configuration (for every rate) are checked before anything starts.
 Every ~30 s one status line shows each running rate's last progress line; a failed run
 is reported with the last lines of its log. At the end tools/analyze_sweep.py analyses
 DIR (table.txt, table.json, fig*.png) and its table is printed.
 
-Exit status: 0 when every run succeeded, 1 when a run failed, 2 on bad input, 130 when
-interrupted. (The physics verdict of the table is printed, it does not set the status.)
+Exit status: 0 when every run succeeded, 1 when a run failed, 2 on bad input, 3 when a
+run stopped with a checkpoint for resubmission, 130 when interrupted. (The physics verdict of the table is printed, it does not set the status.)
 """
 from __future__ import annotations
 
@@ -115,7 +118,8 @@ def progress_set(cfg, status_seconds):
 
 def launch_prefix(np_):
     if np_ > 1:
-        return [str(MPIEXEC), "-n", str(np_), sys.executable, "-m", "mpi4py", "-m", "parsph", "run"]
+        launcher = ["srun", "-n", str(np_)] if os.environ.get("SLURM_JOB_ID") else [str(MPIEXEC), "-n", str(np_)]
+        return launcher + [sys.executable, "-m", "mpi4py", "-m", "parsph", "run"]
     return [sys.executable, "-m", "parsph", "run"]
 
 
@@ -179,7 +183,7 @@ def error_lines(path, limit=5):
 
 
 class Job:
-    def __init__(self, key, cmd, folder, label=None):
+    def __init__(self, key, cmd, folder, label=None, keep_old=False):
         self.key = key                   # e.g. 10.0 (sort key)
         self.label = label or str(key)   # e.g. "gdot 10"
         self.cmd = cmd
@@ -192,6 +196,7 @@ class Job:
         self.rc = None
         self.replaced = False
         self.stopped = False             # stopped by the sweep (interrupt), not failed
+        self.keep_old = keep_old         # a restart continues the folder's run
 
     def clean(self):
         """Remove the output of a previous run in this folder (it would mix with the new one)."""
@@ -203,8 +208,9 @@ class Job:
 
     def start(self, env):
         self.folder.mkdir(parents=True, exist_ok=True)
-        self.clean()
-        self.logf = open(self.log, "w")
+        if not self.keep_old:
+            self.clean()
+        self.logf = open(self.log, "a" if self.keep_old else "w")
         self.logf.write("# " + " ".join(_quote(c) for c in self.cmd) + "\n")
         self.logf.flush()
         self.t_start = time.monotonic()
@@ -345,6 +351,8 @@ def build_parser():
                    help="configuration override passed to every run (repeatable)")
     p.add_argument("--status-seconds", type=float, default=30.0, metavar="S",
                    help="interval of the status lines (default 30)")
+    p.add_argument("--restart", nargs="?", const="LATEST", default=None, metavar="FILE",
+                   help="continue each rate from DIR/gdot_<rate>/checkpoints/LATEST (FILE: one rate only)")
     p.add_argument("--dry-run", action="store_true", help="check the input and print the commands, run nothing")
     return p
 
@@ -358,7 +366,9 @@ def plan(args):
         raise UsageError(f"--jobs {args.jobs}: need at least 1")
     if not (args.status_seconds > 0):
         raise UsageError("--status-seconds must be positive")
-    if args.np_ > 1 and not os.access(MPIEXEC, os.X_OK):
+    if args.restart not in (None, "LATEST") and len(rates) != 1:
+        raise UsageError(f"--restart {args.restart} names one checkpoint: give one rate with --rates")
+    if args.np_ > 1 and not os.access(MPIEXEC, os.X_OK) and not os.environ.get("SLURM_JOB_ID"):
         raise UsageError(f"--np {args.np_} needs {MPIEXEC} (run ./run setup)")
     check_sets(args.sets)
     config_path = str(Path(args.config).resolve()) if args.config else None
@@ -368,6 +378,12 @@ def plan(args):
     top = rate_label(rates[0])
     base = check_config(config_path, args.sets, {f"gdot = {top}": [f"lees_edwards.shear_rate={rates[0]!r}"]})
     cfg0 = base[f"gdot = {top}"]
+    config, _ = import_parsph_config()
+    d0 = config.resolve(cfg0)
+    most = config.max_ranks(d0.lengths, d0.cutoff, d0.skin)
+    if args.np_ > most:
+        raise UsageError(f"--np {args.np_}: the slabs would be thinner than rc + skin = {d0.cutoff + d0.skin:g}; "
+                         f"use at most {most} ranks for this box and cutoff")
     user_snapshots = bool(cfg0["output"]["snapshot_times"])
     per_job = {}
     for r in rates:
@@ -383,9 +399,11 @@ def plan(args):
     for r in rates:
         folder = out / f"gdot_{rate_label(r)}"
         cmd = launch_prefix(args.np_) + ([config_path] if config_path else []) + ["--out", str(folder)]
+        if args.restart is not None:
+            cmd += ["--restart"] + ([str(Path(args.restart).resolve())] if args.restart != "LATEST" else [])
         for s in per_job[r] + list(args.sets):
             cmd += ["--set", s]
-        jobs.append(Job(r, cmd, folder, label=f"gdot {rate_label(r)}"))
+        jobs.append(Job(r, cmd, folder, label=f"gdot {rate_label(r)}", keep_old=args.restart is not None))
     n_jobs = args.jobs if args.jobs is not None else max(1, (os.cpu_count() or 1) // args.np_)
     return jobs, min(n_jobs, len(jobs)), out
 
@@ -411,7 +429,8 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     aborted, interrupted = run_jobs(jobs, n_jobs, args.status_seconds)
-    failed = [j for j in jobs if j.rc not in (0, None) and not j.stopped]
+    resumable = [j for j in jobs if j.rc == 3]  # parsph stopped for resubmission, checkpoint written
+    failed = [j for j in jobs if j.rc not in (0, 3, None) and not j.stopped]
     stopped = [j for j in jobs if j.stopped]
     record = {"argv": sys.argv, "started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(t0)),
               "wall_seconds": time.time() - t0, "np": args.np_, "jobs": n_jobs,
@@ -439,12 +458,17 @@ def main(argv=None):
         msg += f"; FAILED: {', '.join(j.label for j in failed)} (see run.log in each folder)"
     if stopped:
         msg += f"; stopped: {', '.join(j.label for j in stopped)}"
+    if resumable:
+        msg += (f"; stopped with a checkpoint (signal, STOP file or run.max_wall_hours): "
+                f"{', '.join(j.label for j in resumable)}; continue with the same command and --restart")
     if aborted:
         msg += f"; not run: {', '.join(j.label for j in aborted)}"
     print(msg)
     if interrupted:
         return 130
-    return 1 if failed or aborted else 0
+    if failed or aborted:
+        return 1
+    return 3 if resumable else 0
 
 
 if __name__ == "__main__":
