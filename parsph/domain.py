@@ -338,6 +338,3 @@ class SlabDomain:
             cells.sort_rows_by_gid(self.nbr_start, self.nbr_rows, state.gid, n)
         self.max_row_length = int(np.max(np.diff(self.nbr_start[:n + 1]))) if n else 0
 
-
-# the one-rank case keeps its historical name for callers that never use MPI
-SerialDomain = SlabDomain

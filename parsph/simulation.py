@@ -374,6 +374,7 @@ class Simulation:
         ckpt_dir = out / "checkpoints"
         self.log(f"parsph {__version__}: run folder {out}, {comm.size} rank{'s' if comm.size > 1 else ''}"
                  f"{', deterministic pair sums' if self.deterministic else ''}")
+        self.log(f"  particle files (snapshots, checkpoints): {describe_io_backend(cfg['output']['io_backend'], comm.size)}")
         if restarted:
             self.log(f"  restarted at step {self.step} (t = {self.time:.6g}) from a checkpoint written on "
                      f"{int(self.restart_attrs['n_ranks'])} rank(s)")
@@ -477,6 +478,17 @@ class Simulation:
             self.log(f"parsph: diagnostic snapshot written to {path}")
         except Exception as e:  # the guard's message matters more than this file
             self.log(f"parsph: could not write the diagnostic snapshot {path}: {e}")
+
+
+def describe_io_backend(requested, n_ranks):
+    """Which writer the particle files will use, in words (printed at the start of a run)."""
+    from .io.particles import h5py_has_mpi
+    if n_ranks == 1:
+        return "serial HDF5 (one rank)"
+    if requested == "gather" or (requested == "auto" and not h5py_has_mpi()):
+        why = "requested" if requested == "gather" else "h5py has no MPI-IO"
+        return f"gather through rank 0 in pieces of <= 1 GiB ({why})"
+    return "parallel HDF5 (h5py mpio driver, one file, each rank its block)"
 
 
 def check_compatible(path, attrs, cfg, d):

@@ -8,7 +8,7 @@ import itertools
 import numpy as np
 import pytest
 
-from parsph.domain import LeesEdwardsBox, SerialDomain
+from parsph.domain import LeesEdwardsBox, SlabDomain
 from parsph.kernels import cells, pairs
 from parsph.kernels.sph import kernel_norm
 from parsph.state import ParticleState
@@ -43,7 +43,7 @@ def build(dim, offset_fraction, gid, x, v, Q, rho):
     box = LeesEdwardsBox(L, offset / L[1], 1.0)  # dt = 1, step 1: the slide equals the offset
     st = ParticleState(dim, capacity=4 * len(gid))
     st.set_owned(gid, x, v, Q, rho)
-    dom = SerialDomain(box, RC, SKIN)
+    dom = SlabDomain(box, RC, SKIN)
     dom.rebuild(st, 1)
     start, rows = full_list(dom, st)
     return st, dom, box, start, rows

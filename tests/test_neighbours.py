@@ -4,7 +4,7 @@ import itertools
 import numpy as np
 import pytest
 
-from parsph.domain import LeesEdwardsBox, SerialDomain
+from parsph.domain import LeesEdwardsBox, SlabDomain
 from parsph.state import ParticleState
 
 
@@ -62,7 +62,7 @@ def test_pair_set_equals_brute_force(dim, offset_fraction):
     st = ParticleState(dim, capacity=4 * n)
     v = rng.normal(size=(n, dim))
     st.set_owned(np.arange(n), x, v, np.zeros((n, dim)), np.ones(n))
-    dom = SerialDomain(box, rc, skin)
+    dom = SlabDomain(box, rc, skin)
     dom.rebuild(st, 1)
     got = from_lists(dom, st, rc)
     ref = brute_force(x, v, lengths, box.offset(1), gdot, rc)
@@ -88,12 +88,12 @@ def test_refresh_between_rebuilds_matches_fresh_build():
     box = LeesEdwardsBox(lengths, 0.37, 0.01)
     st = ParticleState(2, capacity=4 * n)
     st.set_owned(np.arange(n), x, np.zeros((n, 2)), np.zeros((n, 2)), np.ones(n))
-    dom = SerialDomain(box, 0.15, 0.05)
+    dom = SlabDomain(box, 0.15, 0.05)
     dom.rebuild(st, 1000)
     dom.update(st, 1003)
     n_own = st.n_owned
     a = {(g, iy, round(xx[1], 9)): xx[0] for g, iy, xx in zip(st.gid[n_own:st.n_total], dom.ghost_iy, st.x[n_own:st.n_total])}
-    dom2 = SerialDomain(box, 0.15, 0.05)
+    dom2 = SlabDomain(box, 0.15, 0.05)
     dom2.rebuild(st, 1003)
     b = {(g, iy, round(xx[1], 9)): xx[0] for g, iy, xx in zip(st.gid[n_own:st.n_total], dom2.ghost_iy, st.x[n_own:st.n_total])}
     common = set(a) & set(b)
@@ -134,7 +134,7 @@ def test_verlet_list_never_misses_a_pair_between_rebuilds(shear_rate):
         if sim.domain.step_build == sim.step:
             continue
         fresh_state = copy.deepcopy(sim.state)
-        fresh = SerialDomain(sim.box, sim.d.cutoff, sim.d.skin)
+        fresh = SlabDomain(sim.box, sim.d.cutoff, sim.d.skin)
         fresh.rebuild(fresh_state, sim.step)
         got = _pairs_within(sim.domain, sim.state, sim.d.cutoff)
         ref = _pairs_within(fresh, fresh_state, sim.d.cutoff)
