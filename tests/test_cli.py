@@ -58,3 +58,46 @@ def test_non_finite_state_stops_the_run():
     sim.state.n_owned -= 1
     with pytest.raises(RuntimeGuardError, match="lost particles: expected 256, found 255"):
         sim.check_state()
+
+
+def _launcher_env():
+    """The environment for a child mpiexec: without this (singleton) process's MPI variables."""
+    import os
+    return {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
+
+
+def test_mpirun_two_ranks_then_restart_on_one(tmp_path):
+    """mpiexec -n 2 python -m mpi4py -m parsph run ..., then --restart on one rank through the CLI."""
+    from pathlib import Path
+
+    from parsph.io.timeseries import read_timeseries
+    mpiexec = Path(sys.executable).parent / "mpiexec"
+    out = tmp_path / "r"
+    sets = [a for s in SMALL + ["output.checkpoint_every_steps=40", "output.timeseries_every=0.01"]
+            for a in ("--set", s)]
+    r = subprocess.run([str(mpiexec), "-n", "2", sys.executable, "-m", "mpi4py", "-m", "parsph", "run", "--out",
+                        str(out), *sets], capture_output=True, text=True, timeout=300, env=_launcher_env())
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "2 ranks" in r.stdout and "particle files (snapshots, checkpoints): parallel HDF5" in r.stdout
+    first = read_timeseries(out / "timeseries.h5")
+    latest = (out / "checkpoints" / "LATEST").read_text().strip()
+    r = parsph("run", "--out", str(out), "--restart", "--set", "run.t_end=0.4")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert f"restarted at step {int(latest[5:17])}" in r.stdout and "written on 2 rank(s)" in r.stdout
+    ts = read_timeseries(out / "timeseries.h5")
+    steps = ts["step"].tolist()
+    assert steps[:len(first["step"])] == first["step"].tolist() and steps == sorted(set(steps))
+    assert np.all(ts["n_particles"] == 256) and ts["time"][-1] == pytest.approx(0.4, abs=ts["time"][1])
+
+
+def test_too_many_ranks_is_refused_with_the_largest_that_works(tmp_path):
+    from pathlib import Path
+    mpiexec = Path(sys.executable).parent / "mpiexec"
+    sets = [a for s in SMALL[:1] + ["sph.n_particles=256", "sph.cutoff=0.3", "sph.skin=0.05", "fluid.input_units=reduced",
+                                    "fluid.c_s=5.0", "run.t_end=0.1"] for a in ("--set", s)]
+    r = subprocess.run([str(mpiexec), "--oversubscribe", "-n", "3", sys.executable, "-m", "mpi4py", "-m", "parsph",
+                        "run", "--out", str(tmp_path / "r"), *sets], capture_output=True, text=True, timeout=300,
+                       env=_launcher_env())
+    assert r.returncode != 0
+    assert "use at most 2 ranks for this box and cutoff" in r.stderr
+    assert r.stderr.count("parsph: error:") == 1  # reported once (by rank 0), not once per rank
