@@ -9,7 +9,7 @@ import pytest
 from mpi4py import MPI
 
 from parsph.simulation import Simulation
-from util import gather_state, max_relative_difference, reduced_config
+from util import gather_state, max_relative_difference, reduced_config, shared_dir
 
 quiet = dict(log=lambda *a: None)
 
@@ -153,7 +153,8 @@ def test_slabs_thinner_than_the_halo_are_refused():
 
 @pytest.mark.mpi(min_size=2)
 @pytest.mark.mpi3
-def test_empty_rank_takes_part_and_snapshot_matches_one_rank(comm, shared_tmp_path):
+@pytest.mark.parametrize("backend", ["mpio", "gather"])
+def test_empty_rank_takes_part_and_snapshot_matches_one_rank(comm, shared_tmp_path, backend):
     """Particles only in 0.05 <= y < 0.30: the top slab is empty on 2 and 3 ranks. Steps, time
     series, snapshots and checkpoints work, and the snapshot equals the one-rank snapshot.
 
@@ -176,6 +177,7 @@ def test_empty_rank_takes_part_and_snapshot_matches_one_rank(comm, shared_tmp_pa
         Simulation(cfg, out_dir=one, comm=MPI.COMM_SELF, initial=initial, **quiet).run()
     comm.Barrier()
     many = shared_dir(comm, shared_tmp_path, "many")
+    cfg["output"]["io_backend"] = backend
     sim = Simulation(cfg, out_dir=many, comm=comm, initial=initial, **quiet)
     summary = sim.run()
     assert np.abs(sim.state.v[:sim.state.n_owned]).max(initial=0.0) < 1.0  # a sane flow, not an explosion
@@ -185,15 +187,7 @@ def test_empty_rank_takes_part_and_snapshot_matches_one_rank(comm, shared_tmp_pa
     for name in ("snap_000000010.h5", "snap_000000020.h5"):
         a = read_snapshot(one / "snapshots" / name)
         b = read_snapshot(many / "snapshots" / name)
-        assert b["attrs"]["io_backend"] in ("mpio", "gather")
+        assert b["attrs"]["io_backend"] == backend
         for k in ("id", "r", "v", "Q", "rho"):
             assert np.array_equal(a[k], b[k]), k
     assert (many / "checkpoints" / "ckpt_000000000020.h5").is_file()
-
-
-def shared_dir(comm, base, name):
-    path = base / name
-    if comm.Get_rank() == 0:
-        path.mkdir(parents=True, exist_ok=True)
-    comm.Barrier()
-    return path

@@ -13,7 +13,7 @@ from mpi4py import MPI
 from parsph.errors import CheckpointError, RuntimeGuardError
 from parsph.io.schema import TIMESERIES
 from parsph.simulation import Simulation
-from util import gather_state, max_relative_difference, reduced_config
+from util import gather_state, max_relative_difference, reduced_config, shared_dir
 
 quiet = dict(log=lambda *a: None)
 CKPT_FIELDS = ("x", "v", "v_pred", "Q", "rho", "rho_pred", "acc", "drhodt", "gradv", "x_build")
@@ -42,15 +42,6 @@ def run(cfg, out, comm, restart=None):
 def timeseries(path):
     with h5py.File(path, "r") as f:
         return {k: f[k][()] for k in TIMESERIES}
-
-
-def shared_dir(comm, base, name):
-    """A folder under base, made by rank 0 of comm and seen by all its ranks."""
-    path = base / name
-    if comm.Get_rank() == 0:
-        path.mkdir(parents=True, exist_ok=True)
-    comm.Barrier()
-    return path
 
 
 @pytest.mark.parametrize("deterministic", [True, False], ids=["deterministic", "half-lists"])

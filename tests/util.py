@@ -40,3 +40,12 @@ def max_relative_difference(a, b, fields=("x", "v", "Q", "rho")):
     import numpy as np
     assert np.array_equal(a["gid"], b["gid"]), "the particle sets differ"
     return max(float(np.max(np.abs(a[f] - b[f])) / max(float(np.max(np.abs(a[f]))), 1e-300)) for f in fields)
+
+
+def shared_dir(comm, base, name):
+    """The folder base/name, made by rank 0 of the mpi4py communicator comm and seen by all its ranks."""
+    path = base / name
+    if comm.Get_rank() == 0:
+        path.mkdir(parents=True, exist_ok=True)
+    comm.Barrier()
+    return path
