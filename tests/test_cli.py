@@ -101,3 +101,28 @@ def test_too_many_ranks_is_refused_with_the_largest_that_works(tmp_path):
     assert r.returncode != 0
     assert "use at most 2 ranks for this box and cutoff" in r.stderr
     assert r.stderr.count("parsph: error:") == 1  # reported once (by rank 0), not once per rank
+
+
+def test_exception_on_one_rank_aborts_the_job_instead_of_hanging(tmp_path):
+    """An unexpected error on rank 1 only (rank 0 waits in a collective) must end the whole job."""
+    import time
+    from pathlib import Path
+    mpiexec = Path(sys.executable).parent / "mpiexec"
+    script = tmp_path / "fail_on_rank1.py"
+    script.write_text(
+        "import sys\n"
+        "from parsph import simulation, __main__ as cli\n"
+        "advance = simulation.Simulation.advance\n"
+        "def failing(self, n):\n"
+        "    if self.rank == 1 and self.step > 20:\n"
+        "        raise ValueError('injected failure on rank 1')\n"
+        "    return advance(self, n)\n"
+        "simulation.Simulation.advance = failing\n"
+        f"sys.exit(cli.main(['run', '--out', {str(tmp_path / 'r')!r}] + sys.argv[1:]))\n")
+    sets = [a for s in SMALL + ["run.t_end=5"] for a in ("--set", s)]
+    t0 = time.monotonic()
+    r = subprocess.run([str(mpiexec), "-n", "2", sys.executable, str(script), *sets], capture_output=True, text=True,
+                       timeout=120, env=_launcher_env())
+    assert r.returncode != 0
+    assert "injected failure on rank 1" in r.stderr and "aborting all 2 ranks" in r.stderr
+    assert time.monotonic() - t0 < 60
