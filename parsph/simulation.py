@@ -45,11 +45,13 @@ POLL_STEPS = 100  # steps between polls of signals, STOP file and wall clock (on
 
 
 class Simulation:
-    """One simulation on the ranks of `comm` (None: COMM_WORLD under mpiexec, else one rank).
+    """One simulation on the ranks of `comm`.
 
+    comm: an mpi4py communicator, a parallel.comm object, or None (COMM_WORLD when
+      launched by mpiexec with > 1 rank, else one rank without MPI).
     initial: optional (gid, x, v, Q, rho) of all particles instead of the lattice start
       (every rank passes the same arrays; each keeps its slab's rows).
-    restart: a checkpoint file to continue from (see from_checkpoint checks).
+    restart: a checkpoint file to continue from (check_compatible says what may differ).
     """
 
     def __init__(self, cfg: dict, out_dir=None, log=print, comm=None, initial=None, restart=None):

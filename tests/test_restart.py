@@ -25,9 +25,9 @@ def ranks(request, comm):
     return MPI.COMM_SELF if request.param == "self" else comm
 
 
-def config(steps, deterministic=True, extra=()):
+def config(steps, deterministic=True, extra=(), dim=2):
     """Sheared noisy box; t_end chosen so that the run takes exactly `steps` steps."""
-    return reduced_config(n_side=20, shear_rate=2.0, C2=0.3, C4=3.0,
+    return reduced_config(n_side=20 if dim == 2 else 9, dim=dim, shear_rate=2.0, C2=0.3, C4=3.0,
                           extra=["run.dt=0.004", f"run.t_end={(steps + 0.25) * 0.004}",
                                  f"run.deterministic={str(deterministic).lower()}", "output.timeseries_every=0.04",
                                  "output.checkpoint_wall_hours=0", *extra])
@@ -44,17 +44,18 @@ def timeseries(path):
         return {k: f[k][()] for k in TIMESERIES}
 
 
+@pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("deterministic", [True, False], ids=["deterministic", "half-lists"])
-def test_restart_equals_uninterrupted_run_bitwise(ranks, shared_tmp_path, deterministic):
+def test_restart_equals_uninterrupted_run_bitwise(ranks, shared_tmp_path, deterministic, dim):
     """N steps, checkpoint, restart, N steps == 2N steps, bitwise, on the same rank count (both modes)."""
     N = 60
-    whole, _ = run(config(2 * N, deterministic), shared_dir(ranks, shared_tmp_path, "whole"), ranks)
+    whole, _ = run(config(2 * N, deterministic, dim=dim), shared_dir(ranks, shared_tmp_path, "whole"), ranks)
     out = shared_dir(ranks, shared_tmp_path, "split")
-    first, _ = run(config(N, deterministic), out, ranks)
+    first, _ = run(config(N, deterministic, dim=dim), out, ranks)
     assert first.domain.n_builds > 3 and first.domain.step_build != N  # the checkpoint falls between builds
     ckpt = out / "checkpoints" / f"ckpt_{N:012d}.h5"
     assert (out / "checkpoints" / "LATEST").read_text().strip() == ckpt.name
-    second, _ = run(config(2 * N, deterministic), out, ranks, restart=ckpt)
+    second, _ = run(config(2 * N, deterministic, dim=dim), out, ranks, restart=ckpt)
     a, b = gather_state(whole, CKPT_FIELDS), gather_state(second, CKPT_FIELDS)
     for f in CKPT_FIELDS:
         assert np.array_equal(a[f], b[f]), f

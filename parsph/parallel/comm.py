@@ -112,7 +112,10 @@ class MPIComm(_Timed):
         return out
 
     def allreduce_max(self, value):
-        return self.mpi.allreduce(value, op=self._MPI.MAX)
+        t0 = time.perf_counter()
+        out = self.mpi.allreduce(value, op=self._MPI.MAX)
+        self.seconds["reduce"] += time.perf_counter() - t0
+        return out
 
     def allreduce_min(self, value):
         return self.mpi.allreduce(value, op=self._MPI.MIN)
