@@ -219,27 +219,40 @@ class Simulation:
                                 f"(run.dt = {self.dt:.4g})")
         n_global = self.comm.sum_int(n)
         if n_global != self.d.n_particles:
-            problems.append(self._lost_particles_message(n_global))
+            problems += self._lost_particles_report(n_global)
         gathered = self.comm.gather(problems)
         message = "; ".join(p for ps in gathered for p in ps) if self.rank == 0 else None
         message = self.comm.bcast(message)
         if message:
             self.failure = message
             raise RuntimeGuardError(message)
+        # where every owned particle was at this (good) check: a later loss can name the last place
+        self._last_seen = (st.gid[:n].copy(), st.x[:n].copy(), self.step)
 
-    def _lost_particles_message(self, n_global):
-        """'lost particles: expected N, found M' with the missing and duplicated ids (collective)."""
+    def _lost_particles_report(self, n_global):
+        """This rank's part of 'lost particles: expected N, found M' (collective): the headline
+        on rank 0, and from every rank the duplicated ids it holds and where it last saw the
+        missing ones (at the previous check)."""
         N = self.d.n_particles
         st = self.state
         gids = st.gid[:st.n_owned]
         counts = np.bincount(gids[(gids >= 0) & (gids < N)], minlength=N).astype(np.float64)
         counts = self.comm.allreduce_sum(counts)
-        missing = np.nonzero(counts == 0)[0][:10].tolist()
-        dup = np.nonzero(counts > 1)[0][:10]
-        where = [f"{g} at {st.x[k].round(6).tolist()} on rank {self.rank}"
-                 for g in dup for k in np.nonzero(gids == g)[0][:1]]
-        return (f"lost particles: expected {N}, found {n_global} at step {self.step}; missing ids {missing}"
-                + (f"; duplicated ids {', '.join(where)}" if where else ""))
+        missing = np.nonzero(counts == 0)[0][:10]
+        out = []
+        if self.rank == 0:
+            out.append(f"lost particles: expected {N}, found {n_global} at step {self.step}; "
+                       f"missing ids {missing.tolist()}")
+        for g in np.nonzero(counts > 1)[0][:10]:
+            for k in np.nonzero(gids == g)[0][:1]:
+                out.append(f"id {g} duplicated, at {st.x[k].round(6).tolist()} on rank {self.rank}")
+        seen = getattr(self, "_last_seen", None)
+        if seen is not None:
+            for g in missing:
+                for k in np.nonzero(seen[0] == g)[0][:1]:
+                    out.append(f"id {g} was last at {seen[1][k].round(6).tolist()} on rank {self.rank} "
+                               f"(step {seen[2]})")
+        return out
 
     def _all_finite(self):
         st = self.state

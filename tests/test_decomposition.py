@@ -191,3 +191,25 @@ def test_empty_rank_takes_part_and_snapshot_matches_one_rank(comm, shared_tmp_pa
         for k in ("id", "r", "v", "Q", "rho"):
             assert np.array_equal(a[k], b[k]), k
     assert (many / "checkpoints" / "ckpt_000000000020.h5").is_file()
+
+
+@pytest.mark.mpi(min_size=2)
+def test_lost_particle_reported_once_on_every_rank(comm):
+    """A particle removed on the last rank: every rank raises the same message, headline once."""
+    from parsph.errors import RuntimeGuardError
+    sim = Simulation(reduced_config(n_side=16, shear_rate=1.0), comm=comm, **quiet)
+    sim.advance(5)
+    sim.check_state()
+    st = sim.state
+    last = comm.Get_size() - 1
+    victim = comm.bcast(int(st.gid[0]) if comm.Get_rank() == last else None, root=last)
+    if comm.Get_rank() == last:
+        keep = np.ones(st.n_owned, bool)
+        keep[0] = False
+        st.remove_and_append(keep, np.empty((0, st.pack_rows(np.arange(1)).shape[1])))
+    with pytest.raises(RuntimeGuardError) as err:
+        sim.check_state()
+    text = str(err.value)
+    assert text.count("lost particles: expected 256, found 255") == 1
+    assert f"missing ids [{victim}]" in text and f"id {victim} was last at" in text and f"on rank {last}" in text
+    assert comm.allgather(text) == [text] * comm.Get_size()

@@ -184,16 +184,19 @@ def test_broken_checkpoint_is_refused(written_checkpoint, tmp_path, damage):
     assert str(bad) in str(err.value)
 
 
-def test_lost_particle_is_reported_with_its_id(tmp_path):
+def test_lost_particle_is_reported_with_its_id_and_last_position(tmp_path):
     sim = Simulation(config(10), out_dir=tmp_path, comm=MPI.COMM_SELF, **quiet)
     sim.advance(3)
+    sim.check_state()  # a good check remembers where everybody was
     st = sim.state
     victim = int(st.gid[5])
+    where = st.x[5].round(6).tolist()
     keep = np.ones(st.n_owned, bool)
     keep[5] = False
     st.remove_and_append(keep, np.empty((0, st.pack_rows(np.arange(1)).shape[1])))
-    with pytest.raises(RuntimeGuardError, match=rf"lost particles: expected 400, found 399 .*missing ids \[{victim}\]"):
+    with pytest.raises(RuntimeGuardError, match=rf"lost particles: expected 400, found 399 .*missing ids \[{victim}\]") as err:
         sim.check_state()
+    assert f"id {victim} was last at {where} on rank 0 (step 3)" in str(err.value)
 
 
 def test_nan_stops_the_run_with_a_diagnostic_snapshot(tmp_path, monkeypatch):
