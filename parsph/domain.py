@@ -75,10 +75,11 @@ class SlabDomain:
         P = self.comm.size
         r = self.comm.rank
         Ly = box.lengths[1]
-        if P > max_ranks(box.lengths, cutoff, skin):
+        most = max_ranks(box.lengths, cutoff, skin)
+        if P > most:
             raise ConfigError(
                 f"{P} ranks give slabs of {Ly / P:.4g} L0, thinner than the halo width rc + skin = "
-                f"{self.width:.4g}: use at most {max_ranks(box.lengths, cutoff, skin)} ranks for this box and cutoff")
+                f"{self.width:.4g}: use at most {most} ranks for this box and cutoff")
         self.bounds = Ly * np.arange(P + 1) / P
         self.bounds[-1] = Ly
         self.y_lo = float(self.bounds[r])
@@ -111,7 +112,6 @@ class SlabDomain:
         # periodic copies (phase x, z): source row and shift of each
         self.copy_src = np.zeros(0, np.int64)
         self.copy_shift = np.zeros((0, dim))
-        self.copy_phase_sizes = []
         self.ghost_iy = np.zeros(0, np.int64)  # y image index of every ghost row (tests, diagnostics)
 
     # --- rebuild decision -------------------------------------------------
@@ -264,7 +264,6 @@ class SlabDomain:
             gid.append(gid_rows[src])
             iy_all.append(iy_rows[src])
             n_rows += len(src)
-        self.copy_phase_sizes = [len(a) for a in src_all]
         self.copy_src = np.ascontiguousarray(np.concatenate(src_all))
         self.copy_shift = np.ascontiguousarray(np.concatenate(shift_all))
         state.n_ghost = n_rows - n
@@ -283,8 +282,9 @@ class SlabDomain:
         msg_down = np.empty((len(self.send_down), ncol))
         integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.Q, self.send_up, msg_up)
         integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.Q, self.send_down, msg_down)
-        from_below, from_above = self.comm.exchange(msg_up, msg_down, kind="halo")
         nb = self.n_from_below
+        from_below, from_above = self.comm.exchange(msg_up, msg_down, kind="halo",
+                                                    recv_rows=(nb, self.n_halo - nb))
         integrate.unpack_halo(from_below, state.x, state.v_pred, state.rho_pred, state.Q, n,
                               self.halo_shift[:nb], self.halo_iy[:nb], slide, self.box.shear_velocity)
         integrate.unpack_halo(from_above, state.x, state.v_pred, state.rho_pred, state.Q, n + nb,
@@ -297,15 +297,13 @@ class SlabDomain:
         n = state.n_owned
         up = state.rho_pred[self.send_up].reshape(-1, 1)
         down = state.rho_pred[self.send_down].reshape(-1, 1)
-        from_below, from_above = self.comm.exchange(up, down, kind="halo")
         nb = self.n_from_below
+        from_below, from_above = self.comm.exchange(up, down, kind="halo", recv_rows=(nb, self.n_halo - nb))
         state.rho_pred[n:n + nb] = from_below[:, 0]
         state.rho_pred[n + nb:n + self.n_halo] = from_above[:, 0]
-        first = n + self.n_halo
-        lo = 0
-        for size in self.copy_phase_sizes:  # phase by phase: a z copy may copy an x copy (corners)
-            state.rho_pred[first + lo:first + lo + size] = state.rho_pred[self.copy_src[lo:lo + size]]
-            lo += size
+        # the periodic copies in creation order (a z copy may copy an x copy); x, v, Q come out unchanged
+        integrate.copy_images(state.x, state.v_pred, state.rho_pred, state.Q, n + self.n_halo,
+                              self.copy_src, self.copy_shift)
 
     def _build_list(self, state):
         n = state.n_owned

@@ -39,7 +39,7 @@ from .parallel.comm import make_comm
 from .state import CHECKPOINT_FIELDS, ParticleState
 
 # configuration keys a restart may change (everything else is physics and must match the checkpoint)
-RESTART_MAY_CHANGE = {"run": ("t_end", "progress_seconds", "max_wall_hours"), "output": "*"}
+RESTART_MAY_CHANGE = {"run": ("t_end", "progress_seconds", "max_wall_hours"), "output": ("*",)}
 EXIT_STOPPED = 3  # exit code of a run stopped for resubmission (signal, STOP file, max_wall_hours)
 POLL_STEPS = 100  # steps between polls of signals, STOP file and wall clock (one small allreduce)
 
@@ -57,7 +57,7 @@ class Simulation:
     def __init__(self, cfg: dict, out_dir=None, log=print, comm=None, initial=None, restart=None):
         self.cfg = cfg
         self.d = config_mod.resolve(cfg)
-        self.comm = comm if comm is not None and not hasattr(comm, "Get_rank") else make_comm(comm)
+        self.comm = make_comm(comm)
         self.rank = self.comm.rank
         self.log = log if self.rank == 0 else (lambda *a, **k: None)
         d = self.d
@@ -320,7 +320,7 @@ class Simulation:
         from .io.checkpoint import read_checkpoint
         from .io.particles import read_particle_file
         # attributes first (every rank), to refuse a mismatch before reading the particles
-        _, attrs = read_particle_file(path, self.comm.mpi, names=["gid"], block="even")
+        _, attrs = read_particle_file(path, self.comm.mpi, names=[], block="even")
         check_compatible(path, attrs, self.cfg, self.d)
         same_layout = int(attrs["n_ranks"]) == self.comm.size
         fields, attrs = read_checkpoint(path, self.comm.mpi, block="own" if same_layout else "even")
@@ -497,10 +497,11 @@ class Simulation:
 
 def describe_io_backend(requested, n_ranks):
     """Which writer the particle files will use, in words (printed at the start of a run)."""
-    from .io.particles import h5py_has_mpi
-    if n_ranks == 1:
+    from .io.particles import choose_backend
+    used = choose_backend(requested, n_ranks)
+    if used == "serial":
         return "serial HDF5 (one rank)"
-    if requested == "gather" or (requested == "auto" and not h5py_has_mpi()):
+    if used == "gather":
         why = "requested" if requested == "gather" else "h5py has no MPI-IO"
         return f"gather through rank 0 in pieces of <= 1 GiB ({why})"
     return "parallel HDF5 (h5py mpio driver, one file, each rank its block)"
@@ -518,7 +519,7 @@ def check_compatible(path, attrs, cfg, d):
     diffs = []
     for section, keys in cfg.items():
         allowed = RESTART_MAY_CHANGE.get(section, ())
-        if allowed == "*":
+        if "*" in allowed:
             continue
         for key, value in keys.items():
             if key in allowed:
@@ -535,9 +536,10 @@ def check_compatible(path, attrs, cfg, d):
     if abs(float(attrs.get("dt", d.dt)) - d.dt) > 1e-15 * d.dt and not any(s.startswith("run.dt") for s in diffs):
         diffs.append(f"time step {float(attrs['dt'])!r} in the checkpoint, {d.dt!r} now")
     if diffs:
+        may = ", ".join(f"{sec}.{k}" for sec, keys in RESTART_MAY_CHANGE.items() for k in keys)
         raise CheckpointError(f"{path} does not match this configuration: " + "; ".join(diffs)
-                              + ". Only run.t_end, run.progress_seconds, run.max_wall_hours, output.* and the "
-                              "number of ranks may change on a restart; start a new run for other changes")
+                              + f". Only {may} and the number of ranks may change on a restart; start a new "
+                              "run for other changes")
 
 
 class _Stopper:

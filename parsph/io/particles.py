@@ -66,7 +66,7 @@ def write_particle_file(path, comm, fields, attrs, dataset_attrs=None, backend="
     """
     path = str(path)
     tmp = path + ".tmp"
-    backend = _choose_backend(backend, comm)
+    backend = choose_backend(backend, comm.Get_size())
     if int(max_chunk_bytes) < 1:
         raise ValueError(f"max_chunk_bytes must be positive, got {max_chunk_bytes}")
     max_chunk_bytes = min(int(max_chunk_bytes), _MAX_MPI_BYTES)
@@ -189,8 +189,8 @@ def _row_pieces(n_rows, rows_per_piece):
     return [(a, min(a + rows_per_piece, n_rows)) for a in range(0, int(n_rows), rows_per_piece)]
 
 
-def _choose_backend(backend, comm):
-    size = comm.Get_size()
+def choose_backend(backend, size):
+    """The backend write_particle_file uses for `backend` on `size` ranks (ValueError if unusable)."""
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if backend == "auto":
