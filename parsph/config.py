@@ -93,13 +93,56 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "C4": P(188.50, float, "rho0 v0^2 / L0^2", "n0 H L0^2 / (rho0 v0^2), polymer stress coefficient (reduced)"),
         "stress_feedback": P(True, bool, "-",
                              "polymer stress acts on the fluid (the model); false = passive dumbbells advected by the flow (a diagnostic)"),
-        "spring": P("hookean", str, "-", "spring law", ("hookean",)),
+        "spring": P("hookean", str, "-", "spring law: 'hookean' (Eq. 59) or 'fene' (F = -H Q/(1 - Q^2/Q0^2))",
+                    ("hookean", "fene")),
+        "fene_b": P(50.0, float, "1", "FENE extensibility b = H Q0^2/(kB T0), so Q0^2 = b C2^2 (spring = 'fene')"),
+        "dumbbells_per_particle": P(1, int, "1",
+                                    "K sample dumbbells per fluid particle (Secs. II-V, CONNFESSIT-like), each "
+                                    "with its own noise; stress of Eq. 32 weighted by N^d/K; 1 = the model of Sec. VI"),
+        "diffusion": P(False, bool, "-", "polymer diffusion: N_i^d evolves by Eq. 53 (as corrected in PHYSICS.md 3)"),
+        "diffusivity": P(0.0, float, "L0^2/lambda_H",
+                         "dumbbell diffusivity D_p (reduced units in both modes); 0 = Eq. 54: kB T0/zeta = C2^2/4"),
+        "diffusion_spring_term": P(True, bool, "-",
+                                   "include V^d(Q)/T in mu^d/T (Eq. 46); false = ideal-solution chemical potential only"),
         "initial_Q": P("equilibrium", str, "-", "initial dumbbells: drawn from equilibrium, or zero",
                        ("equilibrium", "zero")),
     },
+    "energy": {
+        "model": P("isothermal", str, "-",
+                   "'isothermal': Eqs. 56-60 (T = T0); 'non_isothermal': internal energy E_i per particle "
+                   "(Eqs. 42-43, 50) with viscous heating, heat conduction and noise at the local temperature",
+                   ("isothermal", "non_isothermal")),
+        "pressure": P("ideal", str, "-",
+                      "solvent pressure in the non-isothermal model: 'ideal' = rho R T from the ideal-solvent "
+                      "entropy S^s = m c_v ln T - m R ln rho (R T0 = c_s^2); 'isothermal' = c_s^2 rho (independent "
+                      "of T: not from one entropy, for heat-conduction tests, VALIDATION.md V11)",
+                      ("ideal", "isothermal")),
+        "c_v": P(4180.0, float, "J kg^-1 K^-1", "solvent specific heat at constant volume (si)"),
+        "conductivity": P(0.6, float, "W m^-1 K^-1", "solvent thermal conductivity kappa (si)"),
+        "c_v_reduced": P(12540.0, float, "v0^2/T0", "c_v T0/v0^2 (reduced)"),
+        "conductivity_reduced": P(18.0, float, "rho0 L0^2 v0^2/(T0 lambda_H)", "kappa T0 lambda_H/(rho0 L0^2 v0^2) (reduced)"),
+        "initial_temperature": P(1.0, float, "T0", "initial temperature of every particle"),
+    },
     "lees_edwards": {
-        "shear_rate": P(1.0, float, "1/lambda_H", "imposed shear rate gdot (v_x = gdot y); 0 = plain periodic box"),
-        "initial_profile": P(True, bool, "-", "start from the linear profile v_x = gdot (y - Ly/2)"),
+        "shear_rate": P(1.0, float, "1/lambda_H", "imposed shear rate gdot (v_x = gdot y) of protocols 'steady' and "
+                        "'cessation' (unused by 'oscillatory' and 'step'); 0 = plain periodic box"),
+        "initial_profile": P(True, bool, "-", "start from the linear profile v_x = gdot(0) (y - Ly/2)"),
+        "protocol": P("steady", str, "-",
+                      "imposed shear history: 'steady' (also start-up from equilibrium), 'cessation' (shear_rate "
+                      "until stop_time, then 0), 'oscillatory' (strain = strain_amplitude sin(angular_frequency t)), "
+                      "'step' (strain jumps by strain_amplitude at step_time)",
+                      ("steady", "cessation", "oscillatory", "step")),
+        "stop_time": P(0.0, float, "lambda_H", "time at which the shear stops (protocol = 'cessation')"),
+        "strain_amplitude": P(0.0, float, "1", "strain amplitude (protocols 'oscillatory' and 'step')"),
+        "angular_frequency": P(0.0, float, "1/lambda_H", "angular frequency omega (protocol = 'oscillatory')"),
+        "step_time": P(0.0, float, "lambda_H", "time of the strain step (protocol = 'step')"),
+    },
+    "body_force": {
+        "kind": P("none", str, "-",
+                  "body acceleration along x for flows in a periodic box: 'uniform' g, 'sinusoidal' g sin(2 pi y/Ly), "
+                  "'reverse_poiseuille' +g (y < Ly/2) / -g (y >= Ly/2)",
+                  ("none", "uniform", "sinusoidal", "reverse_poiseuille")),
+        "magnitude": P(0.0, float, "L0/lambda_H^2", "g"),
     },
     "output": {
         "timeseries_every": P(0.02, float, "lambda_H", "time-series interval (rounded to a whole number of steps)"),
@@ -120,6 +163,9 @@ SI_FLUID = ("T0", "rho0", "eta_s", "c_p", "L0")
 REDUCED_FLUID = ("eta", "c_s")
 SI_POLYMER = ("lambda_H", "bead_radius", "N_d")
 REDUCED_POLYMER = ("C2", "C4")
+SI_ENERGY = ("c_v", "conductivity")
+REDUCED_ENERGY = ("c_v_reduced", "conductivity_reduced")
+SPRING_IDS = {"hookean": 0, "fene": 1}  # kernels/dumbbells.py dispatches on these
 
 
 def defaults() -> dict:
@@ -252,6 +298,19 @@ class Derived:
     psi_1: float
     Q2_eq: float
     shear_rate: float
+    dumbbells_per_particle: int
+    spring_id: int
+    fene_b: float
+    Q0sq: float
+    non_isothermal: bool
+    ideal_pressure: bool
+    c_v: float
+    conductivity: float
+    initial_temperature: float
+    diffusion: bool
+    diffusivity: float
+    particle_number_density: bool
+    max_shear_rate: float
     dt: float
     dt_limit: float
     n_steps: int
@@ -320,8 +379,11 @@ def resolve(cfg: dict) -> Derived:
 
     base = defaults()
     other = (REDUCED_FLUID, REDUCED_POLYMER) if fl["input_units"] == "si" else (SI_FLUID, SI_POLYMER)
+    en = cfg["energy"]
+    other_energy = REDUCED_ENERGY if fl["input_units"] == "si" else SI_ENERGY
     changed = [f"fluid.{k}" for k in other[0] if fl[k] != base["fluid"][k]] + \
-              [f"polymer.{k}" for k in other[1] if po[k] != base["polymer"][k]]
+              [f"polymer.{k}" for k in other[1] if po[k] != base["polymer"][k]] + \
+              [f"energy.{k}" for k in other_energy if en[k] != base["energy"][k]]
     if changed:
         want = "reduced" if fl["input_units"] == "si" else "si"
         raise ConfigError(f"{', '.join(changed)} given but fluid.input_units = '{fl['input_units']}': "
@@ -373,20 +435,53 @@ def resolve(cfg: dict) -> Derived:
         visc_ab = 5.0 * eta / 3.0
     C3 = C4 * C2 ** 2
     C5 = c_s ** 2
-    gdot = le["shear_rate"]
-    v_max = abs(gdot) * lengths[1] / 2.0
-    dt_acoustic = sph["cfl"] * rc / (c_s + v_max)
+    protocol = shear_protocol(cfg)
+    gdot = protocol.shear_rate
+    max_rate = protocol.max_shear_rate()
+    # --- polymer options
+    K = po["dumbbells_per_particle"]
+    if K < 1:
+        raise ConfigError(f"polymer.dumbbells_per_particle = {K}: use at least 1 (1 = the model of Sec. VI)")
+    if po["spring"] == "fene" and po["fene_b"] <= 0:
+        raise ConfigError(f"polymer.fene_b = {po['fene_b']}: the FENE extensibility b must be positive (e.g. 50)")
+    Q0sq = po["fene_b"] * C2 ** 2 if po["spring"] == "fene" else math.inf
+    if po["diffusivity"] < 0:
+        raise ConfigError(f"polymer.diffusivity = {po['diffusivity']}: must be >= 0 (0 = Eq. 54, C2^2/4)")
+    diffusivity = (po["diffusivity"] if po["diffusivity"] > 0 else 0.25 * C2 ** 2) if po["diffusion"] else 0.0
+    # --- energy equation
+    non_iso = en["model"] == "non_isothermal"
+    if fl["input_units"] == "si":
+        c_v = en["c_v"] * fl["T0"] / si["v0"] ** 2
+        kappa = en["conductivity"] * fl["T0"] * po["lambda_H"] / (fl["rho0"] * fl["L0"] ** 2 * si["v0"] ** 2)
+        si.update(c_v_reduced=c_v, conductivity_reduced=kappa)
+    else:
+        c_v, kappa = en["c_v_reduced"], en["conductivity_reduced"]
+    if non_iso:
+        if c_v <= 0:
+            raise ConfigError(f"energy.c_v = {c_v}: the specific heat must be positive")
+        if kappa < 0:
+            raise ConfigError(f"energy.conductivity = {kappa}: must be >= 0")
+        if en["initial_temperature"] <= 0:
+            raise ConfigError(f"energy.initial_temperature = {en['initial_temperature']}: must be positive [T0]")
+    ideal = non_iso and en["pressure"] == "ideal"
+    # adiabatic sound speed of the ideal solvent: c^2 = (1 + R/c_v) R T, R T0 = c_s^2
+    c_sound = c_s * math.sqrt((1.0 + C5 / c_v) * max(1.0, en["initial_temperature"])) if ideal else c_s
+    v_max = max_rate * lengths[1] / 2.0
+    dt_acoustic = sph["cfl"] * rc / (c_sound + v_max)
     dt_viscous = 0.125 * rc ** 2 / max(visc_a + visc_ab, 1e-300)
     dt_relax = 0.1  # Q relaxation: dt <= 0.1 lambda_H
-    dt_auto = min(dt_acoustic, dt_viscous, dt_relax)
-    dt_limit = min(2.0 * dt_acoustic, 2.0 * dt_viscous, dt_relax)
+    dt_heat = 0.125 * rc ** 2 * c_v / kappa if non_iso and kappa > 0 else math.inf
+    dt_diffusion = 0.125 * rc ** 2 / diffusivity if diffusivity > 0 else math.inf
+    dt_auto = min(dt_acoustic, dt_viscous, dt_relax, dt_heat, dt_diffusion)
+    dt_limit = min(2.0 * dt_acoustic, 2.0 * dt_viscous, dt_relax, 2.0 * dt_heat, 2.0 * dt_diffusion)
     dt = run["dt"] if run["dt"] > 0 else dt_auto
     if run["dt"] < 0:
         raise ConfigError(f"run.dt = {run['dt']}: must be positive (or 0 for automatic)")
     if dt > dt_limit:
         raise ConfigError(f"run.dt = {dt:.4g} exceeds the stability limit {dt_limit:.4g} "
                           f"(acoustic 0.5 rc/(c_s+|v|max) = {2 * dt_acoustic:.3g}, viscous {2 * dt_viscous:.3g}, "
-                          f"relaxation 0.1): use run.dt <= {dt_limit:.4g} or run.dt = 0 for automatic")
+                          f"relaxation 0.1, heat {2 * dt_heat:.3g}, diffusion {2 * dt_diffusion:.3g}): "
+                          f"use run.dt <= {dt_limit:.4g} or run.dt = 0 for automatic")
     if run["t_end"] <= 0:
         raise ConfigError(f"run.t_end = {run['t_end']}: must be positive")
     n_steps = int(round(run["t_end"] / dt))
@@ -405,8 +500,27 @@ def resolve(cfg: dict) -> Derived:
     return Derived(dim=dim, lengths=lengths, volume=volume, n_particles=n, lattice=shape, spacing=spacing,
                    mass=mass, rho0=1.0, cutoff=rc, skin=skin, neighbours=neighbours, eta=eta,
                    bulk_viscosity=zeta_b, visc_a=visc_a, visc_ab=visc_ab, c_s=c_s, C1=C1, C2=C2, C3=C3, pressure_offset=fl['pressure_offset'], C4=C4,
-                   C5=C5, eta_p=C3, psi_1=2.0 * C3, Q2_eq=dim * C2 ** 2, shear_rate=gdot, dt=dt,
+                   C5=C5, eta_p=C3, psi_1=2.0 * C3, Q2_eq=dim * C2 ** 2, shear_rate=gdot,
+                   dumbbells_per_particle=K, spring_id=SPRING_IDS[po["spring"]], fene_b=po["fene_b"], Q0sq=Q0sq,
+                   non_isothermal=non_iso, ideal_pressure=ideal, c_v=c_v, conductivity=kappa if non_iso else 0.0,
+                   initial_temperature=en["initial_temperature"] if non_iso else 1.0,
+                   diffusion=po["diffusion"], diffusivity=diffusivity,
+                   particle_number_density=non_iso or po["diffusion"], max_shear_rate=max_rate, dt=dt,
                    dt_limit=dt_limit, n_steps=n_steps, timeseries_every=ts_every, si=si)
+
+
+def shear_protocol(cfg: dict):
+    """The imposed shear history of cfg['lees_edwards'] (protocols.ShearProtocol); ConfigError if invalid."""
+    from .protocols import ShearProtocol
+    le = cfg["lees_edwards"]
+    try:
+        # oscillatory and step strain are set by strain_amplitude (and frequency/time); shear_rate is unused
+        rate = 0.0 if le["protocol"] in ("oscillatory", "step") else le["shear_rate"]
+        return ShearProtocol(le["protocol"], rate, stop_time=le["stop_time"],
+                             strain_amplitude=le["strain_amplitude"], angular_frequency=le["angular_frequency"],
+                             step_time=le["step_time"])
+    except ValueError as e:
+        raise ConfigError(f"lees_edwards: {e}") from None
 
 
 def to_toml(cfg: dict, comments: bool = False) -> str:
@@ -450,7 +564,18 @@ def describe(d: Derived) -> str:
         f"  shear rate {d.shear_rate:g}, dt = {d.dt:.5g} (limit {d.dt_limit:.4g}), {d.n_steps} steps, "
         f"time series every {d.timeseries_every} steps",
         f"  MPI: slabs along y, at most {max_ranks(d.lengths, d.cutoff, d.skin)} ranks (slab >= rc + skin)",
+        f"  dumbbells: {d.dumbbells_per_particle} per particle, "
+        + (f"FENE b = {d.fene_b:g} (Q0 = {math.sqrt(d.Q0sq):.4g} L0)" if d.spring_id == 1 else "Hookean"),
     ]
+    if d.non_isothermal:
+        s.append(f"  energy: non-isothermal, c_v = {d.c_v:.5g} v0^2/T0, kappa = {d.conductivity:.5g}, "
+                 f"{'ideal solvent P = rho R T' if d.ideal_pressure else 'P = c_s^2 rho (independent of T)'}, "
+                 f"thermal diffusivity {d.conductivity / d.c_v:.4g} L0^2/lambda_H")
+    if d.diffusion:
+        s.append(f"  polymer diffusion (Eq. 53): D_p = {d.diffusivity:.5g} L0^2/lambda_H "
+                 f"(Eq. 54 value kB T0/zeta = C2^2/4 = {0.25 * d.C2 ** 2:.4g})")
+    if d.particle_number_density:
+        s.append("  dumbbell number density n_i = N_i^d d_i (Eq. 50)")
     if d.si:
         s.append(f"  SI: v0 = {d.si['v0']:.4g} m/s, zeta = {d.si['zeta']:.4g} kg/s, H = {d.si['H']:.4g} kg/s^2, "
                  f"n0 = {d.si['n0']:.4g} m^-3, eta_p = {d.si['eta_p_si']:.4g} Pa s, c_s = {d.si['c_s_si']:.4g} m/s")

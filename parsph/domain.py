@@ -33,22 +33,49 @@ from .state import CHECKPOINT_FIELDS, PARTICLE_FIELDS
 
 
 class LeesEdwardsBox:
-    """Box lengths and the Lees-Edwards image transform (pure arithmetic)."""
+    """Box lengths and the Lees-Edwards image transform (pure arithmetic).
 
-    def __init__(self, lengths, shear_rate, dt):
+    shear: a constant shear rate gdot [1/lambda_H], or a protocols.ShearProtocol
+    (time-dependent shear: cessation, oscillatory, step strain). The image
+    displacement is Ly * strain(t) with t = step * dt, from closed forms, never
+    accumulated, so restarts reproduce it bitwise.
+    """
+
+    def __init__(self, lengths, shear, dt):
         self.lengths = np.asarray(lengths, dtype=np.float64)
         self.dim = len(lengths)
-        self.shear_rate = float(shear_rate)
         self.dt = float(dt)
+        self.protocol = None if isinstance(shear, (int, float)) else shear
+        self.shear_rate = float(shear) if self.protocol is None else float(self.protocol.shear_rate)
+
+    def strain(self, step):
+        """Imposed strain gamma(t) at integer step [1]."""
+        if self.protocol is None:
+            return self.shear_rate * (step * self.dt)
+        return self.protocol.strain_at_step(step, self.dt)
+
+    def shear_rate_at(self, step):
+        """Imposed shear rate gdot(t) at integer step [1/lambda_H]."""
+        if self.protocol is None:
+            return self.shear_rate
+        return self.protocol.shear_rate_at(step * self.dt)
 
     @property
     def shear_velocity(self):
-        """Velocity jump gdot Ly between the box and its upper image [v0]."""
+        """Velocity jump gdot Ly between the box and its upper image at constant shear [v0]."""
         return self.shear_rate * self.lengths[1]
 
+    def shear_velocity_at(self, step):
+        """Velocity jump gdot(t) Ly of the upper image at integer step [v0]."""
+        if self.protocol is None:
+            return self.shear_velocity
+        return self.shear_rate_at(step) * self.lengths[1]
+
     def slide(self, step):
-        """Unwrapped image displacement gdot Ly t at integer step [L0]."""
-        return self.shear_velocity * (step * self.dt)
+        """Unwrapped image displacement Ly gamma(t) at integer step [L0]."""
+        if self.protocol is None:
+            return self.shear_velocity * (step * self.dt)
+        return self.lengths[1] * self.strain(step)
 
     def offset(self, step):
         """Lees-Edwards x offset of the upper image, in [0, Lx) [L0]."""
@@ -126,7 +153,7 @@ class SlabDomain:
         """
         if self.step_build is None:
             return True
-        strain = self.box.shear_rate * (step - self.step_build) * self.box.dt
+        strain = self.box.strain(step) - self.box.strain(self.step_build)
         m2 = integrate.max_peculiar_displacement2(state.x, state.x_build, state.n_owned, strain,
                                                   0.5 * self.box.lengths[1])
         m = math.sqrt(self.comm.allreduce_max(m2))
@@ -138,12 +165,12 @@ class SlabDomain:
         box = self.box
         offset = box.offset(step)
         up, down = integrate.wrap_lees_edwards(state.x, state.v, state.v_pred, state.n_owned,
-                                               box.lengths, offset, box.shear_velocity)
+                                               box.lengths, offset, box.shear_velocity_at(step))
         self.crossings_up += up
         self.crossings_down += down
         self.migrate(state)
         self._sort_owned(state)
-        self._build_halo(state, offset)
+        self._build_halo(state, offset, step)
         self._build_list(state)
         n = state.n_owned
         state.x_build[:n] = state.x[:n]
@@ -179,7 +206,7 @@ class SlabDomain:
         state.x, state.x_build = state.x_build, state.x  # work on the build positions
         self.migrate(state, CHECKPOINT_FIELDS)
         self._sort_owned(state, CHECKPOINT_FIELDS)
-        self._build_halo(state, self.box.offset(step_build))
+        self._build_halo(state, self.box.offset(step_build), step_build)
         self._build_list(state)
         state.x, state.x_build = state.x_build, state.x
         self.step_build = step_build
@@ -195,24 +222,29 @@ class SlabDomain:
         state.permute_owned(order, fields)
         self.cell_of[:n] = self.cell_of[:n][order]  # the owned cells stay valid for _build_list
 
+    def _data_columns(self, state):
+        """Columns of the per-row data of a halo message: x, v_pred, rho_pred, aux."""
+        return 2 * self.box.dim + 1 + state.aux_width
+
     def _halo_message(self, state, rows, sign, offset):
-        """Build message for `rows`: [x, v_pred, rho_pred, Q | shift | image_y | gid]; sign = LE image crossed."""
+        """Build message for `rows`: [x, v_pred, rho_pred, aux | shift | image_y | gid]; sign = LE image crossed."""
         dim = self.box.dim
         L = self.box.lengths
         k = len(rows)
-        msg = np.empty((k, 3 * dim + 1 + dim + 2))
-        integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.Q, rows, msg)
-        shift = msg[:, 3 * dim + 1:4 * dim + 1]
+        c = self._data_columns(state)
+        msg = np.empty((k, c + dim + 2))
+        integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.aux, rows, msg)
+        shift = msg[:, c:c + dim]
         shift[:] = 0.0
         if sign != 0:
             xs = state.x[rows, 0] + sign * offset
             shift[:, 0] = sign * offset - np.floor(xs / L[0]) * L[0]
             shift[:, 1] = sign * L[1]
-        msg[:, 4 * dim + 1] = sign
-        msg[:, 4 * dim + 2] = ids_as_float(state.gid[rows])
+        msg[:, c + dim] = sign
+        msg[:, c + dim + 1] = ids_as_float(state.gid[rows])
         return msg
 
-    def _build_halo(self, state, offset):
+    def _build_halo(self, state, offset, step):
         """Phase y by messages (LE transform on the wrap), then local x (and z) copies."""
         box = self.box
         comm = self.comm
@@ -232,14 +264,16 @@ class SlabDomain:
         received = np.vstack([from_below, from_above])
         self.n_from_below = from_below.shape[0]
         self.n_halo = received.shape[0]
-        self.halo_shift = np.ascontiguousarray(received[:, 3 * dim + 1:4 * dim + 1])
-        self.halo_iy = np.ascontiguousarray(received[:, 4 * dim + 1]).astype(np.int64)
-        halo_gid = float_as_ids(received[:, 4 * dim + 2])
+        c = self._data_columns(state)
+        self.halo_shift = np.ascontiguousarray(received[:, c:c + dim])
+        self.halo_iy = np.ascontiguousarray(received[:, c + dim]).astype(np.int64)
+        halo_gid = float_as_ids(received[:, c + dim + 1])
         # x phase, then z: periodic copies of owned + halo rows (and of the x copies for z: corners)
         state.reserve(n + self.n_halo)
         state.n_ghost = self.n_halo
-        integrate.unpack_halo(np.ascontiguousarray(received[:, :3 * dim + 1]), state.x, state.v_pred,
-                              state.rho_pred, state.Q, n, self.halo_shift, self.halo_iy, 0.0, box.shear_velocity)
+        integrate.unpack_halo(np.ascontiguousarray(received[:, :c]), state.x, state.v_pred,
+                              state.rho_pred, state.aux, n, self.halo_shift, self.halo_iy, 0.0,
+                              box.shear_velocity_at(step))
         gid = [state.gid[:n], halo_gid]
         iy_all = [np.zeros(n, np.int64), self.halo_iy]
         src_all, shift_all = [], []
@@ -258,7 +292,7 @@ class SlabDomain:
             src = np.concatenate(new_src)
             sh = np.concatenate(new_shift)
             state.reserve(n_rows + len(src))
-            integrate.copy_images(state.x, state.v_pred, state.rho_pred, state.Q, n_rows, src, sh)
+            integrate.copy_images(state.x, state.v_pred, state.rho_pred, state.aux, n_rows, src, sh)
             src_all.append(src)
             shift_all.append(sh)
             gid.append(gid_rows[src])
@@ -271,25 +305,24 @@ class SlabDomain:
         self.ghost_iy = np.concatenate(iy_all)[n:]
 
     def update(self, state, step):
-        """Refresh the ghost rows (x, v_pred, rho_pred, Q) with the current image transform (a collective)."""
-        self._refresh(state, self.box.slide(step) - self.box.slide(self.step_build))
+        """Refresh the ghost rows (x, v_pred, rho_pred, aux) with the current image transform (a collective)."""
+        self._refresh(state, self.box.slide(step) - self.box.slide(self.step_build), self.box.shear_velocity_at(step))
 
-    def _refresh(self, state, slide):
-        dim = self.box.dim
+    def _refresh(self, state, slide, shear_velocity):
         n = state.n_owned
-        ncol = 3 * dim + 1
+        ncol = self._data_columns(state)
         msg_up = np.empty((len(self.send_up), ncol))
         msg_down = np.empty((len(self.send_down), ncol))
-        integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.Q, self.send_up, msg_up)
-        integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.Q, self.send_down, msg_down)
+        integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.aux, self.send_up, msg_up)
+        integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.aux, self.send_down, msg_down)
         nb = self.n_from_below
         from_below, from_above = self.comm.exchange(msg_up, msg_down, kind="halo",
                                                     recv_rows=(nb, self.n_halo - nb))
-        integrate.unpack_halo(from_below, state.x, state.v_pred, state.rho_pred, state.Q, n,
-                              self.halo_shift[:nb], self.halo_iy[:nb], slide, self.box.shear_velocity)
-        integrate.unpack_halo(from_above, state.x, state.v_pred, state.rho_pred, state.Q, n + nb,
-                              self.halo_shift[nb:], self.halo_iy[nb:], slide, self.box.shear_velocity)
-        integrate.copy_images(state.x, state.v_pred, state.rho_pred, state.Q, n + self.n_halo,
+        integrate.unpack_halo(from_below, state.x, state.v_pred, state.rho_pred, state.aux, n,
+                              self.halo_shift[:nb], self.halo_iy[:nb], slide, shear_velocity)
+        integrate.unpack_halo(from_above, state.x, state.v_pred, state.rho_pred, state.aux, n + nb,
+                              self.halo_shift[nb:], self.halo_iy[nb:], slide, shear_velocity)
+        integrate.copy_images(state.x, state.v_pred, state.rho_pred, state.aux, n + self.n_halo,
                               self.copy_src, self.copy_shift)
 
     def refresh_density(self, state):
@@ -302,7 +335,7 @@ class SlabDomain:
         state.rho_pred[n:n + nb] = from_below[:, 0]
         state.rho_pred[n + nb:n + self.n_halo] = from_above[:, 0]
         # the periodic copies in creation order (a z copy may copy an x copy); x, v, Q come out unchanged
-        integrate.copy_images(state.x, state.v_pred, state.rho_pred, state.Q, n + self.n_halo,
+        integrate.copy_images(state.x, state.v_pred, state.rho_pred, state.aux, n + self.n_halo,
                               self.copy_src, self.copy_shift)
 
     def _build_list(self, state):

@@ -18,17 +18,25 @@ def lattice_positions(shape, lengths):
 
 
 def make_initial(derived, cfg):
-    """Arrays (gid, x, v, Q, rho) of all particles."""
+    """Initial particles as a dict: gid, x, v, Q (N, K, D), rho (temperature and dumbbell number
+    take their configured uniform values in Simulation)."""
     d = derived
     x = lattice_positions(d.lattice, d.lengths)
     n = len(x)
     gid = np.arange(n, dtype=np.int64)
     v = np.zeros((n, d.dim))
     if cfg["lees_edwards"]["initial_profile"]:
-        v[:, 0] = d.shear_rate * (x[:, 1] - 0.5 * d.lengths[1])
-    Q = np.zeros((n, d.dim))
+        from .config import shear_protocol
+        v[:, 0] = shear_protocol(cfg).shear_rate_at(0.0) * (x[:, 1] - 0.5 * d.lengths[1])
+    K = d.dumbbells_per_particle
+    Q = np.zeros((n, K, d.dim))
     if cfg["polymer"]["initial_Q"] == "equilibrium":
-        normals_for(np.uint64(cfg["run"]["seed"]), np.uint64(INITIAL_STEP_KEY), gid, d.dim, Q)
-        Q *= d.C2  # each component N(0, C2^2): the Hookean equilibrium
+        if K == 1 and d.spring_id == 0:
+            flat = np.zeros((n, d.dim))
+            normals_for(np.uint64(cfg["run"]["seed"]), np.uint64(INITIAL_STEP_KEY), gid, d.dim, flat)
+            Q[:, 0, :] = flat * d.C2  # each component N(0, C2^2): the Hookean equilibrium
+        else:
+            from .kernels.dumbbells import equilibrium_dumbbells
+            equilibrium_dumbbells(gid, K, d.dim, d.C2, d.spring_id, d.Q0sq, np.uint64(cfg["run"]["seed"]), Q)
     rho = np.full(n, d.rho0)
-    return gid, x, v, Q, rho
+    return {"gid": gid, "x": x, "v": v, "Q": Q, "rho": rho}

@@ -33,13 +33,14 @@ from . import __version__, analysis, config as config_mod
 from .domain import LeesEdwardsBox, SlabDomain
 from .errors import CheckpointError, RuntimeGuardError
 from .initial import make_initial
-from .kernels import integrate, pairs
+from .kernels import dumbbells, forces, full_pairs, integrate, pairs
 from .kernels.sph import KERNEL_IDS, kernel_norm
 from .parallel.comm import make_comm
 from .state import CHECKPOINT_FIELDS, ParticleState
 
 # configuration keys a restart may change (everything else is physics and must match the checkpoint)
 RESTART_MAY_CHANGE = {"run": ("t_end", "progress_seconds", "max_wall_hours"), "output": ("*",)}
+MODEL_SUMS = ("internal_energy", "temperature", "entropy", "dumbbell_number", "fene_acts")  # observables' order
 EXIT_STOPPED = 3  # exit code of a run stopped for resubmission (signal, STOP file, max_wall_hours)
 POLL_STEPS = 100  # steps between polls of signals, STOP file and wall clock (one small allreduce)
 
@@ -65,20 +66,37 @@ class Simulation:
         self.dt = d.dt
         self.seed = np.uint64(cfg["run"]["seed"])
         self.evolve_rho = cfg["sph"]["density"] == "continuity"
-        # C4 in the momentum equation; 0 leaves the dumbbells passive (polymer.stress_feedback = false)
-        self.C4_momentum = d.C4 if cfg['polymer']['stress_feedback'] else 0.0
+        # polymer stress (C4) and osmotic pressure (C3) in the momentum equation; 0 and 0 leave the
+        # dumbbells passive (polymer.stress_feedback = false: advected by the flow, no force on it)
+        feedback = cfg['polymer']['stress_feedback']
+        self.C4_momentum = d.C4 if feedback else 0.0
+        self.C3_momentum = d.C3 if feedback else 0.0
         self.kernel_id = KERNEL_IDS[cfg['sph']['kernel']]
         self.cw = kernel_norm(cfg['sph']['kernel'], d.dim, d.cutoff)
+        self.K = d.dumbbells_per_particle
+        # the paper's model (isothermal, Hookean, one Q per particle) keeps its specialised Q kernel
+        self._hookean_single = d.spring_id == 0 and self.K == 1 and not d.non_isothermal
         self._q_kernel = integrate.update_dumbbells_2d if d.dim == 2 else integrate.update_dumbbells
+        # full model: energy equation and/or dumbbell diffusion (kernels/full_pairs.py)
+        self.full_model = d.non_isothermal or d.diffusion
+        self.spring_term = bool(cfg["polymer"]["diffusion_spring_term"]) and d.diffusion
+        self.fene_counts = np.zeros(2, np.int64)  # [explicit predictor reached Q0, sample updates] (this rank)
+        self.body_force_id = forces.BODY_FORCE_IDS[cfg["body_force"]["kind"]]
+        self.body_force = cfg["body_force"]["magnitude"]
+        self.protocol = config_mod.shear_protocol(cfg)
         self.shifting = cfg["sph"]["shifting"]
         self._grad_c = np.zeros((0, d.dim))
         self._rows_in = np.empty((0, 8))   # packed-row scratch of the 2D rate kernel
         self._rows_out = np.empty((0, 8))
         self._no_virials = np.zeros((0, 0))  # (0, 0) virial arrays: the gather kernel skips them in the step
         self.deterministic = bool(cfg["run"]["deterministic"])
-        self.box = LeesEdwardsBox(d.lengths, d.shear_rate, d.dt)
+        steady = self.protocol.kind == "steady"
+        self.box = LeesEdwardsBox(d.lengths, d.shear_rate if steady else self.protocol, d.dt)
         self.domain = SlabDomain(self.box, d.cutoff, d.skin, self.comm, self.deterministic)
-        self.state = ParticleState(d.dim, capacity=int(d.n_particles / self.comm.size * 1.6) + 16)
+        D2 = d.dim * d.dim
+        self.state = ParticleState(d.dim, capacity=int(d.n_particles / self.comm.size * 1.6) + 16,
+                                   dumbbells_per_particle=self.K, aux_width=D2 + 3 if self.full_model else D2)
+        self._scratch = {}
         self.step = 0
         self.out_dir = Path(out_dir) if out_dir else None
         self._started = False
@@ -88,9 +106,17 @@ class Simulation:
         if restart is not None:
             self._load_checkpoint(Path(restart))
         else:
-            gid, x, v, Q, rho = initial if initial is not None else make_initial(d, cfg)
-            mine = self.domain.owner_of(np.asarray(x)[:, 1]) == self.rank
-            self.state.set_owned(gid[mine], x[mine], v[mine], Q[mine], rho[mine])
+            init = make_initial(d, cfg) if initial is None else initial
+            if not isinstance(init, dict):
+                init = dict(zip(("gid", "x", "v", "Q", "rho"), init))
+            mine = self.domain.owner_of(np.asarray(init["x"])[:, 1]) == self.rank
+            n_all = len(init["gid"])
+            theta = np.broadcast_to(np.asarray(init.get("temperature", d.initial_temperature), float), (n_all,))
+            Nd = np.broadcast_to(np.asarray(init.get("dumbbell_number", 1.0), float), (n_all,))
+            Q = np.asarray(init["Q"]).reshape(n_all, self.K, d.dim)
+            self.state.set_owned(init["gid"][mine], init["x"][mine], init["v"][mine], Q[mine], init["rho"][mine],
+                                 E=d.mass * d.c_v * theta[mine], Nd=Nd[mine])
+            self._fill_aux()
 
     # ------------------------------------------------------------------ core
     @property
@@ -104,6 +130,41 @@ class Simulation:
         else:
             dom.update(st, self.step)
 
+    def _buffer(self, name, shape):
+        """Scratch array of at least shape[0] rows, grown with the state (not reallocated every step)."""
+        buf = self._scratch.get(name)
+        if buf is None or buf.shape[0] < shape[0]:
+            buf = np.zeros((max(shape[0], self.state.capacity),) + tuple(shape[1:]))
+            self._scratch[name] = buf
+        return buf
+
+    def temperature(self, rows=None):
+        """T/T0 of owned rows: E/(m c_v) in the non-isothermal model, 1 otherwise."""
+        st, d = self.state, self.d
+        n = st.n_owned if rows is None else rows
+        if not d.non_isothermal:
+            return np.ones(n)
+        return st.E[:n] / (d.mass * d.c_v)
+
+    def _fill_aux(self):
+        """aux of the owned rows from their Q, E_pred and N^d_pred: what the ghosts of these rows carry."""
+        st, d = self.state, self.d
+        n = st.n_owned
+        D = self.dim
+        D2 = D * D
+        if self._hookean_single and not self.full_model:
+            integrate.outer_into(st.Q, n, st.aux)  # tau = Q Q (the paper's model, no scratch)
+            return
+        tau = self._buffer("tau", (n, D, D))
+        phi = self._buffer("phi", (n,))
+        theta = st.E_pred[:n] / (d.mass * d.c_v) if d.non_isothermal else np.ones(n)
+        dumbbells.polymer_tensor(st.Q, n, d.spring_id, d.Q0sq, d.C2, theta, tau, phi)
+        st.aux[:n, :D2] = tau[:n].reshape(n, D2)
+        if self.full_model:
+            st.aux[:n, D2] = theta
+            st.aux[:n, D2 + 1] = st.Nd_pred[:n]
+            st.aux[:n, D2 + 2] = phi[:n] if self.spring_term else 0.0
+
     def _rates(self):
         st, d, dom = self.state, self.d, self.domain
         if not self.evolve_rho:
@@ -111,8 +172,40 @@ class Simulation:
             density(st.x, st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, st.rho)
             st.rho_pred[:st.n_owned] = st.rho[:st.n_owned]
             dom.refresh_density(st)
-        pairs.compute_stress_rho2(st.rho_pred, st.Q, st.n_total, d.C5, d.C3 - d.pressure_offset, self.C4_momentum,
-                                  st.stress_rho2)
+        if self.full_model:
+            self._rates_full()
+        else:
+            self._rates_isothermal()
+        if self.body_force_id:
+            forces.add_body_force(st.x, st.acc, st.n_owned, self.body_force_id, self.body_force, d.lengths[1])
+
+    def _stress(self):
+        """Pi/rho^2 of every row (owned and ghost) from rho_pred and aux; full model: also theta, nhat, chem."""
+        st, d = self.state, self.d
+        nt = st.n_total
+        if not self.full_model:
+            pairs.compute_stress_rho2(st.rho_pred, st.aux, nt, d.C5, self.C3_momentum - d.pressure_offset,
+                                      self.C4_momentum, st.stress_rho2)
+            return None
+        theta = self._buffer("theta_rows", (nt,))
+        nhat = self._buffer("nhat_rows", (nt,))
+        chem = self._buffer("chem_rows", (nt,))
+        pairs.compute_stress_rho2_full(st.rho_pred, st.aux, nt, d.C5, d.ideal_pressure, d.pressure_offset,
+                                       self.C3_momentum, self.C4_momentum, d.particle_number_density,
+                                       st.stress_rho2, theta, nhat, chem)
+        return theta, nhat, chem
+
+    def _rates_full(self):
+        st, d, dom = self.state, self.d, self.domain
+        theta, nhat, chem = self._stress()
+        kernel = full_pairs.compute_rates_full_gather if self.deterministic else full_pairs.compute_rates_full
+        kernel(st.x, st.v_pred, st.rho_pred, st.stress_rho2, theta, nhat, chem, st.n_owned, dom.nbr_start,
+               dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, d.conductivity,
+               d.diffusivity, st.acc, st.drhodt, st.gradv, st.dEdt, st.dNddt)
+
+    def _rates_isothermal(self):
+        st, d, dom = self.state, self.d, self.domain
+        self._stress()
         args = (st.x, st.v_pred, st.rho_pred, st.stress_rho2, st.n_owned, dom.nbr_start, dom.nbr_rows,
                 d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, st.acc, st.drhodt, st.gradv)
         if self.deterministic:
@@ -141,6 +234,7 @@ class Simulation:
         """Neighbour list and rates of the initial state (a^0, drho^0, grad v^0)."""
         if self._started:
             return
+        self._fill_aux()  # the owned rows' Q, E, N^d may have been set after construction
         self._neighbours()
         self._rates()
         self._started = True
@@ -149,15 +243,35 @@ class Simulation:
         """Take n_steps steps without output (the hot loop: numba calls only)."""
         self.start()
         st, d = self.state, self.d
+        step_strain = self.protocol.kind == "step"
         for _ in range(n_steps):
             n = st.n_owned
             integrate.first_half(st.x, st.v, st.v_pred, st.rho, st.rho_pred, st.acc, st.drhodt, n,
                                  self.dt, self.evolve_rho)
-            self._q_kernel(st.Q, st.gradv, st.gid, n, self.dt, 0.5, d.C2, self.seed, np.uint64(self.step))
+            if d.non_isothermal:
+                integrate.first_half_scalar(st.E, st.E_pred, st.dEdt, n, self.dt)
+            if d.diffusion:
+                integrate.first_half_scalar(st.Nd, st.Nd_pred, st.dNddt, n, self.dt)
+            if self._hookean_single:
+                self._q_kernel(st.Q.reshape(st.capacity, self.dim), st.gradv, st.gid, n, self.dt, 0.5, d.C2,
+                               self.seed, np.uint64(self.step))
+            else:
+                dumbbells.update_dumbbells_k(st.Q, st.gradv, st.gid, self.temperature(), n, self.dt, d.C2,
+                                             d.spring_id, d.Q0sq, self.seed, np.uint64(self.step), self.fene_counts)
+            if step_strain:
+                jump = self.protocol.strain_jump(self.step, self.step + 1, self.dt)
+                if jump != 0.0:  # impulsive affine deformation of particles and dumbbells
+                    integrate.strain_particles(st.x, st.Q, n, jump, 0.5 * d.lengths[1])
             self.step += 1
+            self._fill_aux()
             self._neighbours()
             self._rates()
-            integrate.second_half(st.v, st.rho, st.acc, st.drhodt, st.n_owned, self.dt, self.evolve_rho)  # n changes on migration
+            n = st.n_owned  # n changes on migration
+            integrate.second_half(st.v, st.rho, st.acc, st.drhodt, n, self.dt, self.evolve_rho)
+            if d.non_isothermal:
+                integrate.second_half_scalar(st.E, st.dEdt, n, self.dt)
+            if d.diffusion:
+                integrate.second_half_scalar(st.Nd, st.dNddt, n, self.dt)
             if self.shifting > 0.0:
                 self._shift()
 
@@ -168,7 +282,9 @@ class Simulation:
         st, d, dom = self.state, self.d, self.domain
         n = st.n_owned
         D = self.dim
-        s = integrate.local_sums(st.x, st.v, st.Q, d.mass, n, d.shear_rate, 0.5 * d.lengths[1], st.gradv)
+        gdot_now = self.box.shear_rate_at(self.step)
+        s = integrate.local_sums(st.x, st.v, st.Q, d.mass, n, gdot_now, 0.5 * d.lengths[1], st.gradv)
+        s = np.concatenate([s, self._model_sums()])
         # pair virials of the last rate evaluation, recomputed on the same inputs into scratch
         # rates (the integrator's acc, drhodt, gradv are left alone)
         vir_c = np.zeros((D, D))
@@ -179,6 +295,9 @@ class Simulation:
                vir_c, vir_v)
         total = self.comm.allreduce_sum(np.concatenate([s, vir_c.ravel(), vir_v.ravel(), [n]]))
         s = total[:len(s)]
+        n_model = len(MODEL_SUMS) + D * D
+        model = dict(zip(MODEL_SUMS, s[len(s) - n_model:]))
+        stress_sum = s[len(s) - D * D:].reshape(D, D)
         vir_c = total[len(s):len(s) + D * D].reshape(D, D)
         vir_v = total[len(s) + D * D:len(s) + 2 * D * D].reshape(D, D)
         n_global = int(round(total[-1]))
@@ -190,12 +309,16 @@ class Simulation:
         QQ = s[:D2].reshape(D, D) / N
         momentum = s[D2 + 2:D2 + 2 + D].copy()
         grad_mean = s[D2 + 2 + D:2 * D2 + 2 + D].reshape(D, D) / N
-        kin = s[2 * D2 + 2 + D:].reshape(D, D)  # sum m u u
+        kin = s[2 * D2 + 2 + D:3 * D2 + 2 + D].reshape(D, D)  # sum m u u
         V = d.volume
+        internal = model["internal_energy"]
         return {
-            "step": self.step, "time": self.time, "strain": d.shear_rate * self.time,
-            "shear_rate": d.shear_rate, "le_offset": self.box.offset(self.step),
-            "polymer_stress": d.C3 * np.eye(D) - d.C4 * QQ, "QQ_mean": QQ, "Q2_mean": s[D2] / N,
+            "step": self.step, "time": self.time, "strain": self.box.strain(self.step),
+            "shear_rate": gdot_now, "le_offset": self.box.offset(self.step),
+            "polymer_stress": stress_sum / N, "QQ_mean": QQ, "Q2_mean": s[D2] / N,
+            "temperature_mean": model["temperature"] / N, "internal_energy": internal,
+            "total_energy": s[D2 + 1] + internal, "entropy": model["entropy"] if d.non_isothermal else math.nan,
+            "dumbbell_number": model["dumbbell_number"], "fene_scheme_acts": model["fene_acts"],
             "shear_rate_sph": grad_mean[1, 0],
             "kinetic_energy": s[D2 + 1], "kinetic_energy_peculiar": 0.5 * np.trace(kin),
             "momentum": momentum,
@@ -203,6 +326,31 @@ class Simulation:
             "density_min": rho_min, "density_max": rho_max,
             "n_particles": n_global, "wall_seconds": time.monotonic() - self._t_wall0,
         }
+
+    def _model_sums(self):
+        """This rank's sums of MODEL_SUMS, then sum_i of the particle's polymer pressure tensor (D*D):
+        C3 theta nhat 1 - C4 nhat tau (Eq. 50 with Eq. 16's osmotic part; nhat = 1, theta = 1 in the
+        paper's isothermal model, where this is C3 1 - C4 <Q Q>)."""
+        st, d = self.state, self.d
+        n = st.n_owned
+        D = self.dim
+        D2 = D * D
+        theta = self.temperature()
+        tau = self._buffer("tau_obs", (n, D, D))
+        phi = self._buffer("phi_obs", (n,))
+        dumbbells.polymer_tensor(st.Q, n, d.spring_id, d.Q0sq, d.C2, theta, tau, phi)
+        nhat = st.Nd[:n] * st.rho[:n] if d.particle_number_density else np.ones(n)
+        stress = (-d.C4 * np.einsum("i,iab->ab", nhat, tau[:n]) + d.C3 * np.sum(theta * nhat) * np.eye(D))
+        entropy = 0.0
+        if d.non_isothermal and n:
+            # ideal solvent S^s = m c_v ln T - m R ln rho (R T0 = c_s^2) and the dumbbells' part of Eq. 44
+            # with the mixing term kB N (1 - ln n) consistent with Eq. 46: units m_s v0^2 / T0
+            entropy = float(d.mass * np.sum(d.c_v * np.log(theta) - d.C5 * np.log(st.rho[:n])
+                                            + d.C3 * st.Nd[:n] * (1.0 - np.log(nhat) - phi[:n])))
+        vals = {"internal_energy": float(np.sum(st.E[:n])) if d.non_isothermal else 0.0,
+                "temperature": float(np.sum(theta)), "entropy": entropy,
+                "dumbbell_number": float(np.sum(st.Nd[:n])), "fene_acts": float(self.fene_counts[0])}
+        return np.concatenate([[vals[k] for k in MODEL_SUMS], stress.reshape(D2)])
 
     # --------------------------------------------------------------- guards
     def check_state(self):
@@ -262,35 +410,46 @@ class Simulation:
 
     # ---------------------------------------------------------------- files
     def snapshot_arrays(self):
-        """Owned rows with positions wrapped into the box (Lees-Edwards remap applied)."""
-        st = self.state
+        """Owned rows with positions wrapped into the box (Lees-Edwards remap applied), as a dict of SNAPSHOT fields."""
+        st, d = self.state, self.d
         n = st.n_owned
         x = st.x[:n].copy()
         v = st.v[:n].copy()
         vp = v.copy()
         integrate.wrap_lees_edwards(x, v, vp, n, self.box.lengths, self.box.offset(self.step),
-                                    self.box.shear_velocity)
-        return st.gid[:n].copy(), x, v, st.Q[:n].copy(), st.rho[:n].copy()
+                                    self.box.shear_velocity_at(self.step))
+        Q = st.Q[:n].copy()
+        return {"id": st.gid[:n].copy(), "r": x, "v": v, "Q": Q.reshape(n, self.dim) if self.K == 1 else Q,
+                "rho": st.rho[:n].copy(), "temperature": self.temperature(),
+                "dumbbell_number": st.Nd[:n].copy(),
+                "dumbbell_density": st.Nd[:n] * st.rho[:n] if d.particle_number_density else np.ones(n)}
 
     def write_snapshot(self, path):
         """Collective snapshot: rows routed to ranks by id range, so the file is sorted by id."""
         from .io.snapshot import write_snapshot
-        gid, x, v, Q, rho = self.snapshot_arrays()
-        D = self.dim
-        packed = np.hstack([gid.view(np.float64).reshape(-1, 1), x, v, Q, rho.reshape(-1, 1)])
+        fields = self.snapshot_arrays()
+        n = len(fields["id"])
+        names = list(fields)
+        shapes = {k: fields[k].shape[1:] for k in names}
+        cols = [fields["id"].view(np.float64).reshape(n, 1)] + [fields[k].reshape(n, -1) for k in names[1:]]
+        packed = np.hstack(cols)
         P = self.comm.size
-        dest = np.minimum((gid * P) // max(1, self.d.n_particles), P - 1).astype(np.int64)
+        dest = np.minimum((fields["id"] * P) // max(1, self.d.n_particles), P - 1).astype(np.int64)
         got = self.comm.route(packed, dest)
         order = np.argsort(np.ascontiguousarray(got[:, 0]).view(np.int64), kind="stable")
         got = got[order]
-        attrs = {"step": self.step, "time": self.time, "strain": self.d.shear_rate * self.time,
+        m = got.shape[0]
+        out = {"id": np.ascontiguousarray(got[:, 0]).view(np.int64).copy()}
+        col = 1
+        for k in names[1:]:
+            width = int(np.prod(shapes[k], dtype=np.int64))
+            out[k] = got[:, col:col + width].reshape((m,) + shapes[k]).copy()
+            col += width
+        attrs = {"step": self.step, "time": self.time, "strain": self.box.strain(self.step),
                  "le_offset": self.box.offset(self.step), "config": config_mod.to_toml(self.cfg)}
         if self.run_id:
             attrs["run_id"] = self.run_id
-        return write_snapshot(path, self.comm.mpi, np.ascontiguousarray(got[:, 0]).view(np.int64).copy(),
-                              got[:, 1:1 + D].copy(), got[:, 1 + D:1 + 2 * D].copy(),
-                              got[:, 1 + 2 * D:1 + 3 * D].copy(), got[:, 1 + 3 * D].copy(), attrs,
-                              backend=self.cfg["output"]["io_backend"])
+        return write_snapshot(path, self.comm.mpi, out, attrs, backend=self.cfg["output"]["io_backend"])
 
     def checkpoint_attrs(self):
         dom = self.domain
@@ -299,7 +458,9 @@ class Simulation:
                 "crossings_up": dom.crossings_up, "crossings_down": dom.crossings_down,
                 "le_offset": self.box.offset(self.step), "n_particles": self.d.n_particles, "dim": self.dim,
                 "lengths": np.asarray(self.d.lengths), "deterministic": self.deterministic,
-                "config": config_mod.to_toml(self.cfg), "run_id": self.run_id or ""}
+                "config": config_mod.to_toml(self.cfg), "run_id": self.run_id or "",
+                "fene_counts": self.comm.allreduce_sum(self.fene_counts.astype(np.float64)),
+                "format_fields": ",".join(CHECKPOINT_FIELDS)}
 
     def write_checkpoint(self, folder):
         """Collective checkpoint into folder (atomic; refused for a state holding NaN or Inf)."""
@@ -332,6 +493,8 @@ class Simulation:
         for f in CHECKPOINT_FIELDS:
             getattr(st, f)[:n] = fields[f]
         self.step = int(attrs["step"])
+        if self.rank == 0:  # the global count continues on rank 0 (the time series reports the sum)
+            self.fene_counts[:] = np.asarray(attrs.get("fene_counts", [0, 0]), dtype=np.float64).astype(np.int64)
         self.run_id = str(attrs.get("run_id", "")) or None
         self.restart_attrs = attrs
         dom = self.domain
@@ -342,9 +505,7 @@ class Simulation:
         if step_build < 0:  # written before the first step's list existed: start afresh
             return
         dom.reconstruct(st, step_build, self.step)
-        d = self.d
-        pairs.compute_stress_rho2(st.rho_pred, st.Q, st.n_total, d.C5, d.C3 - d.pressure_offset, self.C4_momentum,
-                                  st.stress_rho2)
+        self._stress()
         self._started = True  # the rates of the last step come from the checkpoint
 
     # ------------------------------------------------------------------- run

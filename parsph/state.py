@@ -7,7 +7,17 @@ Fields (reduced units, D = dim):
   x        f8 (D,)      position [L0]
   v        f8 (D,)      lab-frame velocity [v0]; v^{n+1/2} inside a step
   v_pred   f8 (D,)      velocity read by the pair terms (predicted v^{n+1}) [v0]
-  Q        f8 (D,)      dumbbell elongation [L0]
+  Q        f8 (K, D)    the K sample dumbbell elongations of the particle [L0] (K = 1: Sec. VI model)
+  E        f8 ()        internal energy (non-isothermal model) [m_s v0^2; 2D: per unit depth L0]
+  E_pred   f8 ()        internal energy read by the pair terms (predicted E^{n+1})
+  dEdt     f8 ()        dE/dt of owned rows
+  Nd       f8 ()        dumbbell number N_i^d in units of N0 = n0 m/rho0 (1 = uniform) [1]
+  Nd_pred  f8 ()        dumbbell number read by the pair terms
+  dNddt    f8 ()        dN_i^d/dt of owned rows [N0/lambda_H]
+  aux      f8 (W,)      what the pair terms read of every row besides x, v_pred, rho_pred, computed by the
+                        owner and sent to the ghosts: [tau (D*D) | theta | Nd_pred | phi], tau = (1/K)
+                        sum f(Q) Q Q [L0^2], theta = T/T0, phi = (1/K) sum V(Q)/(kB T); W = D*D (isothermal
+                        model without diffusion) or D*D + 3
   rho      f8 ()        density [rho0]
   rho_pred f8 ()        density read by the pair terms [rho0]
   acc      f8 (D,)      dv/dt of owned rows [v0/lambda_H]
@@ -18,15 +28,18 @@ Fields (reduced units, D = dim):
 import numpy as np
 
 # fields that belong to a particle and move with it (sorting, migration, checkpoints)
-PARTICLE_FIELDS = ("gid", "x", "v", "v_pred", "Q", "rho", "rho_pred", "acc", "drhodt", "gradv")
+PARTICLE_FIELDS = ("gid", "x", "v", "v_pred", "Q", "rho", "rho_pred", "acc", "drhodt", "gradv",
+                   "E", "E_pred", "dEdt", "Nd", "Nd_pred", "dNddt", "aux")
 # what a checkpoint holds per particle: the above plus the positions of the last list build
 # (the rebuild criterion and the restart's reconstruction of that build read them)
 CHECKPOINT_FIELDS = PARTICLE_FIELDS + ("x_build",)
 
 
 class ParticleState:
-    def __init__(self, dim, capacity=16):
+    def __init__(self, dim, capacity=16, dumbbells_per_particle=1, aux_width=None):
         self.dim = dim
+        self.K = int(dumbbells_per_particle)
+        self.aux_width = dim * dim if aux_width is None else int(aux_width)
         self.n_owned = 0
         self.n_ghost = 0
         self._alloc(max(16, capacity))
@@ -35,7 +48,10 @@ class ParticleState:
         d = self.dim
         return {
             "gid": ((), np.int64), "x": ((d,), np.float64), "v": ((d,), np.float64),
-            "v_pred": ((d,), np.float64), "Q": ((d,), np.float64), "rho": ((), np.float64),
+            "v_pred": ((d,), np.float64), "Q": ((self.K, d), np.float64), "rho": ((), np.float64),
+            "E": ((), np.float64), "E_pred": ((), np.float64), "dEdt": ((), np.float64),
+            "Nd": ((), np.float64), "Nd_pred": ((), np.float64), "dNddt": ((), np.float64),
+            "aux": ((self.aux_width,), np.float64),
             "rho_pred": ((), np.float64), "acc": ((d,), np.float64), "drhodt": ((), np.float64),
             "gradv": ((d, d), np.float64), "stress_rho2": ((d, d), np.float64),
             "x_build": ((d,), np.float64),
@@ -60,8 +76,10 @@ class ParticleState:
     def n_total(self):
         return self.n_owned + self.n_ghost
 
-    def set_owned(self, gid, x, v, Q, rho):
+    def set_owned(self, gid, x, v, Q, rho, E=None, Nd=None):
+        """Owned rows from arrays; Q may be (n, D) (K = 1) or (n, K, D); E, Nd default to 0 and 1."""
         n = len(gid)
+        Q = np.asarray(Q).reshape(n, self.K, self.dim)
         self.reserve(n)
         self.n_owned = n
         self.n_ghost = 0
@@ -75,6 +93,12 @@ class ParticleState:
         self.acc[:n] = 0.0
         self.drhodt[:n] = 0.0
         self.gradv[:n] = 0.0
+        self.E[:n] = 0.0 if E is None else E
+        self.E_pred[:n] = self.E[:n]
+        self.dEdt[:n] = 0.0
+        self.Nd[:n] = 1.0 if Nd is None else Nd
+        self.Nd_pred[:n] = self.Nd[:n]
+        self.dNddt[:n] = 0.0
 
     def field_columns(self, fields):
         """Number of float64 columns of each field in a packed row (gid travels as a bit view)."""

@@ -86,7 +86,7 @@ def test_specialised_rate_kernels_match_generic(dim):
     st = sim.state
     n = st.n_owned
     st.x[:n] += rng.normal(scale=0.1 * sim.d.spacing[0], size=(n, dim))
-    st.Q[:n] = rng.normal(size=(n, dim))
+    st.Q[:n] = rng.normal(size=(n, 1, dim))
     st.rho[:n] = 1 + 0.01 * rng.normal(size=n)
     st.rho_pred[:n] = st.rho[:n]
     sim.start()
@@ -171,7 +171,8 @@ def test_pair_virial_matches_the_forces_of_the_rate_kernel():
     rho = 1 + 0.01 * rng.normal(size=N)
     Q = rng.normal(scale=0.3, size=(N, 2))
     S = np.zeros((N, 2, 2))
-    pairs.compute_stress_rho2(rho, Q, N, 10.0, 0.1, 2.0, S)
+    tau = np.einsum("ia,ib->iab", Q, Q).reshape(N, 4)  # Q Q of one dumbbell per particle
+    pairs.compute_stress_rho2(rho, tau, N, 10.0, 0.1, 2.0, S)
     starts, rows = [0], []
     for i in range(N):
         rows.extend(j for j in range(i + 1, N) if np.sum((x[i] - x[j]) ** 2) < rc * rc)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from parsph.domain import LeesEdwardsBox, SlabDomain
-from parsph.kernels import cells, pairs
+from parsph.kernels import cells, integrate, pairs
 from parsph.kernels.sph import kernel_norm
 from parsph.state import ParticleState
 
@@ -43,6 +43,7 @@ def build(dim, offset_fraction, gid, x, v, Q, rho):
     box = LeesEdwardsBox(L, offset / L[1], 1.0)  # dt = 1, step 1: the slide equals the offset
     st = ParticleState(dim, capacity=4 * len(gid))
     st.set_owned(gid, x, v, Q, rho)
+    integrate.outer_into(st.Q, len(gid), st.aux)  # tau = Q Q of the owned rows, copied to the ghosts
     dom = SlabDomain(box, RC, SKIN)
     dom.rebuild(st, 1)
     start, rows = full_list(dom, st)
@@ -108,9 +109,9 @@ def brute_force_pairs(gid, x, box, r_list):
 
 
 def rates_inputs(st):
-    """Pi/rho^2 of every row from rho_pred and Q (ghosts carry copies)."""
+    """Pi/rho^2 of every row from rho_pred and tau = Q Q (ghosts carry copies in aux)."""
     nt = st.n_total
-    pairs.compute_stress_rho2(st.rho_pred, st.Q, nt, PRESSURE_COEF, PRESSURE_CONST, POLYMER_COEF, st.stress_rho2)
+    pairs.compute_stress_rho2(st.rho_pred, st.aux, nt, PRESSURE_COEF, PRESSURE_CONST, POLYMER_COEF, st.stress_rho2)
     return (st.x, st.v_pred, st.rho_pred, st.stress_rho2, st.n_owned)
 
 

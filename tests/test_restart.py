@@ -65,7 +65,7 @@ def test_restart_equals_uninterrupted_run_bitwise(ranks, shared_tmp_path, determ
     assert tb["step"].tolist() == ta["step"].tolist()  # no duplicated, no missing rows
     for k in TIMESERIES:
         if k != "wall_seconds":
-            assert np.array_equal(ta[k], tb[k]), k
+            assert np.array_equal(ta[k], tb[k], equal_nan=True), k  # entropy is NaN (undefined) when isothermal
 
 
 def _subcomm(comm, size):

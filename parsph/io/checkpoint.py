@@ -1,7 +1,8 @@
 """Checkpoints: checkpoints/ckpt_<step>.h5 with everything a bitwise continuation needs.
 
 Layout (root of the file, rank blocks; see io/particles.py):
-  datasets  gid, x, v, v_pred, Q, rho, rho_pred, acc, drhodt, gradv, x_build
+  datasets  state.CHECKPOINT_FIELDS: gid, x, v, v_pred, Q (N, K, D), rho, rho_pred, acc, drhodt, gradv,
+            E, E_pred, dEdt, Nd, Nd_pred, dNddt, aux, x_build
             (state.CHECKPOINT_FIELDS: the particle state, the rates of the last
             step and the positions of the last neighbour-list build)
   attrs     schema = "parsph.checkpoint", checkpoint_version, step, time, dt,
@@ -22,7 +23,7 @@ from ..errors import CheckpointError
 from .particles import read_particle_file, write_particle_file
 
 CHECKPOINT_SCHEMA = "parsph.checkpoint"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2  # 2: Q (N, K, D), E, N^d and aux per particle (issue 4)
 LATEST = "LATEST"
 
 

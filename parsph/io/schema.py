@@ -6,10 +6,12 @@ SCHEMA_VERSION = 1
 TIMESERIES = {
     "step": ("1", "integer time step"),
     "time": ("lambda_H", "simulated time t = step * dt"),
-    "strain": ("1", "accumulated shear strain gdot * t"),
-    "shear_rate": ("1/lambda_H", "imposed shear rate gdot"),
-    "le_offset": ("L0", "Lees-Edwards x offset of the upper image, (gdot Ly t) mod Lx"),
-    "polymer_stress": ("rho0 v0^2", "polymer pressure tensor C3 1 - C4 <Q Q> (Eq. 64 sign: tau_xy = -eta_p gdot), shape (n, D, D)"),
+    "strain": ("1", "imposed shear strain gamma(t) of the protocol (steady: gdot t)"),
+    "shear_rate": ("1/lambda_H", "imposed shear rate gdot(t) of the protocol"),
+    "le_offset": ("L0", "Lees-Edwards x offset of the upper image, (Ly gamma(t)) mod Lx"),
+    "polymer_stress": ("rho0 v0^2", "polymer pressure tensor, particle average of C3 theta nhat 1 - C4 nhat tau with "
+                       "tau = (1/K) sum f(Q) Q Q (isothermal model: C3 1 - C4 <Q Q>; Eq. 64 sign: tau_xy = -eta_p gdot), "
+                       "shape (n, D, D)"),
     "QQ_mean": ("L0^2", "particle average <Q_a Q_b>, shape (n, D, D)"),
     "Q2_mean": ("L0^2", "particle average <Q.Q>"),
     "shear_rate_sph": ("1/lambda_H", "particle average of the SPH velocity gradient d v_x / d y seen by Q"),
@@ -19,6 +21,14 @@ TIMESERIES = {
     "pressure_kinetic": ("rho0 v0^2", "kinetic pressure tensor sum m u u / V, u = v - gdot (y - Ly/2) e_x, shape (n, D, D)"),
     "pressure_conservative": ("rho0 v0^2", "pair virial sum x_ij,a f_ij,b of the pressure and polymer forces / V, shape (n, D, D); component [1, 0] is the flux of x momentum across y planes"),
     "pressure_friction": ("rho0 v0^2", "pair virial sum x_ij,a f_ij,b of the friction forces / V, shape (n, D, D); [1, 0] = -eta_eff gdot for a Newtonian solvent (friction is not central in 2D)"),
+    "temperature_mean": ("T0", "particle average temperature T/T0 (1 in the isothermal model)"),
+    "internal_energy": ("rho0 L0^D v0^2", "sum_i E_i (non-isothermal model; 0 when isothermal; 2D: per unit depth L0)"),
+    "total_energy": ("rho0 L0^D v0^2", "kinetic_energy + internal_energy (conserved without shear in the non-isothermal model)"),
+    "entropy": ("rho0 L0^D v0^2 / T0", "sum_i [m c_v ln T_i - m R ln rho_i + kB N_i (1 - ln n_i) - N_i <V(Q)>/T_i] "
+                "(Eq. 44, ideal solvent), up to a constant; NaN in the isothermal model"),
+    "dumbbell_number": ("N0", "total dumbbell number sum_i N_i^d in units of N0 = n0 m/rho0 (conserved)"),
+    "fene_scheme_acts": ("1", "FENE: cumulative count of sample updates whose explicit predictor reached |Q| >= Q0 "
+                         "(where the semi-implicit corrector kept |Q| < Q0); 0 for Hookean springs"),
     "density_min": ("rho0", "smallest particle density"),
     "density_max": ("rho0", "largest particle density"),
     "n_particles": ("1", "global particle count"),
@@ -40,6 +50,9 @@ SNAPSHOT = {
     "id": ("1", "global particle id (rows sorted by id)"),
     "r": ("L0", "position, wrapped into the box, shape (N, D)"),
     "v": ("v0", "lab-frame velocity, shape (N, D)"),
-    "Q": ("L0", "dumbbell elongation, shape (N, D)"),
+    "Q": ("L0", "dumbbell elongation, shape (N, D), or (N, K, D) with K > 1 dumbbells per particle"),
     "rho": ("rho0", "density"),
+    "temperature": ("T0", "temperature T/T0 (1 in the isothermal model)"),
+    "dumbbell_number": ("N0", "dumbbell number N_i^d in units of N0 = n0 m/rho0"),
+    "dumbbell_density": ("n0", "dumbbell number density n_i^d/n0 = N_i^d rho_i (Eq. 50; 1 when n^d = n0, Eq. 60)"),
 }

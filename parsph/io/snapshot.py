@@ -1,4 +1,4 @@
-"""Particle snapshots: snapshots/snap_<step>.h5 with id, r, v, Q, rho.
+"""Particle snapshots: snapshots/snap_<step>.h5 with id, r, v, Q, rho, temperature, dumbbell_number, dumbbell_density.
 
 Written collectively by all ranks (io/particles.py); the caller hands every
 rank the particles of a contiguous id range, in id order, so the file is sorted
@@ -11,9 +11,13 @@ from .particles import read_particle_file, write_particle_file
 from .schema import SCHEMA_VERSION, SNAPSHOT
 
 
-def write_snapshot(path, comm, gid, r, v, Q, rho, attrs, backend="auto"):
-    """Collective write of this rank's rows (already in global id order); returns the backend used."""
-    fields = {"id": gid, "r": r, "v": v, "Q": Q, "rho": rho}
+def write_snapshot(path, comm, fields, attrs, backend="auto"):
+    """Collective write of this rank's rows (already in global id order); returns the backend used.
+
+    fields: the SNAPSHOT datasets (id, r, v, Q, rho, temperature, dumbbell_number, dumbbell_density)."""
+    missing = [k for k in SNAPSHOT if k not in fields]
+    if missing:
+        raise ValueError(f"snapshot fields missing: {missing}")
     meta = {"schema": "parsph.snapshot", "schema_version": SCHEMA_VERSION, "parsph_version": __version__,
             **attrs}
     ds_attrs = {name: {"units": units, "description": desc} for name, (units, desc) in SNAPSHOT.items()}

@@ -171,50 +171,96 @@ def wrap_lees_edwards(x, v, v_pred, n, lengths, offset, shear_velocity):
 
 
 @njit(cache=True, error_model="numpy")
-def pack_halo(x, v_pred, rho_pred, Q, rows, out):
-    """out[k] = [x, v_pred, rho_pred, Q] of row rows[k] (a halo message, 3 D + 1 columns)."""
+def pack_halo(x, v_pred, rho_pred, aux, rows, out):
+    """out[k] = [x, v_pred, rho_pred, aux] of row rows[k] (a halo message, 2 D + 1 + W columns)."""
     dim = x.shape[1]
+    width = aux.shape[1]
     for k in range(rows.shape[0]):
         r = rows[k]
         for a in range(dim):
             out[k, a] = x[r, a]
             out[k, dim + a] = v_pred[r, a]
-            out[k, 2 * dim + 1 + a] = Q[r, a]
         out[k, 2 * dim] = rho_pred[r]
+        for c in range(width):
+            out[k, 2 * dim + 1 + c] = aux[r, c]
 
 
 @njit(cache=True, error_model="numpy")
-def unpack_halo(buf, x, v_pred, rho_pred, Q, first_row, shift, image_y, slide, shear_velocity):
+def unpack_halo(buf, x, v_pred, rho_pred, aux, first_row, shift, image_y, slide, shear_velocity):
     """Write halo message rows into ghost rows first_row... with the image transform.
 
     x_g = (x_src + shift_g) + image_y_g * slide e_x   (slide: image displacement since the build)
-    v_g = v_src + image_y_g * shear_velocity e_x;  rho and Q unchanged.
+    v_g = v_src + image_y_g * shear_velocity e_x;  rho and aux unchanged.
     The same arithmetic in the same order on any number of ranks.
     """
     dim = x.shape[1]
+    width = aux.shape[1]
     for k in range(buf.shape[0]):
         r = first_row + k
         for a in range(dim):
             x[r, a] = buf[k, a] + shift[k, a]
             v_pred[r, a] = buf[k, dim + a]
-            Q[r, a] = buf[k, 2 * dim + 1 + a]
         x[r, 0] += image_y[k] * slide
         v_pred[r, 0] += image_y[k] * shear_velocity
         rho_pred[r] = buf[k, 2 * dim]
+        for c in range(width):
+            aux[r, c] = buf[k, 2 * dim + 1 + c]
 
 
 @njit(cache=True, error_model="numpy")
-def copy_images(x, v_pred, rho_pred, Q, first_row, src, shift):
+def copy_images(x, v_pred, rho_pred, aux, first_row, src, shift):
     """Periodic copies: row first_row + k = row src[k] shifted by shift[k] (src rows precede first_row)."""
     dim = x.shape[1]
+    width = aux.shape[1]
     for k in range(src.shape[0]):
         r = first_row + k
         s = src[k]
         for a in range(dim):
             x[r, a] = x[s, a] + shift[k, a]
             v_pred[r, a] = v_pred[s, a]
-            Q[r, a] = Q[s, a]
         rho_pred[r] = rho_pred[s]
+        for c in range(width):
+            aux[r, c] = aux[s, c]
+
+
+@njit(cache=True, error_model="numpy")
+def outer_into(Q, n, aux):
+    """aux[i, a D + b] = Q[i, 0, a] Q[i, 0, b]: tau of one Hookean dumbbell per particle (rows [0, n))."""
+    dim = Q.shape[2]
+    for i in range(n):
+        for a in range(dim):
+            for b in range(dim):
+                aux[i, a * dim + b] = Q[i, 0, a] * Q[i, 0, b]
+
+
+@njit(cache=True, error_model="numpy")
+def first_half_scalar(value, value_pred, rate, n, dt):
+    """Kick-predict of a scalar field (internal energy, dumbbell number) as first_half does for rho:
+    value <- value + dt/2 rate (the half step), value_pred <- value + dt/2 rate (read by the pair terms)."""
+    h = 0.5 * dt
+    for i in range(n):
+        vh = value[i] + h * rate[i]
+        value[i] = vh
+        value_pred[i] = vh + h * rate[i]
+
+
+@njit(cache=True, error_model="numpy")
+def second_half_scalar(value, rate, n, dt):
+    """Final kick of a scalar field: value^{n+1} = value^{n+1/2} + dt/2 rate^{n+1}."""
+    h = 0.5 * dt
+    for i in range(n):
+        value[i] += h * rate[i]
+
+
+@njit(cache=True, error_model="numpy")
+def strain_particles(x, Q, n, strain, y_mid):
+    """Impulsive affine shear by `strain` (step-strain protocol): x += strain (y - y_mid) e_x and
+    every sample dumbbell Q_x += strain Q_y (the dumbbells deform with the fluid)."""
+    K = Q.shape[1]
+    for i in range(n):
+        x[i, 0] += strain * (x[i, 1] - y_mid)
+        for s in range(K):
+            Q[i, s, 0] += strain * Q[i, s, 1]
 
 
 @njit(cache=True, error_model="numpy")
@@ -247,8 +293,11 @@ def local_sums(x, v, Q, mass, n, shear_rate, y_mid, gradv):
 
     Layout (D = dim): [sum Q_a Q_b (D*D) | sum Q.Q | sum m v^2/2 | sum m v_a (D) |
     sum gradv_ab (D*D) | sum m u_a u_b (D*D)], u = v - gdot (y - y_mid) e_x.
+    Q is (n, K, D): the dumbbell sums are per particle averages over its K samples.
     """
     dim = x.shape[1]
+    K = Q.shape[1]
+    inv_k = 1.0 / K
     d2 = dim * dim
     o_q2 = d2
     o_ke = d2 + 1
@@ -260,15 +309,18 @@ def local_sums(x, v, Q, mass, n, shear_rate, y_mid, gradv):
     for i in range(n):
         ke = 0.0
         for a in range(dim):
-            out[o_q2] += Q[i, a] * Q[i, a]
             ke += v[i, a] * v[i, a]
             out[o_mom + a] += mass * v[i, a]
             u[a] = v[i, a]
+        for s in range(K):
+            for a in range(dim):
+                out[o_q2] += inv_k * Q[i, s, a] * Q[i, s, a]
+                for b in range(dim):
+                    out[a * dim + b] += inv_k * Q[i, s, a] * Q[i, s, b]
         u[0] -= shear_rate * (x[i, 1] - y_mid)
         out[o_ke] += 0.5 * mass * ke
         for a in range(dim):
             for b in range(dim):
-                out[a * dim + b] += Q[i, a] * Q[i, b]
                 out[o_grad + a * dim + b] += gradv[i, a, b]
                 out[o_uu + a * dim + b] += mass * u[a] * u[b]
     return out

@@ -142,19 +142,51 @@ def compute_density_sum(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass
 
 
 @njit(cache=True, error_model="numpy")
-def compute_stress_rho2(rho, Q, n_rows, pressure_coef, pressure_const, polymer_coef, out):
-    """out_i = Pi_i / rho_i^2 with Pi_i = (c_s^2 rho_i + C3) 1 - C4 Q_i Q_i (Eq. 60).
+def compute_stress_rho2(rho, aux, n_rows, pressure_coef, pressure_const, polymer_coef, out):
+    """out_i = Pi_i / rho_i^2 with Pi_i = (c_s^2 rho_i + C3) 1 - C4 tau_i (Eq. 60), the isothermal model.
 
-    pressure_coef = c_s^2 (= C5), pressure_const = C3 (osmotic kB T0 n0),
+    tau_i = aux[i, :D*D] = (1/K) sum_alpha f(Q_alpha) Q_alpha Q_alpha [L0^2] (Hookean K = 1: Q_i Q_i).
+    pressure_coef = c_s^2 (= C5), pressure_const = C3 (osmotic kB T0 n0) minus any pressure offset,
     polymer_coef = C4.
     """
-    dim = Q.shape[1]
+    dim = out.shape[1]
     for i in range(n_rows):
         inv2 = 1.0 / (rho[i] * rho[i])
         p = pressure_coef * rho[i] + pressure_const
         for a in range(dim):
             for b in range(dim):
-                out[i, a, b] = -polymer_coef * Q[i, a] * Q[i, b] * inv2
+                out[i, a, b] = -polymer_coef * aux[i, a * dim + b] * inv2
+            out[i, a, a] += p * inv2
+
+
+@njit(cache=True, error_model="numpy")
+def compute_stress_rho2_full(rho, aux, n_rows, pressure_coef, ideal, pressure_offset, osmotic_coef, polymer_coef,
+                             particle_density, out, theta, nhat, chem):
+    """Per-row quantities of the full model (Eqs. 16, 46, 50) for rows [0, n_rows), owned and ghost.
+
+    aux[i] = [tau (D*D) | theta | N^d | phi] as filled by the owner (state.py).
+      theta_i = T_i/T0;  nhat_i = n_i^d/n0 = N_i^d rho_i (N^d in units of N0 = n0 m/rho0) when
+      particle_density (Eq. 50), else 1 (Eq. 60, the paper's constant n0);
+      P_i = c_s^2 rho_i theta_i^[ideal] - pressure_offset + C3 theta_i nhat_i  (solvent + osmotic, Eq. 16)
+      out_i = Pi_i/rho_i^2,  Pi_i = P_i 1 - C4 nhat_i tau_i                      (Eq. 50 / Eq. 32 with N^d/K)
+      chem_i = mu_i^d/(kB T_i) = ln nhat_i + phi_i                                (Eq. 46, up to a constant)
+    pressure_coef = c_s^2 = R T0 [v0^2], osmotic_coef = C3, polymer_coef = C4 (0 and 0 for passive dumbbells).
+    """
+    dim = out.shape[1]
+    d2 = dim * dim
+    for i in range(n_rows):
+        th = aux[i, d2]
+        nh = aux[i, d2 + 1] * rho[i] if particle_density else 1.0
+        theta[i] = th
+        nhat[i] = nh
+        chem[i] = math.log(nh) + aux[i, d2 + 2]
+        inv2 = 1.0 / (rho[i] * rho[i])
+        solvent = pressure_coef * rho[i] * th if ideal else pressure_coef * rho[i]
+        p = solvent - pressure_offset + osmotic_coef * th * nh
+        cn = polymer_coef * nh
+        for a in range(dim):
+            for b in range(dim):
+                out[i, a, b] = -cn * aux[i, a * dim + b] * inv2
             out[i, a, a] += p * inv2
 
 

@@ -1,0 +1,447 @@
+"""Dumbbells with K sample vectors per particle: Hookean and FENE springs, local temperature.
+
+Paper reduced units throughout: time lambda_H = zeta/(4H), length L0.
+Q has shape (n_rows, K, D): K = 1 is the single-Q model of the paper's Sec. VI,
+K > 1 the CONNFESSIT-like average of Secs. II-V. Every sample alpha of particle i
+obeys
+
+    dQ = Q.gradv_i dt - (1/2) f(Q) Q dt + C2 sqrt(theta_i) dU,   theta_i = T_i/T0,
+
+with gradv[i, a, b] = d_a v_b, (Q.A)_b = sum_a Q_a A_ab, C2 = sqrt(kB T0/(H L0^2))
+[dimensionless], and the spring law f (spring_id):
+
+    0  HOOKEAN  f = 1
+    1  FENE     f = 1/(1 - Q^2/Q0sq),  Q0sq = b C2^2  [L0^2] (b taken at T0)
+
+New spring laws get the next id and a branch in each dispatcher below.
+
+Random numbers. The deviates of sample alpha of particle gid at `step` come from the
+counter-based stream sample_key(seed, step, gid, alpha): for alpha = 0 this is
+exactly rng.stream_key(seed, step, gid) (so K = 1 reproduces integrate.update_dumbbells
+bitwise), for alpha > 0 one more splitmix64 round, splitmix64(stream_key ^ alpha).
+Nothing depends on storage order or rank count.
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+from .integrate import ou_coefficients
+from .rng import normals, splitmix64, stream_key, uniform_open
+
+HOOKEAN = 0
+FENE = 1
+
+# Step key reserved for the initial (equilibrium) draw: the value of
+# parsph.initial.INITIAL_STEP_KEY = 2**62, copied because kernels must not import parsph.initial.
+INITIAL_STEP_KEY = np.uint64(2**62)
+
+_BELOW_ONE = 1.0 - 2.0 ** -53     # largest double < 1
+_SHRINK = 1.0 - 2.0 ** -52        # factor that lowers a double by one or two ulps
+_BIG = 1e150                      # |R|^2 above this is computed with scaling (overflow guard)
+
+
+@njit(cache=True, inline="always")
+def sample_key(seed, step, gid, alpha):
+    """Stream key of sample alpha of particle gid at integer step (uint64).
+
+    alpha = 0: rng.stream_key(seed, step, gid) itself; alpha > 0:
+    splitmix64(stream_key(seed, step, gid) ^ alpha), an independent 64-bit key
+    (a collision with another particle's or step's key is a 2^-64 coincidence).
+    """
+    key = stream_key(seed, step, gid)
+    if alpha == 0:
+        return key
+    return splitmix64(key ^ np.uint64(alpha))
+
+
+@njit(cache=True, inline="always")
+def fene_f(q2, Q0sq):
+    """FENE spring factor f = 1/(1 - Q^2/Q0sq), evaluated as Q0sq/(Q0sq - Q^2) [1]."""
+    return Q0sq / (Q0sq - q2)
+
+
+@njit(cache=True, error_model="numpy")
+def fene_corrector_length(r, Q0, c):
+    """The root L in [0, Q0) of L (1 + c/(1 - L^2/Q0^2)) = r (Oettinger's corrector length).
+
+    r = |RHS| >= 0 [L0], Q0 [L0], c = dt/4 >= 0 [1]. With x = L/Q0, rho = r/Q0 the
+    equation is g(x) = (1 - x)(1 + x)(rho - x) - c x = 0, a cubic with g(0) = rho > 0
+    and g(1) = -c < 0; on the bracket [0, min(1, rho/(1 + c))], which holds the root
+    (L(1 + c) <= r), g' = -2x(rho - x) - (1 - x^2) - c < 0, so the root there is the
+    only one in [0, 1). Newton steps safeguarded by bisection, stopped when the
+    predicted error after the step, (|g''| dx^2/2 + |dx|^3)/|g'|, is below 0.05 ulp of
+    x or the step itself is below 1 ulp (x is then within ~1 ulp of the root; g is evaluated in the factored form, whose rounding error near the root is
+    ~ulp * (1 - x), so this holds also for x near 1). A root above the largest double
+    below 1 gives x = 1 - 2^-53; L = x Q0 is lowered by an ulp if it rounds up to Q0,
+    so L < Q0 always (update_dumbbells_k re-checks |Q| < Q0 on the vector as well).
+    Returns nan for nan input.
+    """
+    rho = r / Q0
+    if not rho > 0.0:
+        if rho == 0.0:
+            return 0.0
+        return rho * Q0  # nan (or a negative r: not a length)
+    hi = rho / (1.0 + c)
+    if hi >= _BELOW_ONE:
+        hi = _BELOW_ONE
+        if (1.0 - hi) * (1.0 + hi) * (rho - hi) - c * hi >= 0.0:
+            return hi * Q0  # the root lies within 1 ulp below 1
+    lo = 0.0
+    if rho < 1.0:
+        # x0 = rho/(1 + c/(1 - rho^2)): just below the root (the left side increases with x)
+        x = rho / (1.0 + c / ((1.0 - rho) * (1.0 + rho)))
+    else:
+        x = 1.0 - 0.5 * c / rho  # large rho: 1 - x ~ c/(2 rho)
+    if not (lo <= x <= hi):
+        x = 0.5 * (lo + hi)
+    for _ in range(200):
+        g = (1.0 - x) * (1.0 + x) * (rho - x) - c * x
+        if g > 0.0:
+            lo = x
+        elif g < 0.0:
+            hi = x
+        else:
+            break
+        dg = -2.0 * x * (rho - x) - (1.0 - x) * (1.0 + x) - c
+        xn = x - g / dg
+        if not (lo <= xn <= hi):
+            xn = 0.5 * (lo + hi)
+            if xn == lo or xn == hi:
+                break  # bracket = two adjacent doubles; x is one of them
+            x = xn
+            continue  # the stopping rule below is for Newton steps only
+        dx = xn - x
+        # Newton on a cubic: the error after this step is ~ (|g''| dx^2/2 + |dx|^3)/|g'|
+        # (g''' = 6); stop when that is < 0.05 ulp of x, or when the step is below 1 ulp
+        adx = abs(dx)
+        if (0.5 * abs(6.0 * x - 2.0 * rho) + adx) * adx * adx <= 5e-18 * abs(dg) * xn or adx <= 2.3e-16 * xn:
+            x = xn
+            break
+        x = xn
+    if x > _BELOW_ONE:
+        x = _BELOW_ONE
+    L = x * Q0
+    while L >= Q0:  # rounding of x Q0 (only for x within an ulp of 1)
+        L *= _SHRINK
+    return L
+
+
+@njit(cache=True, error_model="numpy")
+def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step):
+    """Hookean samples: integrate.update_dumbbells per sample (relax rate 1/2), noise C2 sqrt(theta_i)."""
+    n_k = Q.shape[1]
+    dim = Q.shape[2]
+    h = 0.5 * dt
+    hh = 0.5 * h * h
+    decay, root = ou_coefficients(dt, 0.5, 1.0)  # sig = (C2 sqrt(theta)) root, as ou_coefficients forms it
+    xi = np.empty(dim)
+    if dim == 2:
+        # same arithmetic, in the same order, as integrate.update_dumbbells_2d
+        for i in range(n):
+            sig = (C2 * math.sqrt(theta[i])) * root
+            a00 = gradv[i, 0, 0]
+            a01 = gradv[i, 0, 1]
+            a10 = gradv[i, 1, 0]
+            a11 = gradv[i, 1, 1]
+            for al in range(n_k):
+                q0 = Q[i, al, 0]
+                q1 = Q[i, al, 1]
+                for half in range(2):
+                    t0 = q0 * a00 + q1 * a10
+                    t1 = q0 * a01 + q1 * a11
+                    s0 = t0 * a00 + t1 * a10
+                    s1 = t0 * a01 + t1 * a11
+                    q0 += h * t0 + hh * s0
+                    q1 += h * t1 + hh * s1
+                    if half == 0:
+                        normals(sample_key(seed, step, gid[i], al), xi)
+                        q0 = decay * q0 + sig * xi[0]
+                        q1 = decay * q1 + sig * xi[1]
+                Q[i, al, 0] = q0
+                Q[i, al, 1] = q1
+        return
+    # same arithmetic, in the same order, as integrate.update_dumbbells
+    q = np.empty(dim)
+    t1 = np.empty(dim)
+    for i in range(n):
+        sig = (C2 * math.sqrt(theta[i])) * root
+        for al in range(n_k):
+            for a in range(dim):
+                q[a] = Q[i, al, a]
+            for half in range(2):
+                for b in range(dim):
+                    s = 0.0
+                    for a in range(dim):
+                        s += q[a] * gradv[i, a, b]
+                    t1[b] = s
+                for b in range(dim):
+                    s = 0.0
+                    for a in range(dim):
+                        s += t1[a] * gradv[i, a, b]
+                    q[b] += h * t1[b] + hh * s
+                if half == 0:
+                    normals(sample_key(seed, step, gid[i], al), xi)
+                    for a in range(dim):
+                        q[a] = decay * q[a] + sig * xi[a]
+            for a in range(dim):
+                Q[i, al, a] = q[a]
+
+
+@njit(cache=True, error_model="numpy")
+def _fene_k(Q, gradv, gid, theta, n, dt, C2, Q0sq, seed, step):
+    """FENE samples by Oettinger's semi-implicit predictor-corrector; returns the predictor overshoots."""
+    n_k = Q.shape[1]
+    dim = Q.shape[2]
+    Q0 = math.sqrt(Q0sq)
+    c = 0.25 * dt
+    sdt = math.sqrt(dt)
+    xi = np.empty(dim)
+    q = np.empty(dim)
+    qa = np.empty(dim)
+    p = np.empty(dim)
+    rhs = np.empty(dim)
+    acted = 0
+    if dim == 2:  # the same arithmetic with scalar locals
+        for i in range(n):
+            amp = C2 * math.sqrt(theta[i]) * sdt
+            a00 = gradv[i, 0, 0]
+            a01 = gradv[i, 0, 1]
+            a10 = gradv[i, 1, 0]
+            a11 = gradv[i, 1, 1]
+            for al in range(n_k):
+                q0 = Q[i, al, 0]
+                q1 = Q[i, al, 1]
+                fq = fene_f(q0 * q0 + q1 * q1, Q0sq)
+                normals(sample_key(seed, step, gid[i], al), xi)
+                w0 = amp * xi[0]
+                w1 = amp * xi[1]
+                qa0 = q0 * a00 + q1 * a10
+                qa1 = q0 * a01 + q1 * a11
+                p0 = q0 + (qa0 - 0.5 * fq * q0) * dt + w0
+                p1 = q1 + (qa1 - 0.5 * fq * q1) * dt + w1
+                if not p0 * p0 + p1 * p1 < Q0sq:
+                    acted += 1
+                r0 = q0 + 0.5 * dt * ((p0 * a00 + p1 * a10) + qa0) - c * fq * q0 + w0
+                r1 = q1 + 0.5 * dt * ((p0 * a01 + p1 * a11) + qa1) - c * fq * q1 + w1
+                r = math.hypot(r0, r1)
+                if r > 0.0:
+                    scale = fene_corrector_length(r, Q0, c) / r
+                else:
+                    scale = 0.0
+                while True:
+                    q0 = scale * r0
+                    q1 = scale * r1
+                    n2 = q0 * q0 + q1 * q1
+                    if n2 < Q0sq or not n2 == n2:
+                        break
+                    scale *= _SHRINK
+                Q[i, al, 0] = q0
+                Q[i, al, 1] = q1
+        return acted
+    for i in range(n):
+        amp = C2 * math.sqrt(theta[i]) * sdt
+        for al in range(n_k):
+            q2 = 0.0
+            for a in range(dim):
+                q[a] = Q[i, al, a]
+                q2 += q[a] * q[a]
+            fq = fene_f(q2, Q0sq)
+            normals(sample_key(seed, step, gid[i], al), xi)
+            # predictor Q* = Q + [Q.A - f(Q) Q/2] dt + dW
+            p2 = 0.0
+            for b in range(dim):
+                s = 0.0
+                for a in range(dim):
+                    s += q[a] * gradv[i, a, b]
+                qa[b] = s
+                xi[b] *= amp  # dW
+                p[b] = q[b] + (s - 0.5 * fq * q[b]) * dt + xi[b]
+                p2 += p[b] * p[b]
+            if not p2 < Q0sq:
+                acted += 1
+            # corrector right-hand side Q + (dt/2)(Q*.A + Q.A) - (dt/4) f(Q) Q + dW
+            r2 = 0.0
+            for b in range(dim):
+                s = 0.0
+                for a in range(dim):
+                    s += p[a] * gradv[i, a, b]
+                rhs[b] = q[b] + 0.5 * dt * (s + qa[b]) - c * fq * q[b] + xi[b]
+                r2 += rhs[b] * rhs[b]
+            if r2 > _BIG or not r2 > 1e-300:  # scaled norm: no overflow, no underflow
+                m = 0.0
+                for b in range(dim):
+                    m = max(m, abs(rhs[b]))
+                if m > 0.0:
+                    r2 = 0.0
+                    for b in range(dim):
+                        r2 += (rhs[b] / m) ** 2
+                    r = m * math.sqrt(r2)
+                else:
+                    r = 0.0
+            else:
+                r = math.sqrt(r2)
+            if r > 0.0:
+                scale = fene_corrector_length(r, Q0, c) / r
+            else:
+                scale = 0.0
+            # |Q_new| < Q0 also after rounding
+            while True:
+                n2 = 0.0
+                for b in range(dim):
+                    q[b] = scale * rhs[b]
+                    n2 += q[b] * q[b]
+                if n2 < Q0sq or not n2 == n2:
+                    break
+                scale *= _SHRINK
+            for b in range(dim):
+                Q[i, al, b] = q[b]
+    return acted
+
+
+@njit(cache=True, error_model="numpy")
+def update_dumbbells_k(Q, gradv, gid, theta, n, dt, C2, spring_id, Q0sq, seed, step, counts):
+    """Advance the K samples of rows [0, n) by one step of
+    dQ = Q.gradv_i dt - (1/2) f(Q) Q dt + C2 sqrt(theta_i) dU.
+
+    Q (n_rows, K, D) [L0]; gradv (n_rows, D, D) [1/lambda_H], gradv[i, a, b] = d_a v_b,
+    held fixed over the step; gid (n_rows,) int64; theta (n_rows,) = T_i/T0 [1]
+    (all ones for the isothermal model); dt [lambda_H]; C2 [1]; Q0sq = b C2^2 [L0^2]
+    (FENE only); seed, step: integers keying the deviates (sample_key); counts: int64,
+    length >= 2.
+
+    HOOKEAN (0): per sample exactly integrate.update_dumbbells (Strang: advection dt/2,
+    exact Ornstein-Uhlenbeck step with relax rate 1/2 and amplitude C2 sqrt(theta_i),
+    advection dt/2); K = 1, theta = 1 reproduces update_dumbbells / update_dumbbells_2d
+    bitwise.
+    FENE (1): Oettinger's semi-implicit predictor-corrector (Stochastic Processes in
+    Polymeric Fluids, 1996), dW = C2 sqrt(theta_i) sqrt(dt) xi for both stages:
+        Q* = Q + [Q.A - f(Q) Q/2] dt + dW,
+        [1 + (dt/4) f(Q_new)] Q_new = Q + (dt/2)(Q*.A + Q.A) - (dt/4) f(Q) Q + dW =: R,
+    Q_new along R with length fene_corrector_length(|R|, Q0, dt/4), so |Q_new| < Q0
+    always (input must satisfy |Q| < Q0). The predictor alone may leave the ball.
+
+    counts[0] += samples whose predictor reached |Q*| >= Q0 (where an explicit scheme
+    would have failed; always 0 for Hookean); counts[1] += samples updated (n K).
+    """
+    if spring_id == HOOKEAN:
+        _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step)
+        acted = 0
+    elif spring_id == FENE:
+        acted = _fene_k(Q, gradv, gid, theta, n, dt, C2, Q0sq, seed, step)
+    else:
+        raise ValueError("update_dumbbells_k: unknown spring_id")
+    counts[0] += acted
+    counts[1] += n * Q.shape[1]
+
+
+@njit(cache=True, error_model="numpy")
+def polymer_tensor(Q, n, spring_id, Q0sq, C2, theta, tau, phi):
+    """Per-row sample averages over the K samples, rows [0, n).
+
+    tau[i] (D x D) = (1/K) sum_alpha f(Q_alpha) Q_alpha Q_alpha [L0^2]: the stress of
+    Eq. 32 per dumbbell up to the factor -H n (Hookean f = 1; FENE f = Q0sq/(Q0sq - Q^2)).
+    phi[i] = (1/K) sum_alpha V(Q_alpha)/(kB T_i) [1]: Hookean Q^2/(2 C2^2 theta_i),
+    FENE -(b/2) ln(1 - Q^2/Q0sq)/theta_i with b = Q0sq/C2^2.
+    The sums run over alpha in order and are divided by K at the end.
+    """
+    n_k = Q.shape[1]
+    dim = Q.shape[2]
+    if spring_id != HOOKEAN and spring_id != FENE:
+        raise ValueError("polymer_tensor: unknown spring_id")
+    for i in range(n):
+        for a in range(dim):
+            for b in range(dim):
+                tau[i, a, b] = 0.0
+        pot = 0.0
+        for al in range(n_k):
+            q2 = 0.0
+            for a in range(dim):
+                q2 += Q[i, al, a] * Q[i, al, a]
+            if spring_id == HOOKEAN:
+                f = 1.0
+                pot += q2
+            else:
+                f = fene_f(q2, Q0sq)
+                pot -= math.log1p(-q2 / Q0sq)
+            for a in range(dim):
+                fa = f * Q[i, al, a]
+                for b in range(dim):
+                    tau[i, a, b] += fa * Q[i, al, b]
+        for a in range(dim):
+            for b in range(dim):
+                tau[i, a, b] /= n_k
+        if spring_id == HOOKEAN:
+            phi[i] = pot / (2.0 * C2 * C2 * theta[i] * n_k)
+        else:
+            phi[i] = 0.5 * (Q0sq / (C2 * C2)) * pot / (theta[i] * n_k)
+
+
+@njit(cache=True, error_model="numpy")
+def _gamma_variate(shape, key, counter):
+    """Gamma(shape, 1) for shape >= 1 (Marsaglia & Tsang 2000) from words counter, counter+1, ... of `key`.
+
+    Each trial uses three uniforms: a Box-Muller normal (cosine branch) and the
+    acceptance uniform; acceptance >= 95 %, so the loop is short.
+    """
+    d = shape - 1.0 / 3.0
+    cc = 1.0 / math.sqrt(9.0 * d)
+    ctr = counter
+    while True:
+        u1 = uniform_open(key, ctr)
+        u2 = uniform_open(key, ctr + 1)
+        u3 = uniform_open(key, ctr + 2)
+        ctr += 3
+        x = math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+        v = 1.0 + cc * x
+        if v <= 0.0:
+            continue
+        v = v * v * v
+        if math.log(u3) < 0.5 * x * x + d - d * v + d * math.log(v):
+            return d * v
+
+
+@njit(cache=True, error_model="numpy")
+def equilibrium_dumbbells(gid, K, dim, C2, spring_id, Q0sq, seed, out):
+    """Exact equilibrium draws at T0: out[i, alpha, :] for particle gid[i], alpha < K [L0].
+
+    Keys: sample_key(seed, INITIAL_STEP_KEY = 2**62, gid, alpha).
+    HOOKEAN: each component N(0, C2^2): the D normals of the stream times C2, so
+    alpha = 0 equals what parsph.initial.make_initial draws (normals_for(seed, 2**62,
+    gid, D) * C2).
+    FENE: P(Q) ∝ (1 - Q^2/Q0sq)^(b/2), b = Q0sq/C2^2, i.e. s = Q^2/Q0sq ~ Beta(D/2, b/2 + 1)
+    with a uniform direction. With z the same D normals, G1 = |z|^2/2 ~ Gamma(D/2)
+    is independent of the direction z/|z|; G2 ~ Gamma(b/2 + 1) (Marsaglia-Tsang, from
+    the words after the normals' of the same stream); s = G1/(G1 + G2), so
+    Q = Q0 z / sqrt(|z|^2 + 2 G2), and |Q| < Q0 is re-checked after rounding.
+    """
+    n_rows = gid.shape[0]
+    if out.shape[0] < n_rows or out.shape[1] != K or out.shape[2] != dim:
+        raise ValueError("equilibrium_dumbbells: out must have shape (len(gid), K, dim)")
+    if spring_id != HOOKEAN and spring_id != FENE:
+        raise ValueError("equilibrium_dumbbells: unknown spring_id")
+    z = np.empty(dim)
+    first_word = 2 * ((dim + 1) // 2)  # words used by the dim normals (Box-Muller pairs)
+    Q0 = math.sqrt(Q0sq)
+    shape = 0.5 * Q0sq / (C2 * C2) + 1.0
+    for i in range(n_rows):
+        for al in range(K):
+            key = sample_key(seed, INITIAL_STEP_KEY, gid[i], al)
+            normals(key, z)
+            if spring_id == HOOKEAN:
+                for a in range(dim):
+                    out[i, al, a] = z[a] * C2
+                continue
+            g2 = _gamma_variate(shape, key, first_word)
+            z2 = 0.0
+            for a in range(dim):
+                z2 += z[a] * z[a]
+            scale = Q0 / math.sqrt(z2 + 2.0 * g2)
+            while True:
+                n2 = 0.0
+                for a in range(dim):
+                    out[i, al, a] = scale * z[a]
+                    n2 += out[i, al, a] * out[i, al, a]
+                if n2 < Q0sq:
+                    break
+                scale *= _SHRINK
