@@ -358,13 +358,21 @@ class Simulation:
         st = self.state
         n = st.n_owned
         problems = []
-        for name in ("x", "v", "Q", "rho"):
+        for name in ("x", "v", "Q", "rho", "E", "Nd"):
             arr = getattr(st, name)[:n]
             if not np.all(np.isfinite(arr)):
                 bad = np.nonzero(~np.isfinite(arr.reshape(n, -1)).all(axis=1))[0][:5]
                 problems.append(f"non-finite {name} at step {self.step} (t = {self.time:.4g}) on rank {self.rank} "
                                 f"for particle ids {st.gid[bad].tolist()}: the time step may be too large "
                                 f"(run.dt = {self.dt:.4g})")
+        # physical ranges of the full model: no silent clipping, the run stops and says where
+        for name, arr, what in (("temperature", self.temperature() if self.d.non_isothermal else None, "T <= 0"),
+                                ("dumbbell_number", st.Nd[:n] if self.d.diffusion else None, "N^d < 0")):
+            if arr is not None and np.any(arr <= 0 if name == "temperature" else arr < 0):
+                bad = np.nonzero(arr <= 0 if name == "temperature" else arr < 0)[0][:5]
+                problems.append(f"{what} at step {self.step} on rank {self.rank} for particle ids "
+                                f"{st.gid[bad].tolist()} ({name} {arr[bad].tolist()}): reduce run.dt, or the "
+                                f"conductivity/diffusivity (their stability limits are printed at start)")
         n_global = self.comm.sum_int(n)
         if n_global != self.d.n_particles:
             problems += self._lost_particles_report(n_global)

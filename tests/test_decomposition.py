@@ -50,6 +50,40 @@ def test_decomposition_independence_deterministic(dim, comm):
         assert np.max(np.abs(np.asarray(ra["momentum"]) - rb["momentum"])) <= 1e-12 * scale
 
 
+# every option of the full model at once (issue 4): energy equation with conduction, polymer
+# diffusion with the spring term, K = 3 FENE dumbbells, oscillatory shear and a body force
+FULL_MODEL = ("energy.model=non_isothermal", "energy.c_v_reduced=50.0", "energy.conductivity_reduced=2.0",
+              "polymer.diffusion=true", "polymer.diffusivity=0.002", "polymer.spring=fene", "polymer.fene_b=20.0",
+              "polymer.dumbbells_per_particle=3", "lees_edwards.protocol=oscillatory",
+              "lees_edwards.strain_amplitude=0.8", "lees_edwards.angular_frequency=3.0",
+              "body_force.kind=sinusoidal", "body_force.magnitude=2.0")
+
+
+@pytest.mark.mpi(min_size=2)
+@pytest.mark.mpi3
+@pytest.mark.parametrize("dim", [2, 3])
+def test_decomposition_independence_full_model(dim, comm):
+    """The full model on P ranks equals 1 rank bitwise per particle id (deterministic mode), and its
+    time series (energy, temperature, entropy, dumbbell number) to 1e-10."""
+    cfg = sheared(dim, extra=FULL_MODEL)
+    ref = Simulation(cfg, comm=MPI.COMM_SELF, **quiet)
+    par = Simulation(cfg, comm=comm, **quiet)
+    for _ in range(3):
+        ref.advance(50)
+        par.advance(50)
+        ra, rb = ref.observables(), par.observables()
+        for k in ("polymer_stress", "QQ_mean", "total_energy", "internal_energy", "temperature_mean", "entropy",
+                  "dumbbell_number", "fene_scheme_acts", "strain", "shear_rate"):
+            x, y = np.asarray(ra[k], float), np.asarray(rb[k], float)
+            assert np.max(np.abs(x - y)) <= 1e-10 * max(1e-300, np.max(np.abs(x))), k
+    fields = ("x", "v", "Q", "rho", "E", "Nd", "acc", "dEdt", "dNddt")
+    a, b = gather_state(ref, fields), gather_state(par, fields)
+    assert all(np.array_equal(a[f], b[f]) for f in fields)
+    # the options are really on: temperatures and dumbbell numbers moved, shear changed sign
+    assert np.ptp(a["E"]) > 0 and np.ptp(a["Nd"]) > 1e-8
+    assert ref.box.shear_rate_at(ref.step) < 0 < ref.box.shear_rate_at(0)
+
+
 @pytest.mark.mpi(min_size=2)
 def test_default_mode_same_physics_different_round_off(comm):
     """Half lists on 2 ranks: the first step agrees to round-off (the chaos then amplifies it).

@@ -16,7 +16,15 @@ from parsph.simulation import Simulation
 from util import gather_state, max_relative_difference, reduced_config, shared_dir
 
 quiet = dict(log=lambda *a: None)
-CKPT_FIELDS = ("x", "v", "v_pred", "Q", "rho", "rho_pred", "acc", "drhodt", "gradv", "x_build")
+CKPT_FIELDS = ("x", "v", "v_pred", "Q", "rho", "rho_pred", "acc", "drhodt", "gradv", "x_build",
+               "E", "E_pred", "dEdt", "Nd", "Nd_pred", "dNddt", "aux")
+# every option of the full model (issue 4) at once; the restart must continue all of it bitwise
+FULL_MODEL = ("energy.model=non_isothermal", "energy.c_v_reduced=50.0", "energy.conductivity_reduced=2.0",
+              "polymer.diffusion=true", "polymer.diffusivity=0.002", "polymer.spring=fene", "polymer.fene_b=20.0",
+              "polymer.dumbbells_per_particle=3", "lees_edwards.protocol=oscillatory",
+              "lees_edwards.strain_amplitude=0.8", "lees_edwards.angular_frequency=3.0",
+              "body_force.kind=reverse_poiseuille", "body_force.magnitude=2.0")
+MODELS = {"paper": (), "full": FULL_MODEL}
 on_mpi_stages = [pytest.mark.mpi(min_size=2), pytest.mark.mpi3]
 
 
@@ -44,18 +52,24 @@ def timeseries(path):
         return {k: f[k][()] for k in TIMESERIES}
 
 
+@pytest.mark.parametrize("model", ["paper", "full"])
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("deterministic", [True, False], ids=["deterministic", "half-lists"])
-def test_restart_equals_uninterrupted_run_bitwise(ranks, shared_tmp_path, deterministic, dim):
-    """N steps, checkpoint, restart, N steps == 2N steps, bitwise, on the same rank count (both modes)."""
+def test_restart_equals_uninterrupted_run_bitwise(ranks, shared_tmp_path, deterministic, dim, model):
+    """N steps, checkpoint, restart, N steps == 2N steps, bitwise, on the same rank count (both modes;
+    the paper's model and the full model with every option of issue 4)."""
+    if model == "full" and dim == 3 and not deterministic:
+        pytest.skip("one 3D full-model case (deterministic) is enough")
     N = 60
-    whole, _ = run(config(2 * N, deterministic, dim=dim), shared_dir(ranks, shared_tmp_path, "whole"), ranks)
+    extra = MODELS[model]
+    whole, _ = run(config(2 * N, deterministic, dim=dim, extra=extra), shared_dir(ranks, shared_tmp_path, "whole"),
+                   ranks)
     out = shared_dir(ranks, shared_tmp_path, "split")
-    first, _ = run(config(N, deterministic, dim=dim), out, ranks)
+    first, _ = run(config(N, deterministic, dim=dim, extra=extra), out, ranks)
     assert first.domain.n_builds > 3 and first.domain.step_build != N  # the checkpoint falls between builds
     ckpt = out / "checkpoints" / f"ckpt_{N:012d}.h5"
     assert (out / "checkpoints" / "LATEST").read_text().strip() == ckpt.name
-    second, _ = run(config(2 * N, deterministic, dim=dim), out, ranks, restart=ckpt)
+    second, _ = run(config(2 * N, deterministic, dim=dim, extra=extra), out, ranks, restart=ckpt)
     a, b = gather_state(whole, CKPT_FIELDS), gather_state(second, CKPT_FIELDS)
     for f in CKPT_FIELDS:
         assert np.array_equal(a[f], b[f]), f
@@ -77,23 +91,26 @@ def _subcomm(comm, size):
 @pytest.mark.parametrize("writers, readers", [
     pytest.param(2, 1, marks=pytest.mark.mpi(min_size=2)), pytest.param(1, 2, marks=pytest.mark.mpi(min_size=2)),
     pytest.param(2, 3, marks=pytest.mark.mpi3), pytest.param(3, 1, marks=pytest.mark.mpi3)])
-def test_restart_on_another_rank_count(comm, shared_tmp_path, writers, readers):
+@pytest.mark.parametrize("model", ["paper", "full"])
+def test_restart_on_another_rank_count(comm, shared_tmp_path, writers, readers, model):
     """Checkpoint on `writers` ranks, continue on `readers`: equals the uninterrupted run to 1e-10."""
+    extra = MODELS[model]
+    shared_tmp_path = shared_dir(comm, shared_tmp_path, model)
     assert comm.Get_size() >= max(writers, readers), "run in the stage with enough ranks"
     N = 60
     ref_comm = MPI.COMM_SELF  # deterministic mode: one rank is the reference for every count
     whole = None
     if comm.Get_rank() == 0:
-        whole, _ = run(config(2 * N), shared_tmp_path / "whole", ref_comm)
+        whole, _ = run(config(2 * N, extra=extra), shared_tmp_path / "whole", ref_comm)
     out = shared_tmp_path / "split"
     wcomm = _subcomm(comm, writers)
     if wcomm != MPI.COMM_NULL:
-        run(config(N), out, wcomm)
+        run(config(N, extra=extra), out, wcomm)
         wcomm.Free()
     comm.Barrier()
     rcomm = _subcomm(comm, readers)
     if rcomm != MPI.COMM_NULL:
-        second, _ = run(config(2 * N), out, rcomm, restart=out / "checkpoints" / f"ckpt_{N:012d}.h5")
+        second, _ = run(config(2 * N, extra=extra), out, rcomm, restart=out / "checkpoints" / f"ckpt_{N:012d}.h5")
         b = gather_state(second, CKPT_FIELDS)
         rcomm.Free()
         if comm.Get_rank() == 0:
@@ -206,7 +223,7 @@ def test_nan_stops_the_run_with_a_diagnostic_snapshot(tmp_path, monkeypatch):
     def poisoned(n):
         advance(n)
         if sim.step >= 20:
-            sim.state.Q[7, 1] = np.inf
+            sim.state.Q[7, 0, 1] = np.inf
     monkeypatch.setattr(sim, "advance", poisoned)
     with pytest.raises(RuntimeGuardError, match="non-finite Q"):
         sim.run()
