@@ -38,6 +38,10 @@ INITIAL_STEP_KEY = np.uint64(2**62)
 
 _BELOW_ONE = 1.0 - 2.0 ** -53     # largest double < 1
 _SHRINK = 1.0 - 2.0 ** -52        # factor that lowers a double by one or two ulps
+# Stored FENE vectors keep |Q|^2 <= Q0sq (1 - 2^-49) in the kernels' arithmetic: a margin
+# of ~16 ulp, so |Q|^2 < Q0sq however |Q|^2 is summed (numpy, other orders); f <= 5.6e14.
+_Q2_MARGIN = 1.0 - 2.0 ** -49
+_SHRINK_VEC = 1.0 - 2.0 ** -50
 _BIG = 1e150                      # |R|^2 above this is computed with scaling (overflow guard)
 
 
@@ -71,8 +75,10 @@ def fene_corrector_length(r, Q0, c):
     (L(1 + c) <= r), g' = -2x(rho - x) - (1 - x^2) - c < 0, so the root there is the
     only one in [0, 1). Newton steps safeguarded by bisection, stopped when the
     predicted error after the step, (|g''| dx^2/2 + |dx|^3)/|g'|, is below 0.05 ulp of
-    x or the step itself is below 1 ulp (x is then within ~1 ulp of the root; g is evaluated in the factored form, whose rounding error near the root is
-    ~ulp * (1 - x), so this holds also for x near 1). A root above the largest double
+    x, or when the step is below 1 ulp. g is evaluated in the factored form, whose
+    rounding error near the root is ~ulp (rho + c x) (~ulp (1 - x) for x near 1), so x
+    is within ~1 ulp of the exact root of the double inputs (tested: <= 2 ulp, 99.9 %
+    <= 1 ulp, for c <= 0.25; <= 3 ulp up to c = 10). A root above the largest double
     below 1 gives x = 1 - 2^-53; L = x Q0 is lowered by an ulp if it rounds up to Q0,
     so L < Q0 always (update_dumbbells_k re-checks |Q| < Q0 on the vector as well).
     Returns nan for nan input.
@@ -115,7 +121,8 @@ def fene_corrector_length(r, Q0, c):
         # Newton on a cubic: the error after this step is ~ (|g''| dx^2/2 + |dx|^3)/|g'|
         # (g''' = 6); stop when that is < 0.05 ulp of x, or when the step is below 1 ulp
         adx = abs(dx)
-        if (0.5 * abs(6.0 * x - 2.0 * rho) + adx) * adx * adx <= 5e-18 * abs(dg) * xn or adx <= 2.3e-16 * xn:
+        err = (0.5 * abs(6.0 * x - 2.0 * rho) + adx) * adx * adx
+        if err <= 5e-18 * abs(dg) * xn or adx <= 2.3e-16 * xn:
             x = xn
             break
         x = xn
@@ -194,6 +201,7 @@ def _fene_k(Q, gradv, gid, theta, n, dt, C2, Q0sq, seed, step):
     n_k = Q.shape[1]
     dim = Q.shape[2]
     Q0 = math.sqrt(Q0sq)
+    q2max = Q0sq * _Q2_MARGIN
     c = 0.25 * dt
     sdt = math.sqrt(dt)
     xi = np.empty(dim)
@@ -233,9 +241,9 @@ def _fene_k(Q, gradv, gid, theta, n, dt, C2, Q0sq, seed, step):
                     q0 = scale * r0
                     q1 = scale * r1
                     n2 = q0 * q0 + q1 * q1
-                    if n2 < Q0sq or not n2 == n2:
+                    if n2 <= q2max or not n2 == n2:
                         break
-                    scale *= _SHRINK
+                    scale *= _SHRINK_VEC
                 Q[i, al, 0] = q0
                 Q[i, al, 1] = q1
         return acted
@@ -285,15 +293,15 @@ def _fene_k(Q, gradv, gid, theta, n, dt, C2, Q0sq, seed, step):
                 scale = fene_corrector_length(r, Q0, c) / r
             else:
                 scale = 0.0
-            # |Q_new| < Q0 also after rounding
+            # |Q_new| < Q0 also after rounding, with the margin _Q2_MARGIN
             while True:
                 n2 = 0.0
                 for b in range(dim):
                     q[b] = scale * rhs[b]
                     n2 += q[b] * q[b]
-                if n2 < Q0sq or not n2 == n2:
+                if n2 <= q2max or not n2 == n2:
                     break
-                scale *= _SHRINK
+                scale *= _SHRINK_VEC
             for b in range(dim):
                 Q[i, al, b] = q[b]
     return acted
@@ -319,7 +327,11 @@ def update_dumbbells_k(Q, gradv, gid, theta, n, dt, C2, spring_id, Q0sq, seed, s
         Q* = Q + [Q.A - f(Q) Q/2] dt + dW,
         [1 + (dt/4) f(Q_new)] Q_new = Q + (dt/2)(Q*.A + Q.A) - (dt/4) f(Q) Q + dW =: R,
     Q_new along R with length fene_corrector_length(|R|, Q0, dt/4), so |Q_new| < Q0
-    always (input must satisfy |Q| < Q0). The predictor alone may leave the ball.
+    always, for any finite gradv and dt (input must satisfy |Q| < Q0); the stored
+    vector keeps |Q|^2 <= Q0sq (1 - 2^-49) so that any summation order of |Q|^2 stays
+    below Q0sq. The predictor alone may leave the ball. Bounded is not accurate: with
+    f(Q) explicit in both stages the stretched state is unstable when dt is large
+    against 1/Wi (e.g. planar Wi = 20, b = 50: converges at dt = 0.01, cycles at 0.02).
 
     counts[0] += samples whose predictor reached |Q*| >= Q0 (where an explicit scheme
     would have failed; always 0 for Hookean); counts[1] += samples updated (n K).
@@ -413,7 +425,8 @@ def equilibrium_dumbbells(gid, K, dim, C2, spring_id, Q0sq, seed, out):
     with a uniform direction. With z the same D normals, G1 = |z|^2/2 ~ Gamma(D/2)
     is independent of the direction z/|z|; G2 ~ Gamma(b/2 + 1) (Marsaglia-Tsang, from
     the words after the normals' of the same stream); s = G1/(G1 + G2), so
-    Q = Q0 z / sqrt(|z|^2 + 2 G2), and |Q| < Q0 is re-checked after rounding.
+    Q = Q0 z / sqrt(|z|^2 + 2 G2), and |Q|^2 <= Q0sq (1 - 2^-49) is enforced after
+    rounding (as in update_dumbbells_k; it moves |Q| only at the 1e-15 level).
     """
     n_rows = gid.shape[0]
     if out.shape[0] < n_rows or out.shape[1] != K or out.shape[2] != dim:
@@ -423,6 +436,7 @@ def equilibrium_dumbbells(gid, K, dim, C2, spring_id, Q0sq, seed, out):
     z = np.empty(dim)
     first_word = 2 * ((dim + 1) // 2)  # words used by the dim normals (Box-Muller pairs)
     Q0 = math.sqrt(Q0sq)
+    q2max = Q0sq * _Q2_MARGIN
     shape = 0.5 * Q0sq / (C2 * C2) + 1.0
     for i in range(n_rows):
         for al in range(K):
@@ -442,6 +456,6 @@ def equilibrium_dumbbells(gid, K, dim, C2, spring_id, Q0sq, seed, out):
                 for a in range(dim):
                     out[i, al, a] = scale * z[a]
                     n2 += out[i, al, a] * out[i, al, a]
-                if n2 < Q0sq:
+                if n2 <= q2max:
                     break
-                scale *= _SHRINK
+                scale *= _SHRINK_VEC
