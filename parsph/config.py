@@ -482,6 +482,11 @@ def resolve(cfg: dict) -> Derived:
                           f"(acoustic 0.5 rc/(c_s+|v|max) = {2 * dt_acoustic:.3g}, viscous {2 * dt_viscous:.3g}, "
                           f"relaxation 0.1, heat {2 * dt_heat:.3g}, diffusion {2 * dt_diffusion:.3g}): "
                           f"use run.dt <= {dt_limit:.4g} or run.dt = 0 for automatic")
+    if po["spring"] == "fene" and dt * max(max_rate, 1.0) > 0.1:
+        # the semi-implicit FENE step stays bounded but loses the stretched state when dt gdot ~ 0.2
+        # (measured at Wi = 20, b = 50: unstable at dt = 0.02, converged at dt = 0.01)
+        raise ConfigError(f"run.dt = {dt:.4g} is too large for FENE springs at shear rate {max_rate:g}: "
+                          f"use run.dt <= {0.1 / max(max_rate, 1.0):.4g}")
     if run["t_end"] <= 0:
         raise ConfigError(f"run.t_end = {run['t_end']}: must be positive")
     n_steps = int(round(run["t_end"] / dt))

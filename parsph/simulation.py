@@ -31,7 +31,7 @@ import numpy as np
 
 from . import __version__, analysis, config as config_mod
 from .domain import LeesEdwardsBox, SlabDomain
-from .errors import CheckpointError, RuntimeGuardError
+from .errors import CheckpointError, ConfigError, RuntimeGuardError
 from .initial import make_initial
 from .kernels import dumbbells, forces, full_pairs, integrate, pairs
 from .kernels.sph import KERNEL_IDS, kernel_norm
@@ -114,6 +114,9 @@ class Simulation:
             theta = np.broadcast_to(np.asarray(init.get("temperature", d.initial_temperature), float), (n_all,))
             Nd = np.broadcast_to(np.asarray(init.get("dumbbell_number", 1.0), float), (n_all,))
             Q = np.asarray(init["Q"]).reshape(n_all, self.K, d.dim)
+            if d.spring_id == 1 and np.any(np.einsum("ika,ika->ik", Q, Q) >= d.Q0sq):
+                raise ConfigError(f"initial dumbbells reach the FENE limit |Q| >= Q0 = {math.sqrt(d.Q0sq):.4g} L0: "
+                                  f"give initial Q inside the ball (or raise polymer.fene_b)")
             self.state.set_owned(init["gid"][mine], init["x"][mine], init["v"][mine], Q[mine], init["rho"][mine],
                                  E=d.mass * d.c_v * theta[mine], Nd=Nd[mine])
             self._fill_aux()

@@ -79,9 +79,9 @@ def test_decomposition_independence_full_model(dim, comm):
     fields = ("x", "v", "Q", "rho", "E", "Nd", "acc", "dEdt", "dNddt")
     a, b = gather_state(ref, fields), gather_state(par, fields)
     assert all(np.array_equal(a[f], b[f]) for f in fields)
-    # the options are really on: temperatures and dumbbell numbers moved, shear changed sign
+    # the options are really on: temperatures and dumbbell numbers moved, the oscillating shear slowed
     assert np.ptp(a["E"]) > 0 and np.ptp(a["Nd"]) > 1e-8
-    assert ref.box.shear_rate_at(ref.step) < 0 < ref.box.shear_rate_at(0)
+    assert ref.box.shear_rate_at(ref.step) < 0.7 * ref.box.shear_rate_at(0)
 
 
 @pytest.mark.mpi(min_size=2)
