@@ -464,10 +464,18 @@ def resolve(cfg: dict) -> Derived:
         if en["initial_temperature"] <= 0:
             raise ConfigError(f"energy.initial_temperature = {en['initial_temperature']}: must be positive [T0]")
     ideal = non_iso and en["pressure"] == "ideal"
+    if ideal and fl["pressure_offset"] != 0:
+        # T = E/(m c_v) and the entropy assume P = rho R T: an offset would put P0 dV into E
+        raise ConfigError(f"fluid.pressure_offset = {fl['pressure_offset']} with energy.pressure = 'ideal': the ideal "
+                          "solvent has P = rho R T; set the offset to 0, or use energy.pressure = 'isothermal'")
     # adiabatic sound speed of the ideal solvent: c^2 = (1 + R/c_v) R T, R T0 = c_s^2
     c_sound = c_s * math.sqrt((1.0 + C5 / c_v) * max(1.0, en["initial_temperature"])) if ideal else c_s
     v_max = max_rate * lengths[1] / 2.0
     dt_acoustic = sph["cfl"] * rc / (c_sound + v_max)
+    if ideal and sph["density"] == "summation":
+        # measured: summation density with P = rho R T is unstable at Courant 0.25 (energy grows from t ~ 2,
+        # 900 particles, gamma = 2) and stable at 0.15; the pressure reads an extrapolated E_pred
+        dt_acoustic *= 0.6
     dt_viscous = 0.125 * rc ** 2 / max(visc_a + visc_ab, 1e-300)
     dt_relax = 0.1  # Q relaxation: dt <= 0.1 lambda_H
     dt_heat = 0.125 * rc ** 2 * c_v / kappa if non_iso and kappa > 0 else math.inf
