@@ -652,6 +652,9 @@ class Simulation:
                  f"{self.domain.n_builds} list rebuilds)")
         if self.rank == 0:
             self.log(analysis.format_summary(summary))
+            if d.spring_id != 0 or self.protocol.kind != "steady":
+                self.log("  (the theory column is Hookean steady shear: for FENE springs compare with "
+                         "tools/fene_bd.py, for other protocols with parsph.theory.hookean_moments)")
             noise = analysis.format_noise(summary)
             if noise:
                 self.log(noise)

@@ -16,9 +16,10 @@ import numpy as np
 import pytest
 
 from parsph.domain import LeesEdwardsBox, SlabDomain
-from parsph.kernels import cells, full_pairs, pairs
+from parsph.kernels import full_pairs, pairs
 from parsph.kernels.sph import kernel_factors, kernel_norm
 from parsph.state import ParticleState
+from util import full_list
 
 RC, SKIN = 0.21, 0.05  # [L0]
 KERNELS = {0: "lucy", 1: "wendland_c2"}
@@ -99,32 +100,6 @@ def build(dim, gid, x, lengths=None, rc=RC, skin=SKIN):
     dom.rebuild(st, 1)
     start, rows = full_list(dom, st)
     return st, dom, start, rows
-
-
-def full_list(dom, st):
-    """cells.build_full_list_sorted on the domain's cell grid, rows sorted by gid (as tests/test_gather_kernels.py)."""
-    n, nt = st.n_owned, st.n_total
-    n_cells_total = int(np.prod(dom.n_cells))
-    cell_of = np.zeros(nt, np.int64)
-    cells.cell_index(st.x, nt, dom.origin, dom.cell_size, dom.n_cells, cell_of)
-    assert np.all(np.diff(cell_of[:n]) >= 0), "owned rows are not sorted by cell"
-    owned_start = np.zeros(n_cells_total + 1, np.int64)
-    np.cumsum(np.bincount(cell_of[:n], minlength=n_cells_total), out=owned_start[1:])
-    ghost_start = np.zeros(n_cells_total + 1, np.int64)
-    ghost_rows = np.zeros(nt - n, np.int64)
-    cells.bin_rows(cell_of[n:nt], nt - n, n_cells_total, ghost_start, ghost_rows)
-    ghost_rows += n
-    start = np.zeros(n + 1, np.int64)
-    rows = np.zeros(16, np.int32)
-    k = cells.build_full_list_sorted(st.x, n, cell_of, owned_start, ghost_start, ghost_rows, dom.n_cells,
-                                     dom.width, start, rows)
-    if k < 0:
-        rows = np.zeros(-k, np.int32)
-        k = cells.build_full_list_sorted(st.x, n, cell_of, owned_start, ghost_start, ghost_rows, dom.n_cells,
-                                         dom.width, start, rows)
-    assert k == start[n] >= 0
-    cells.sort_rows_by_gid(start, rows, st.gid, n)
-    return start, rows
 
 
 def run(kernel, inputs, lists, kernel_id, conductivity, diffusivity, rc=RC, mass=MASS):

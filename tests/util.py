@@ -49,3 +49,32 @@ def shared_dir(comm, base, name):
         path.mkdir(parents=True, exist_ok=True)
     comm.Barrier()
     return path
+
+
+def full_list(dom, st, sort=True):
+    """build_full_list_sorted on the domain's cell grid (owned rows come sorted by cell)."""
+    import numpy as np
+    from parsph.kernels import cells
+    n, nt = st.n_owned, st.n_total
+    n_cells_total = int(np.prod(dom.n_cells))
+    cell_of = np.zeros(nt, np.int64)
+    cells.cell_index(st.x, nt, dom.origin, dom.cell_size, dom.n_cells, cell_of)
+    assert np.all(np.diff(cell_of[:n]) >= 0), "owned rows are not sorted by cell"
+    owned_start = np.zeros(n_cells_total + 1, np.int64)
+    np.cumsum(np.bincount(cell_of[:n], minlength=n_cells_total), out=owned_start[1:])
+    ghost_start = np.zeros(n_cells_total + 1, np.int64)
+    ghost_rows = np.zeros(nt - n, np.int64)
+    cells.bin_rows(cell_of[n:nt], nt - n, n_cells_total, ghost_start, ghost_rows)
+    ghost_rows += n
+    start = np.zeros(n + 1, np.int64)
+    rows = np.zeros(16, np.int32)
+    k = cells.build_full_list_sorted(st.x, n, cell_of, owned_start, ghost_start, ghost_rows, dom.n_cells,
+                                     dom.width, start, rows)
+    assert k < 0, "16 entries cannot hold the list"
+    rows = np.zeros(-k, np.int32)
+    k2 = cells.build_full_list_sorted(st.x, n, cell_of, owned_start, ghost_start, ghost_rows, dom.n_cells,
+                                      dom.width, start, rows)
+    assert k2 == -k == start[n]
+    if sort:
+        cells.sort_rows_by_gid(start, rows, st.gid, n)
+    return start, rows
