@@ -102,8 +102,11 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "diffusion": P(False, bool, "-", "polymer diffusion: N_i^d evolves by Eq. 53 (as corrected in PHYSICS.md 3)"),
         "diffusivity": P(0.0, float, "L0^2/lambda_H",
                          "dumbbell diffusivity D_p (reduced units in both modes); 0 = Eq. 54: kB T0/zeta = C2^2/4"),
-        "diffusion_spring_term": P(True, bool, "-",
-                                   "include V^d(Q)/T in mu^d/T (Eq. 46); false = ideal-solution chemical potential only"),
+        "diffusion_spring_term": P(False, bool, "-",
+                                   "include V^d(Q)/T in mu^d/T (Eq. 46 in full); it drives N_i towards exp(-V/kB T) of "
+                                   "each particle's own Q and makes N_i stiff with one Q per particle (VALIDATION P5: "
+                                   "N < 0 within ~100 steps at K = 1, measured): use it with dumbbells_per_particle >= 8; "
+                                   "false = ideal-solution chemical potential kB ln n"),
         "initial_Q": P("equilibrium", str, "-", "initial dumbbells: drawn from equilibrium, or zero",
                        ("equilibrium", "zero")),
     },
@@ -476,10 +479,13 @@ def resolve(cfg: dict) -> Derived:
         # measured: summation density with P = rho R T is unstable at Courant 0.25 (energy grows from t ~ 2,
         # 900 particles, gamma = 2) and stable at 0.15; the pressure reads an extrapolated E_pred
         dt_acoustic *= 0.6
-    dt_viscous = 0.125 * rc ** 2 / max(visc_a + visc_ab, 1e-300)
+    # diffusive limits of the kick-predict scheme (stable for lambda_max dt < 1), measured on a 30^2 Lucy
+    # lattice with 50 neighbours: friction blows up at 0.106 rc^2/(a + ab), stable at 0.1; dumbbell
+    # diffusion (flux ~ (n_i + n_j) = 2n) stable at 0.05 rc^2/D_p. Automatic: half of each limit.
+    dt_viscous = 0.05 * rc ** 2 / max(visc_a + visc_ab, 1e-300)
     dt_relax = 0.1  # Q relaxation: dt <= 0.1 lambda_H
-    dt_heat = 0.125 * rc ** 2 * c_v / kappa if non_iso and kappa > 0 else math.inf
-    dt_diffusion = 0.125 * rc ** 2 / diffusivity if diffusivity > 0 else math.inf
+    dt_heat = 0.05 * rc ** 2 * c_v / kappa if non_iso and kappa > 0 else math.inf
+    dt_diffusion = 0.025 * rc ** 2 / diffusivity if diffusivity > 0 else math.inf
     dt_auto = min(dt_acoustic, dt_viscous, dt_relax, dt_heat, dt_diffusion)
     dt_limit = min(2.0 * dt_acoustic, 2.0 * dt_viscous, dt_relax, 2.0 * dt_heat, 2.0 * dt_diffusion)
     dt = run["dt"] if run["dt"] > 0 else dt_auto

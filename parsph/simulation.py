@@ -370,12 +370,15 @@ class Simulation:
                                 f"(run.dt = {self.dt:.4g})")
         # physical ranges of the full model: no silent clipping, the run stops and says where
         for name, arr, what in (("temperature", self.temperature() if self.d.non_isothermal else None, "T <= 0"),
-                                ("dumbbell_number", st.Nd[:n] if self.d.diffusion else None, "N^d < 0")):
-            if arr is not None and np.any(arr <= 0 if name == "temperature" else arr < 0):
-                bad = np.nonzero(arr <= 0 if name == "temperature" else arr < 0)[0][:5]
+                                ("dumbbell_number", st.Nd[:n] if self.d.diffusion else None, "N^d <= 0")):
+            if arr is not None and np.any(arr <= 0):
+                bad = np.nonzero(arr <= 0)[0][:5]
+                hint = (" (polymer.diffusion_spring_term makes N^d stiff with few dumbbells per particle: "
+                        "use polymer.dumbbells_per_particle >= 8 or switch the term off)"
+                        if name == "dumbbell_number" and self.spring_term else "")
                 problems.append(f"{what} at step {self.step} on rank {self.rank} for particle ids "
                                 f"{st.gid[bad].tolist()} ({name} {arr[bad].tolist()}): reduce run.dt, or the "
-                                f"conductivity/diffusivity (their stability limits are printed at start)")
+                                f"conductivity/diffusivity (their stability limits are printed at start){hint}")
         n_global = self.comm.sum_int(n)
         if n_global != self.d.n_particles:
             problems += self._lost_particles_report(n_global)
@@ -442,7 +445,8 @@ class Simulation:
         n = len(fields["id"])
         names = list(fields)
         shapes = {k: fields[k].shape[1:] for k in names}
-        cols = [fields["id"].view(np.float64).reshape(n, 1)] + [fields[k].reshape(n, -1) for k in names[1:]]
+        widths = {k: int(np.prod(shapes[k], dtype=np.int64)) for k in names}  # explicit: n may be 0
+        cols = [fields["id"].view(np.float64).reshape(n, 1)] + [fields[k].reshape(n, widths[k]) for k in names[1:]]
         packed = np.hstack(cols)
         P = self.comm.size
         dest = np.minimum((fields["id"] * P) // max(1, self.d.n_particles), P - 1).astype(np.int64)
@@ -453,9 +457,8 @@ class Simulation:
         out = {"id": np.ascontiguousarray(got[:, 0]).view(np.int64).copy()}
         col = 1
         for k in names[1:]:
-            width = int(np.prod(shapes[k], dtype=np.int64))
-            out[k] = got[:, col:col + width].reshape((m,) + shapes[k]).copy()
-            col += width
+            out[k] = got[:, col:col + widths[k]].reshape((m,) + shapes[k]).copy()
+            col += widths[k]
         attrs = {"step": self.step, "time": self.time, "strain": self.box.strain(self.step),
                  "le_offset": self.box.offset(self.step), "config": config_mod.to_toml(self.cfg)}
         if self.run_id:

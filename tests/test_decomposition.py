@@ -53,7 +53,8 @@ def test_decomposition_independence_deterministic(dim, comm):
 # every option of the full model at once (issue 4): energy equation with conduction, polymer
 # diffusion with the spring term, K = 3 FENE dumbbells, oscillatory shear and a body force
 FULL_MODEL = ("energy.model=non_isothermal", "energy.c_v_reduced=50.0", "energy.conductivity_reduced=2.0",
-              "polymer.diffusion=true", "polymer.diffusivity=0.002", "polymer.spring=fene", "polymer.fene_b=20.0",
+              "polymer.diffusion=true", "polymer.diffusivity=0.002", "polymer.diffusion_spring_term=true",
+              "polymer.spring=fene", "polymer.fene_b=20.0",
               "polymer.dumbbells_per_particle=3", "lees_edwards.protocol=oscillatory",
               "lees_edwards.strain_amplitude=0.8", "lees_edwards.angular_frequency=3.0",
               "body_force.kind=sinusoidal", "body_force.magnitude=2.0")

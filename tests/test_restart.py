@@ -20,7 +20,8 @@ CKPT_FIELDS = ("x", "v", "v_pred", "Q", "rho", "rho_pred", "acc", "drhodt", "gra
                "E", "E_pred", "dEdt", "Nd", "Nd_pred", "dNddt", "aux")
 # every option of the full model (issue 4) at once; the restart must continue all of it bitwise
 FULL_MODEL = ("energy.model=non_isothermal", "energy.c_v_reduced=50.0", "energy.conductivity_reduced=2.0",
-              "polymer.diffusion=true", "polymer.diffusivity=0.002", "polymer.spring=fene", "polymer.fene_b=20.0",
+              "polymer.diffusion=true", "polymer.diffusivity=0.002", "polymer.diffusion_spring_term=true",
+              "polymer.spring=fene", "polymer.fene_b=20.0",
               "polymer.dumbbells_per_particle=3", "lees_edwards.protocol=oscillatory",
               "lees_edwards.strain_amplitude=0.8", "lees_edwards.angular_frequency=3.0",
               "body_force.kind=reverse_poiseuille", "body_force.magnitude=2.0")
