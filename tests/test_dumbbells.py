@@ -437,6 +437,58 @@ def test_fene_zero_shear_viscosity(b, dim):
     assert abs(eta / expect - 1) <= 3 * se / expect + 0.02 + thinning, (eta, expect, se)
 
 
+@pytest.mark.parametrize("b,dim", [(10, 2), (10, 3)])
+def test_fene_zero_shear_first_normal_stress_coefficient(b, dim):
+    """Prescribed shear gradv[1, 0] = d_y v_x = Wi = 0.1 (v_x = Wi y, so dQ_x = Wi Q_y dt):
+    Psi_1/C3 = 2 <Qx Qy>/(Wi C2^2) -> 2 b^2/((b + D + 2)(b + D + 4)) (V8).
+
+    Giesekus estimator, no f(Q): with kappa = gradv^T (kappa_xy = Wi the only entry),
+    the identity of V6, C4 <f QQ> - C3 1 = C4 (kappa A + A kappa^T - dA/dt), in steady
+    state (dA/dt = 0) gives tau_xx = 2 C4 Wi A_xy, tau_yy = 0, tau_xy = C4 Wi A_yy, so
+    N1 = tau_xx - tau_yy = 2 C4 Wi A_xy and Psi_1 = N1/Wi^2 = 2 C4 A_xy/Wi, i.e.
+    Psi_1/C3 = 2 A_xy/(Wi C2^2) (C3 = C4 C2^2; Hookean A_xy = Wi C2^2 gives 2). Its SE
+    is ~7x smaller than the Kramers N1/Wi^2 = (<f Qx Qx> - <f Qy Qy>)/Wi^2 at Wi = 1
+    (the two agree there: 0.671 +- 0.004 vs 0.677 +- 0.007, b = 10, 3D), and the
+    Kramers one is useless at Wi = 0.1 (its O(1) noise is divided by Wi^2).
+
+    Control variate: a FENE Wi = 0 copy with the same initial draws and noise keys;
+    <Qx Qy>_0 = 0 exactly, and the difference is the O(Wi) response alone (relative SE
+    0.7 % vs 5 % without it; a Hookean copy in the same shear, exact A_xy(t) known,
+    does worse: 6 % alone, 2.7 % on top of the Wi = 0 copy, since FENE and Hookean
+    paths differ by O(1)). 4000 dumbbells (500 rows x K = 8), dt = 0.01, t = 20 with
+    4 discarded (the response starts from equilibrium; Hookean A_xy ∝ 1 - e^-t would
+    leave 0.1 % averaged over [4, 20], FENE relaxes faster), sampled every 0.1, fixed
+    seeds; SE from G = 25 independent groups of 20 rows (measured: 0.898 +- 0.008 in
+    2D, 0.783 +- 0.006 in 3D). Tolerance 3 SE + 2 % + k Wi^2, k Wi^2 the O(Wi^2) shear
+    thinning:
+    Psi_1(Wi)/Psi_1,0 - 1 = -k Wi^2, measured with this estimator (16000 dumbbells):
+    k = 0.16 +- 0.02 (3D), 0.18 +- 0.02 (2D) at Wi = 0.5, 0.14 / 0.16 at Wi = 1, about
+    twice eta_p's; k = 0.2 bounds it, i.e. -0.2 % at Wi = 0.1.
+    """
+    n, K, Wi, dt, t_end, t_min = 500, 8, 0.1, 0.01, 20.0, 4.0
+    Q0sq = b * C2 ** 2
+    gid, Q = fene_draws(n, K, dim, b, seed=_u(1900 + dim))
+    Qref = Q.copy()
+    A = np.zeros((n, dim, dim))
+    A[:, 1, 0] = Wi
+    A0 = np.zeros_like(A)
+    theta = np.ones(n)
+    acc = np.zeros(G)
+    m = 0
+    seed = _u(5252 + dim)
+    for step in range(int(round(t_end / dt))):
+        step_k(Q, A, gid, theta, dt, step, db.FENE, Q0sq, seed=seed)
+        step_k(Qref, A0, gid, theta, dt, step, db.FENE, Q0sq, seed=seed)
+        if (step + 1) % 10 == 0 and (step + 1) * dt > t_min:
+            dxy = Q[..., 0] * Q[..., 1] - Qref[..., 0] * Qref[..., 1]
+            acc += dxy.reshape(G, -1).mean(axis=1)
+            m += 1
+    psi1, se = group_mean_se(2.0 * acc / m / (Wi * C2 ** 2))
+    expect = 2.0 * b ** 2 / ((b + dim + 2) * (b + dim + 4))
+    thinning = 0.2 * Wi ** 2
+    assert abs(psi1 / expect - 1) <= 3 * se / expect + 0.02 + thinning, (psi1, expect, se)
+
+
 # --------------------------------------------------------------------------------------
 # polymer_tensor
 
