@@ -29,7 +29,6 @@ from .config import max_ranks
 from .errors import ConfigError
 from .kernels import cells, integrate
 from .parallel.comm import SelfComm, float_as_ids, ids_as_float
-from .state import CHECKPOINT_FIELDS, PARTICLE_FIELDS
 
 
 class LeesEdwardsBox:
@@ -181,8 +180,9 @@ class SlabDomain:
         """Rank owning each y (positions inside [0, Ly); edges clamp)."""
         return np.clip(np.searchsorted(self.bounds, y, side="right") - 1, 0, self.comm.size - 1)
 
-    def migrate(self, state, fields=PARTICLE_FIELDS):
-        """Send owned rows outside this slab to their owners (ghosts are dropped)."""
+    def migrate(self, state, fields=None):
+        """Send owned rows outside this slab to their owners (ghosts are dropped); fields default state.fields."""
+        fields = state.fields if fields is None else fields
         if self.comm.size == 1:
             state.n_ghost = 0
             return
@@ -204,15 +204,15 @@ class SlabDomain:
         another rank count, rows first move to the owners of their build positions.
         """
         state.x, state.x_build = state.x_build, state.x  # work on the build positions
-        self.migrate(state, CHECKPOINT_FIELDS)
-        self._sort_owned(state, CHECKPOINT_FIELDS)
+        self.migrate(state, state.checkpoint_fields)
+        self._sort_owned(state, state.checkpoint_fields)
         self._build_halo(state, self.box.offset(step_build), step_build)
         self._build_list(state)
         state.x, state.x_build = state.x_build, state.x
         self.step_build = step_build
         self.update(state, step)
 
-    def _sort_owned(self, state, fields=PARTICLE_FIELDS):
+    def _sort_owned(self, state, fields=None):
         n = state.n_owned
         if len(self.cell_of) < n:
             self.cell_of = np.zeros(int(n * 1.5) + 16, np.int64)

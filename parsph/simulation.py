@@ -36,7 +36,7 @@ from .initial import make_initial
 from .kernels import dumbbells, forces, full_pairs, integrate, pairs
 from .kernels.sph import KERNEL_IDS, kernel_norm
 from .parallel.comm import make_comm
-from .state import CHECKPOINT_FIELDS, ParticleState
+from .state import ParticleState
 
 # configuration keys a restart may change (everything else is physics and must match the checkpoint)
 RESTART_MAY_CHANGE = {"run": ("t_end", "progress_seconds", "max_wall_hours"), "output": ("*",)}
@@ -95,7 +95,8 @@ class Simulation:
         self.domain = SlabDomain(self.box, d.cutoff, d.skin, self.comm, self.deterministic)
         D2 = d.dim * d.dim
         self.state = ParticleState(d.dim, capacity=int(d.n_particles / self.comm.size * 1.6) + 16,
-                                   dumbbells_per_particle=self.K, aux_width=D2 + 3 if self.full_model else D2)
+                                   dumbbells_per_particle=self.K, aux_width=D2 + 3 if self.full_model else D2,
+                                   energy=d.non_isothermal, dumbbell_number=d.diffusion)
         self._scratch = {}
         self.step = 0
         self.out_dir = Path(out_dir) if out_dir else None
@@ -149,6 +150,11 @@ class Simulation:
             return np.ones(n)
         return st.E[:n] / (d.mass * d.c_v)
 
+    def dumbbell_number(self):
+        """N_i^d/N0 of owned rows: evolved with polymer diffusion, 1 otherwise."""
+        st = self.state
+        return st.Nd[:st.n_owned] if self.d.diffusion else np.ones(st.n_owned)
+
     def _fill_aux(self):
         """aux of the owned rows from their Q, E_pred and N^d_pred: what the ghosts of these rows carry."""
         st, d = self.state, self.d
@@ -165,7 +171,7 @@ class Simulation:
         st.aux[:n, :D2] = tau[:n].reshape(n, D2)
         if self.full_model:
             st.aux[:n, D2] = theta
-            st.aux[:n, D2 + 1] = st.Nd_pred[:n]
+            st.aux[:n, D2 + 1] = st.Nd_pred[:n] if d.diffusion else 1.0
             st.aux[:n, D2 + 2] = phi[:n] if self.spring_term else 0.0
 
     def _rates(self):
@@ -204,7 +210,9 @@ class Simulation:
         kernel = full_pairs.compute_rates_full_gather if self.deterministic else full_pairs.compute_rates_full
         kernel(st.x, st.v_pred, st.rho_pred, st.stress_rho2, theta, nhat, chem, st.n_owned, dom.nbr_start,
                dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, d.conductivity,
-               d.diffusivity, st.acc, st.drhodt, st.gradv, st.dEdt, st.dNddt)
+               d.diffusivity, st.acc, st.drhodt, st.gradv,
+               st.dEdt if d.non_isothermal else self._buffer("dEdt_unused", (st.n_owned,)),
+               st.dNddt if d.diffusion else self._buffer("dNddt_unused", (st.n_owned,)))
 
     def _rates_isothermal(self):
         st, d, dom = self.state, self.d, self.domain
@@ -342,17 +350,18 @@ class Simulation:
         tau = self._buffer("tau_obs", (n, D, D))
         phi = self._buffer("phi_obs", (n,))
         dumbbells.polymer_tensor(st.Q, n, d.spring_id, d.Q0sq, d.C2, theta, tau, phi)
-        nhat = st.Nd[:n] * st.rho[:n] if d.particle_number_density else np.ones(n)
+        Nd = self.dumbbell_number()
+        nhat = Nd * st.rho[:n] if d.particle_number_density else np.ones(n)
         stress = (-d.C4 * np.einsum("i,iab->ab", nhat, tau[:n]) + d.C3 * np.sum(theta * nhat) * np.eye(D))
         entropy = 0.0
         if d.non_isothermal and n:
             # ideal solvent S^s = m c_v ln T - m R ln rho (R T0 = c_s^2) and the dumbbells' part of Eq. 44
             # with the mixing term kB N (1 - ln n) consistent with Eq. 46: units m_s v0^2 / T0
             entropy = float(d.mass * np.sum(d.c_v * np.log(theta) - d.C5 * np.log(st.rho[:n])
-                                            + d.C3 * st.Nd[:n] * (1.0 - np.log(nhat) - phi[:n])))
+                                            + d.C3 * Nd * (1.0 - np.log(nhat) - phi[:n])))
         vals = {"internal_energy": float(np.sum(st.E[:n])) if d.non_isothermal else 0.0,
                 "temperature": float(np.sum(theta)), "entropy": entropy,
-                "dumbbell_number": float(np.sum(st.Nd[:n])), "fene_acts": float(self.fene_counts[0])}
+                "dumbbell_number": float(np.sum(Nd)), "fene_acts": float(self.fene_counts[0])}
         return np.concatenate([[vals[k] for k in MODEL_SUMS], stress.reshape(D2)])
 
     # --------------------------------------------------------------- guards
@@ -361,7 +370,7 @@ class Simulation:
         st = self.state
         n = st.n_owned
         problems = []
-        for name in ("x", "v", "Q", "rho", "E", "Nd"):
+        for name in [f for f in ("x", "v", "Q", "rho", "E", "Nd") if f in st.fields]:
             arr = getattr(st, name)[:n]
             if not np.all(np.isfinite(arr)):
                 bad = np.nonzero(~np.isfinite(arr.reshape(n, -1)).all(axis=1))[0][:5]
@@ -419,7 +428,7 @@ class Simulation:
     def _all_finite(self):
         st = self.state
         n = st.n_owned
-        ok = all(np.all(np.isfinite(getattr(st, f)[:n])) for f in CHECKPOINT_FIELDS if f != "gid")
+        ok = all(np.all(np.isfinite(getattr(st, f)[:n])) for f in st.checkpoint_fields if f != "gid")
         return not self.comm.any(not ok)
 
     # ---------------------------------------------------------------- files
@@ -435,8 +444,8 @@ class Simulation:
         Q = st.Q[:n].copy()
         return {"id": st.gid[:n].copy(), "r": x, "v": v, "Q": Q.reshape(n, self.dim) if self.K == 1 else Q,
                 "rho": st.rho[:n].copy(), "temperature": self.temperature(),
-                "dumbbell_number": st.Nd[:n].copy(),
-                "dumbbell_density": st.Nd[:n] * st.rho[:n] if d.particle_number_density else np.ones(n)}
+                "dumbbell_number": self.dumbbell_number().copy(),
+                "dumbbell_density": self.dumbbell_number() * st.rho[:n] if d.particle_number_density else np.ones(n)}
 
     def write_snapshot(self, path):
         """Collective snapshot: rows routed to ranks by id range, so the file is sorted by id."""
@@ -474,7 +483,7 @@ class Simulation:
                 "lengths": np.asarray(self.d.lengths), "deterministic": self.deterministic,
                 "config": config_mod.to_toml(self.cfg), "run_id": self.run_id or "",
                 "fene_counts": self.comm.allreduce_sum(self.fene_counts.astype(np.float64)),
-                "format_fields": ",".join(CHECKPOINT_FIELDS)}
+                "format_fields": ",".join(self.state.checkpoint_fields)}
 
     def write_checkpoint(self, folder):
         """Collective checkpoint into folder (atomic; refused for a state holding NaN or Inf)."""
@@ -484,7 +493,7 @@ class Simulation:
             raise RuntimeGuardError(f"state at step {self.step} holds NaN or Inf: no checkpoint written "
                                     f"(the last good checkpoint in {folder} is kept)")
         n = self.state.n_owned
-        fields = {f: getattr(self.state, f)[:n] for f in CHECKPOINT_FIELDS}
+        fields = {f: getattr(self.state, f)[:n] for f in self.state.checkpoint_fields}
         keep = self.cfg["output"]["checkpoint_keep"]
         path, backend = write_checkpoint(folder, self.comm.mpi, fields, self.checkpoint_attrs(), keep=keep,
                                          backend=self.cfg["output"]["io_backend"])
@@ -504,7 +513,7 @@ class Simulation:
         st.reserve(n)
         st.n_owned = n
         st.n_ghost = 0
-        for f in CHECKPOINT_FIELDS:
+        for f in st.checkpoint_fields:
             getattr(st, f)[:n] = fields[f]
         self.step = int(attrs["step"])
         if self.rank == 0:  # the global count continues on rank 0 (the time series reports the sum)

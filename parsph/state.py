@@ -33,18 +33,28 @@ PARTICLE_FIELDS = ("gid", "x", "v", "v_pred", "Q", "rho", "rho_pred", "acc", "dr
 # what a checkpoint holds per particle: the above plus the positions of the last list build
 # (the rebuild criterion and the restart's reconstruction of that build read them)
 CHECKPOINT_FIELDS = PARTICLE_FIELDS + ("x_build",)
+ENERGY_FIELDS = ("E", "E_pred", "dEdt")        # only with the energy equation (energy.model = non_isothermal)
+NUMBER_FIELDS = ("Nd", "Nd_pred", "dNddt")     # only with polymer diffusion
 
 
 class ParticleState:
-    def __init__(self, dim, capacity=16, dumbbells_per_particle=1, aux_width=None):
+    def __init__(self, dim, capacity=16, dumbbells_per_particle=1, aux_width=None, energy=True, dumbbell_number=True):
+        """energy, dumbbell_number: whether E_i and N_i^d evolve; their fields are allocated, moved and
+        checkpointed only then (self.fields, self.checkpoint_fields), so the paper's model pays nothing."""
         self.dim = dim
         self.K = int(dumbbells_per_particle)
         self.aux_width = dim * dim if aux_width is None else int(aux_width)
+        skip = (() if energy else ENERGY_FIELDS) + (() if dumbbell_number else NUMBER_FIELDS)
+        self.fields = tuple(f for f in PARTICLE_FIELDS if f not in skip)
+        self.checkpoint_fields = self.fields + ("x_build",)
         self.n_owned = 0
         self.n_ghost = 0
         self._alloc(max(16, capacity))
 
     def _shapes(self):
+        return {k: v for k, v in self._all_shapes().items() if k in self.fields or k not in PARTICLE_FIELDS}
+
+    def _all_shapes(self):
         d = self.dim
         return {
             "gid": ((), np.int64), "x": ((d,), np.float64), "v": ((d,), np.float64),
@@ -93,19 +103,22 @@ class ParticleState:
         self.acc[:n] = 0.0
         self.drhodt[:n] = 0.0
         self.gradv[:n] = 0.0
-        self.E[:n] = 0.0 if E is None else E
-        self.E_pred[:n] = self.E[:n]
-        self.dEdt[:n] = 0.0
-        self.Nd[:n] = 1.0 if Nd is None else Nd
-        self.Nd_pred[:n] = self.Nd[:n]
-        self.dNddt[:n] = 0.0
+        if "E" in self.fields:
+            self.E[:n] = 0.0 if E is None else E
+            self.E_pred[:n] = self.E[:n]
+            self.dEdt[:n] = 0.0
+        if "Nd" in self.fields:
+            self.Nd[:n] = 1.0 if Nd is None else Nd
+            self.Nd_pred[:n] = self.Nd[:n]
+            self.dNddt[:n] = 0.0
 
     def field_columns(self, fields):
         """Number of float64 columns of each field in a packed row (gid travels as a bit view)."""
         return [int(np.prod(self._shapes()[f][0], dtype=np.int64)) for f in fields]
 
-    def pack_rows(self, rows, fields=PARTICLE_FIELDS):
+    def pack_rows(self, rows, fields=None):
         """Owned rows `rows` as one float64 matrix (for migration messages); ids bit-exact."""
+        fields = self.fields if fields is None else fields
         cols = []
         for f, width in zip(fields, self.field_columns(fields)):
             arr = getattr(self, f)[rows]
@@ -114,8 +127,9 @@ class ParticleState:
             cols.append(arr.reshape(len(rows), width))
         return np.hstack(cols) if cols else np.empty((len(rows), 0))
 
-    def remove_and_append(self, keep, packed, fields=PARTICLE_FIELDS):
+    def remove_and_append(self, keep, packed, fields=None):
         """Keep owned rows where `keep` is True (in order), then append the packed rows; ghosts dropped."""
+        fields = self.fields if fields is None else fields
         n_keep = int(np.count_nonzero(keep))
         n_new = packed.shape[0]
         idx = np.nonzero(keep)[0]
@@ -135,8 +149,9 @@ class ParticleState:
         self.n_owned = n_keep + n_new
         self.n_ghost = 0
 
-    def permute_owned(self, order, fields=PARTICLE_FIELDS):
+    def permute_owned(self, order, fields=None):
         """Reorder owned rows: new row k = old row order[k] (ghosts are dropped)."""
+        fields = self.fields if fields is None else fields
         n = self.n_owned
         for name in fields:
             arr = getattr(self, name)

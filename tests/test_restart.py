@@ -26,6 +26,11 @@ FULL_MODEL = ("energy.model=non_isothermal", "energy.c_v_reduced=50.0", "energy.
               "lees_edwards.strain_amplitude=0.8", "lees_edwards.angular_frequency=3.0",
               "body_force.kind=reverse_poiseuille", "body_force.magnitude=2.0")
 MODELS = {"paper": (), "full": FULL_MODEL}
+
+
+def present(sim):
+    """The CKPT_FIELDS this model evolves (E and N^d exist only with the energy equation / diffusion)."""
+    return tuple(f for f in CKPT_FIELDS if f in sim.state.checkpoint_fields)
 on_mpi_stages = [pytest.mark.mpi(min_size=2), pytest.mark.mpi3]
 
 
@@ -71,8 +76,9 @@ def test_restart_equals_uninterrupted_run_bitwise(ranks, shared_tmp_path, determ
     ckpt = out / "checkpoints" / f"ckpt_{N:012d}.h5"
     assert (out / "checkpoints" / "LATEST").read_text().strip() == ckpt.name
     second, _ = run(config(2 * N, deterministic, dim=dim, extra=extra), out, ranks, restart=ckpt)
-    a, b = gather_state(whole, CKPT_FIELDS), gather_state(second, CKPT_FIELDS)
-    for f in CKPT_FIELDS:
+    fields = present(whole)
+    a, b = gather_state(whole, fields), gather_state(second, fields)
+    for f in fields:
         assert np.array_equal(a[f], b[f]), f
     assert second.domain.n_builds == whole.domain.n_builds
     ta = timeseries(shared_tmp_path / "whole" / "timeseries.h5")
@@ -112,12 +118,13 @@ def test_restart_on_another_rank_count(comm, shared_tmp_path, writers, readers, 
     rcomm = _subcomm(comm, readers)
     if rcomm != MPI.COMM_NULL:
         second, _ = run(config(2 * N, extra=extra), out, rcomm, restart=out / "checkpoints" / f"ckpt_{N:012d}.h5")
-        b = gather_state(second, CKPT_FIELDS)
+        fields = present(second)
+        b = gather_state(second, fields)
         rcomm.Free()
         if comm.Get_rank() == 0:
-            a = gather_state(whole, CKPT_FIELDS)
-            assert max_relative_difference(a, b, CKPT_FIELDS) <= 1e-10
-            assert all(np.array_equal(a[f], b[f]) for f in CKPT_FIELDS)  # bitwise, in fact
+            a = gather_state(whole, fields)
+            assert max_relative_difference(a, b, fields) <= 1e-10
+            assert all(np.array_equal(a[f], b[f]) for f in fields)  # bitwise, in fact
             ta = timeseries(shared_tmp_path / "whole" / "timeseries.h5")
             tb = timeseries(out / "timeseries.h5")
             assert tb["step"].tolist() == ta["step"].tolist()

@@ -1,9 +1,9 @@
 """Checkpoints: checkpoints/ckpt_<step>.h5 with everything a bitwise continuation needs.
 
 Layout (root of the file, rank blocks; see io/particles.py):
-  datasets  state.CHECKPOINT_FIELDS: gid, x, v, v_pred, Q (N, K, D), rho, rho_pred, acc, drhodt, gradv,
-            E, E_pred, dEdt, Nd, Nd_pred, dNddt, aux, x_build
-            (state.CHECKPOINT_FIELDS: the particle state, the rates of the last
+  datasets  ParticleState.checkpoint_fields: gid, x, v, v_pred, Q (N, K, D), rho, rho_pred, acc, drhodt,
+            gradv, aux, x_build, and E, E_pred, dEdt (energy equation) and Nd, Nd_pred, dNddt (diffusion)
+            (the particle state, the rates of the last
             step and the positions of the last neighbour-list build)
   attrs     schema = "parsph.checkpoint", checkpoint_version, step, time, dt,
             seed, step_build, n_builds, crossings_up, crossings_down,
