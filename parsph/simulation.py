@@ -646,7 +646,9 @@ class Simulation:
                 ts.flush(final=True)
         wall = time.monotonic() - t_loop0
         rate = (self.step - step_loop0) * d.n_particles / max(wall, 1e-9)
+        fene = self.comm.allreduce_sum(self.fene_counts.astype(np.float64))  # [predictor reached Q0, updates]
         summary = {"particle_steps_per_second": rate, "wall_seconds": wall, "steps": self.step,
+                   "fene_scheme_acts": int(fene[0]), "fene_sample_updates": int(fene[1]),
                    "neighbour_rebuilds": self.domain.n_builds, "dt": self.dt, "n_ranks": comm.size,
                    "lees_edwards_crossings": [self.domain.crossings_up, self.domain.crossings_down],
                    "stopped": stopped}
@@ -662,6 +664,9 @@ class Simulation:
             (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2))
         self.log(f"done: {self.step} steps in {format_duration(wall)} ({rate:.3g} particle-steps/s, "
                  f"{self.domain.n_builds} list rebuilds)")
+        if d.spring_id == 1:
+            self.log(f"  FENE: the explicit predictor reached Q0 in {int(fene[0])} of {int(fene[1])} sample updates "
+                     f"(this run; the semi-implicit corrector kept |Q| < Q0)")
         if self.rank == 0:
             self.log(analysis.format_summary(summary))
             if d.spring_id != 0 or self.protocol.kind != "steady":
