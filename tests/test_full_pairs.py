@@ -19,7 +19,7 @@ from parsph.domain import LeesEdwardsBox, SlabDomain
 from parsph.kernels import full_pairs, pairs
 from parsph.kernels.sph import kernel_factors, kernel_norm
 from parsph.state import ParticleState
-from util import full_list
+from util import full_list, two_particle_systems
 
 RC, SKIN = 0.21, 0.05  # [L0]
 KERNELS = {0: "lucy", 1: "wendland_c2"}
@@ -264,12 +264,7 @@ def test_gather_pair_terms_are_bitwise_antisymmetric_or_symmetric(dim, kernel_id
     dNdt and conduction (v = 0) are exact negatives, viscous heating (S = 0, kappa = 0) exact copies."""
     rng = np.random.default_rng(50 + dim)
     K = 300
-    xa = rng.random((K, dim))
-    sep = rng.normal(size=(K, dim))
-    sep *= (RC * rng.uniform(0.05, 0.99, K) / np.linalg.norm(sep, axis=1))[:, None]
-    pos = np.stack([xa, xa + sep], axis=1).reshape(2 * K, dim)
-    vel = rng.normal(size=(2 * K, dim))
-    rho = rng.uniform(0.6, 1.7, 2 * K)
+    pos, vel, rho = two_particle_systems(rng, K, dim, RC)
     S = stress_rho2(rho, rng.normal(size=(2 * K, dim)))
     th = rng.uniform(0.5, 2.0, 2 * K)
     nh = rng.uniform(0.5, 2.0, 2 * K)

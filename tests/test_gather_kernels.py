@@ -12,7 +12,7 @@ from parsph.domain import LeesEdwardsBox, SlabDomain
 from parsph.kernels import cells, integrate, pairs
 from parsph.kernels.sph import kernel_norm
 from parsph.state import ParticleState
-from util import full_list
+from util import full_list, two_particle_systems
 
 RC, SKIN = 0.21, 0.05
 KERNELS = {0: "lucy", 1: "wendland_c2"}
@@ -229,12 +229,7 @@ def test_pair_term_is_exactly_antisymmetric(dim, kernel_id):
     """K independent two-particle systems (rows 2k, 2k + 1), in both storage orders."""
     rng = np.random.default_rng(50 + dim)
     K = 400
-    xa = rng.random((K, dim))
-    sep = rng.normal(size=(K, dim))
-    sep *= (RC * rng.uniform(0.05, 0.99, K) / np.linalg.norm(sep, axis=1))[:, None]
-    pos = np.stack([xa, xa + sep], axis=1).reshape(2 * K, dim)
-    vel = rng.normal(size=(2 * K, dim))
-    rho = rng.uniform(0.6, 1.7, 2 * K)
+    pos, vel, rho = two_particle_systems(rng, K, dim, RC)
     S = rng.normal(size=(2 * K, dim, dim))
     S = S + S.transpose(0, 2, 1)
     start = np.arange(2 * K + 1, dtype=np.int64)

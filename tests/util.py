@@ -78,3 +78,14 @@ def full_list(dom, st, sort=True):
     if sort:
         cells.sort_rows_by_gid(start, rows, st.gid, n)
     return start, rows
+
+
+def two_particle_systems(rng, K, dim, rc):
+    """K independent pairs (rows 2k, 2k + 1) closer than rc, with random velocities and densities:
+    (positions (2K, D), velocities (2K, D), densities (2K,)) for pair-symmetry tests."""
+    import numpy as np
+    xa = rng.random((K, dim))
+    sep = rng.normal(size=(K, dim))
+    sep *= (rc * rng.uniform(0.05, 0.99, K) / np.linalg.norm(sep, axis=1))[:, None]
+    pos = np.stack([xa, xa + sep], axis=1).reshape(2 * K, dim)
+    return pos, rng.normal(size=(2 * K, dim)), rng.uniform(0.6, 1.7, 2 * K)

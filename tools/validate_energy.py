@@ -416,6 +416,13 @@ def run_cases(cases, quick, table):
             r = viscous_heating(n_side=50, neighbours=49, C4=188.5, C2=4.6876e-3, K=8, c_v=12540.0, t_end=21.0,
                                 every=10)
             label = "paper C2,C4 K=8 N=2500"
+            # K = 32: the polymer noise disorders the lattice less; the arrangement stress, the excess
+            # heating over (eta + eta_p) gdot^2, falls ~ 1/sqrt(K) (measured 4.7 % -> 2.2 % of eta gdot)
+            r32 = viscous_heating(n_side=50, neighbours=49, C4=188.5, C2=4.6876e-3, K=32, c_v=12540.0, t_end=21.0,
+                                  every=10)
+            se32 = r32["se"] / r32["theory"]
+            table.add("polymer", "dU/dt / (V (eta+eta_p) gdot^2) paper C2,C4 K=32 N=2500", r32["slope"], r32["theory"],
+                      0.03, note=f"(SE {se32:.2%}; arrangement {r32['arrangement_stress']:.3f} eta gdot)")
         times["polymer"] = time.monotonic() - t0
         se = r["se"] / r["theory"]
         table.add("polymer", f"dU/dt / (V (eta+eta_p) gdot^2) {label}", r["slope"], r["theory"], 3 * se + 0.03,
