@@ -77,3 +77,35 @@ def test_file_and_set_precedence(tmp_path):
     p.write_text("[run]\nt_ned = 3.0\n")
     with pytest.raises(ConfigError, match="run.t_end"):
         config.load(p)
+
+
+@pytest.mark.parametrize("sets, expect", [
+    (["polymer.dumbbells_per_particle=0"], "dumbbells_per_particle = 0: use at least 1"),
+    (["polymer.spring=fene", "polymer.fene_b=-1"], "fene_b = -1.0: the FENE extensibility b must be positive"),
+    (["polymer.spring=fenne"], "must be one of 'hookean', 'fene'"),
+    (["polymer.diffusion=true", "polymer.diffusivity=-0.1"], "diffusivity = -0.1: must be >= 0"),
+    (["energy.model=non_isothermal", "energy.initial_temperature=0"], "initial_temperature = 0.0: must be positive"),
+    (["energy.model=non_isothermal", "fluid.pressure_offset=10"], "set the offset to 0, or use energy.pressure"),
+    (["energy.c_v_reduced=5"], "set fluid.input_units = 'reduced'"),
+    (["lees_edwards.protocol=oscillatory", "lees_edwards.strain_amplitude=0.1"], "angular_frequency"),
+    (["lees_edwards.protocol=cessation", "lees_edwards.stop_time=-1"], "stop_time"),
+    (["polymer.spring=fene", "lees_edwards.shear_rate=10", "run.dt=0.02", "sph.cfl=10"], "too large for FENE springs"),
+    (["body_force.kind=gravity"], "must be one of 'none', 'uniform'"),
+])
+def test_full_model_inputs_refused_with_what_to_change(sets, expect):
+    """Impossible full-model settings (issue 4) are refused before any step, naming the fix."""
+    with pytest.raises(ConfigError, match=None) as err:
+        config.resolve(config.load(assignments=sets))
+    assert expect in str(err.value), str(err.value)
+
+
+def test_full_model_derived_constants():
+    """SI energy inputs convert as documented; the diffusivity defaults to Eq. 54 (C2^2/4); FENE Q0^2 = b C2^2."""
+    d = config.resolve(config.load(assignments=["energy.model=non_isothermal", "polymer.diffusion=true",
+                                                "polymer.spring=fene", "polymer.fene_b=20"]))
+    v0 = 1e-5 / 1e-6
+    assert d.c_v == pytest.approx(4180.0 * 300.0 / v0 ** 2, rel=1e-12)
+    assert d.conductivity == pytest.approx(0.6 * 300.0 * 1e-6 / (1e3 * 1e-10 * v0 ** 2), rel=1e-12)
+    assert d.diffusivity == pytest.approx(0.25 * d.C2 ** 2, rel=1e-12)
+    assert d.Q0sq == pytest.approx(20.0 * d.C2 ** 2, rel=1e-12)
+    assert d.particle_number_density and d.non_isothermal and d.ideal_pressure
