@@ -1,13 +1,14 @@
 """Initial conditions: lattice positions, linear velocity profile, equilibrium Q.
 
 Particles get global ids in lattice order; initial Q deviates are keyed by
-(seed, step = -1, gid) so they do not depend on storage or rank count.
+(seed, INITIAL_STEP_KEY, gid, sample) so they do not depend on storage or rank count.
 """
 import numpy as np
 
-from .kernels.rng import normals_for
+from .kernels import dumbbells
+from .kernels.dumbbells import equilibrium_dumbbells
 
-INITIAL_STEP_KEY = 2**62  # step key reserved for the initial dumbbell draw
+INITIAL_STEP_KEY = int(dumbbells.INITIAL_STEP_KEY)  # step key reserved for the initial dumbbell draw
 
 
 def lattice_positions(shape, lengths):
@@ -31,12 +32,7 @@ def make_initial(derived, cfg):
     K = d.dumbbells_per_particle
     Q = np.zeros((n, K, d.dim))
     if cfg["polymer"]["initial_Q"] == "equilibrium":
-        if K == 1 and d.spring_id == 0:
-            flat = np.zeros((n, d.dim))
-            normals_for(np.uint64(cfg["run"]["seed"]), np.uint64(INITIAL_STEP_KEY), gid, d.dim, flat)
-            Q[:, 0, :] = flat * d.C2  # each component N(0, C2^2): the Hookean equilibrium
-        else:
-            from .kernels.dumbbells import equilibrium_dumbbells
-            equilibrium_dumbbells(gid, K, d.dim, d.C2, d.spring_id, d.Q0sq, np.uint64(cfg["run"]["seed"]), Q)
+        # Hookean: components N(0, C2^2), sample 0 keyed by (seed, INITIAL_STEP_KEY, gid); FENE: exact draws
+        equilibrium_dumbbells(gid, K, d.dim, d.C2, d.spring_id, d.Q0sq, np.uint64(cfg["run"]["seed"]), Q)
     rho = np.full(n, d.rho0)
     return {"gid": gid, "x": x, "v": v, "Q": Q, "rho": rho}

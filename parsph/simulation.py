@@ -74,9 +74,8 @@ class Simulation:
         self.kernel_id = KERNEL_IDS[cfg['sph']['kernel']]
         self.cw = kernel_norm(cfg['sph']['kernel'], d.dim, d.cutoff)
         self.K = d.dumbbells_per_particle
-        # the paper's model (isothermal, Hookean, one Q per particle) keeps its specialised Q kernel
-        self._hookean_single = d.spring_id == 0 and self.K == 1 and not d.non_isothermal
-        self._q_kernel = integrate.update_dumbbells_2d if d.dim == 2 else integrate.update_dumbbells
+        # the paper's model (isothermal, Hookean, one Q per particle): tau = Q Q straight into aux
+        self._hookean_single = d.spring_id == dumbbells.HOOKEAN and self.K == 1 and not d.non_isothermal
         # full model: energy equation and/or dumbbell diffusion (kernels/full_pairs.py)
         self.full_model = d.non_isothermal or d.diffusion
         self.spring_term = bool(cfg["polymer"]["diffusion_spring_term"]) and d.diffusion
@@ -115,7 +114,7 @@ class Simulation:
             theta = np.broadcast_to(np.asarray(init.get("temperature", d.initial_temperature), float), (n_all,))
             Nd = np.broadcast_to(np.asarray(init.get("dumbbell_number", 1.0), float), (n_all,))
             Q = np.asarray(init["Q"]).reshape(n_all, self.K, d.dim)
-            if d.spring_id == 1 and np.any(np.einsum("ika,ika->ik", Q, Q) >= d.Q0sq):
+            if d.spring_id == dumbbells.FENE and np.any(np.einsum("ika,ika->ik", Q, Q) >= d.Q0sq):
                 raise ConfigError(f"initial dumbbells reach the FENE limit |Q| >= Q0 = {math.sqrt(d.Q0sq):.4g} L0: "
                                   f"give initial Q inside the ball (or raise polymer.fene_b)")
             self.state.set_owned(init["gid"][mine], init["x"][mine], init["v"][mine], Q[mine], init["rho"][mine],
@@ -147,8 +146,16 @@ class Simulation:
         st, d = self.state, self.d
         n = st.n_owned if rows is None else rows
         if not d.non_isothermal:
-            return np.ones(n)
+            return self._unit_temperature(n)
         return st.E[:n] / (d.mass * d.c_v)
+
+    def _unit_temperature(self, n):
+        """T/T0 = 1 for n rows, without an allocation per step (the isothermal model)."""
+        ones = self._scratch.get("ones")
+        if ones is None or ones.shape[0] < n:
+            ones = np.ones(max(n, self.state.capacity))
+            self._scratch["ones"] = ones
+        return ones[:n]
 
     def dumbbell_number(self):
         """N_i^d/N0 of owned rows: evolved with polymer diffusion, 1 otherwise."""
@@ -166,7 +173,7 @@ class Simulation:
             return
         tau = self._buffer("tau", (n, D, D))
         phi = self._buffer("phi", (n,))
-        theta = st.E_pred[:n] / (d.mass * d.c_v) if d.non_isothermal else np.ones(n)
+        theta = st.E_pred[:n] / (d.mass * d.c_v) if d.non_isothermal else self._unit_temperature(n)
         dumbbells.polymer_tensor(st.Q, n, d.spring_id, d.Q0sq, d.C2, theta, tau, phi)
         st.aux[:n, :D2] = tau[:n].reshape(n, D2)
         if self.full_model:
@@ -263,12 +270,9 @@ class Simulation:
                 integrate.first_half_scalar(st.E, st.E_pred, st.dEdt, n, self.dt)
             if d.diffusion:
                 integrate.first_half_scalar(st.Nd, st.Nd_pred, st.dNddt, n, self.dt)
-            if self._hookean_single:
-                self._q_kernel(st.Q.reshape(st.capacity, self.dim), st.gradv, st.gid, n, self.dt, 0.5, d.C2,
-                               self.seed, np.uint64(self.step))
-            else:
-                dumbbells.update_dumbbells_k(st.Q, st.gradv, st.gid, self.temperature(), n, self.dt, d.C2,
-                                             d.spring_id, d.Q0sq, self.seed, np.uint64(self.step), self.fene_counts)
+            # K = 1 Hookean at T0 is bitwise the paper's update (tests/test_dumbbells.py)
+            dumbbells.update_dumbbells_k(st.Q, st.gradv, st.gid, self.temperature(), n, self.dt, d.C2,
+                                         d.spring_id, d.Q0sq, self.seed, np.uint64(self.step), self.fene_counts)
             if step_strain:
                 jump = self.protocol.strain_jump(self.step, self.step + 1, self.dt)
                 if jump != 0.0:  # impulsive affine deformation of particles and dumbbells
@@ -664,12 +668,12 @@ class Simulation:
             (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2))
         self.log(f"done: {self.step} steps in {format_duration(wall)} ({rate:.3g} particle-steps/s, "
                  f"{self.domain.n_builds} list rebuilds)")
-        if d.spring_id == 1:
+        if d.spring_id == dumbbells.FENE:
             self.log(f"  FENE: the explicit predictor reached Q0 in {int(fene[0])} of {int(fene[1])} sample updates "
                      f"(this run; the semi-implicit corrector kept |Q| < Q0)")
         if self.rank == 0:
             self.log(analysis.format_summary(summary))
-            if d.spring_id != 0 or self.protocol.kind != "steady":
+            if d.spring_id != dumbbells.HOOKEAN or self.protocol.kind != "steady":
                 self.log("  (the theory column is Hookean steady shear: for FENE springs compare with "
                          "tools/fene_bd.py, for other protocols with parsph.theory.hookean_moments)")
             noise = analysis.format_noise(summary)

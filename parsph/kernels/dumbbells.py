@@ -32,8 +32,7 @@ from .rng import normals, splitmix64, stream_key, uniform_open
 HOOKEAN = 0
 FENE = 1
 
-# Step key reserved for the initial (equilibrium) draw: the value of
-# parsph.initial.INITIAL_STEP_KEY = 2**62, copied because kernels must not import parsph.initial.
+# step key reserved for the initial equilibrium draw (parsph.initial re-exports it)
 INITIAL_STEP_KEY = np.uint64(2**62)
 
 _BELOW_ONE = 1.0 - 2.0 ** -53     # largest double < 1
