@@ -125,6 +125,7 @@ class SlabDomain:
         self.cell_start = np.zeros(int(np.prod(self.n_cells)) + 1, np.int64)
         self.nbr_start = np.zeros(16, np.int64)
         self.nbr_rows = np.zeros(16, np.int32)
+        self.nbr_split = np.zeros(16, np.int64)  # per owned row: first ghost entry (half lists)
         self.cell_of = np.zeros(16, np.int64)
         self.cell_rows = np.zeros(16, np.int64)
         self.max_row_length = 0
@@ -141,7 +142,7 @@ class SlabDomain:
         self.ghost_iy = np.zeros(0, np.int64)  # y image index of every ghost row (tests, diagnostics)
 
     # --- rebuild decision -------------------------------------------------
-    def must_rebuild(self, state, step):
+    def must_rebuild(self, state, step, pending=None):
         """Verlet criterion in the frame of the imposed shear (exact, see max_peculiar_displacement2).
 
         A pair not in the list (|x_ij| >= rc + skin at the build) can come within rc
@@ -149,14 +150,30 @@ class SlabDomain:
         largest displacement relative to the affine flow and dt_b the time since
         the build. Without shear this is the usual 2 max|dx| > skin. A collective:
         m is the maximum over all ranks, so every rank takes the same decision.
+        pending: the reduction posted a step ahead by start_next_criterion (the
+        same value, bitwise), else it is computed and reduced here.
         """
+        if pending is not None:  # completed in any case: every started reduction is waited for
+            m2 = pending.wait()
         if self.step_build is None:
             return True
         strain = self.box.strain(step) - self.box.strain(self.step_build)
-        m2 = integrate.max_peculiar_displacement2(state.x, state.x_build, state.n_owned, strain,
-                                                  0.5 * self.box.lengths[1])
-        m = math.sqrt(self.comm.allreduce_max(m2))
+        if pending is None:
+            m2 = self.comm.allreduce_max(integrate.max_peculiar_displacement2(
+                state.x, state.x_build, state.n_owned, strain, 0.5 * self.box.lengths[1]))
+        m = math.sqrt(m2)
         return 2.0 * m * (1.0 + abs(strain)) + abs(strain) * self.width > self.skin
+
+    def start_next_criterion(self, state, step, dt):
+        """Post the reduction of the Verlet displacement the next first_half gives (at step + 1).
+
+        Returns a pending max for must_rebuild(state, step + 1, pending); the
+        positions must then change only by that first_half.
+        """
+        strain = self.box.strain(step + 1) - self.box.strain(self.step_build)
+        m2 = integrate.next_peculiar_displacement2(state.x, state.v, state.acc, state.x_build, state.n_owned,
+                                                   dt, strain, 0.5 * self.box.lengths[1])
+        return self.comm.allreduce_max_start(m2)
 
     # --- rebuild ----------------------------------------------------------
     def rebuild(self, state, step):
@@ -306,18 +323,29 @@ class SlabDomain:
 
     def update(self, state, step):
         """Refresh the ghost rows (x, v_pred, rho_pred, aux) with the current image transform (a collective)."""
-        self._refresh(state, self.box.slide(step) - self.box.slide(self.step_build), self.box.shear_velocity_at(step))
+        self.update_finish(state, self.update_start(state), step)
 
-    def _refresh(self, state, slide, shear_velocity):
-        n = state.n_owned
+    def update_start(self, state):
+        """Post the halo refresh of the owned rows' current x, v_pred, rho_pred, aux (a collective).
+
+        The ghost rows are written only by update_finish: between the two calls
+        the owned rows may be read but not changed, the ghosts neither read nor changed.
+        """
         ncol = self._data_columns(state)
         msg_up = np.empty((len(self.send_up), ncol))
         msg_down = np.empty((len(self.send_down), ncol))
         integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.aux, self.send_up, msg_up)
         integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.aux, self.send_down, msg_down)
         nb = self.n_from_below
-        from_below, from_above = self.comm.exchange(msg_up, msg_down, kind="halo",
-                                                    recv_rows=(nb, self.n_halo - nb))
+        return self.comm.exchange_start(msg_up, msg_down, (nb, self.n_halo - nb), kind="halo")
+
+    def update_finish(self, state, pending, step):
+        """Receive the halo posted by update_start and write every ghost row for `step`."""
+        slide = self.box.slide(step) - self.box.slide(self.step_build)
+        shear_velocity = self.box.shear_velocity_at(step)
+        n = state.n_owned
+        nb = self.n_from_below
+        from_below, from_above = pending.wait()
         integrate.unpack_halo(from_below, state.x, state.v_pred, state.rho_pred, state.aux, n,
                               self.halo_shift[:nb], self.halo_iy[:nb], slide, shear_velocity)
         integrate.unpack_halo(from_above, state.x, state.v_pred, state.rho_pred, state.aux, n + nb,
@@ -367,5 +395,9 @@ class SlabDomain:
             self.nbr_rows = np.zeros(int(-k * 1.2) + 16, np.int32)
         if self.deterministic:
             cells.sort_rows_by_gid(self.nbr_start, self.nbr_rows, state.gid, n)
+        else:  # owned entries before ghost entries in every row: the overlapped step's split
+            if len(self.nbr_split) < n:
+                self.nbr_split = np.zeros(int(n * 1.5) + 16, np.int64)
+            cells.ghost_split(self.nbr_start, self.nbr_rows, n, self.nbr_split)
         self.max_row_length = int(np.max(np.diff(self.nbr_start[:n + 1]))) if n else 0
 

@@ -87,11 +87,15 @@ class Simulation:
         self._grad_c = np.zeros((0, d.dim))
         self._rows_in = np.empty((0, 8))   # packed-row scratch of the 2D rate kernel
         self._rows_out = np.empty((0, 8))
+        self._rows_self = np.empty((0, 8))
         self._no_virials = np.zeros((0, 0))  # (0, 0) virial arrays: the gather kernel skips them in the step
         self.deterministic = bool(cfg["run"]["deterministic"])
         steady = self.protocol.kind == "steady"
         self.box = LeesEdwardsBox(d.lengths, d.shear_rate if steady else self.protocol, d.dt)
         self.domain = SlabDomain(self.box, d.cutoff, d.skin, self.comm, self.deterministic)
+        # the overlapped step (2D paper model, half lists, continuity density): the halo refresh and
+        # the next rebuild decision travel while the owned pairs are summed; bitwise the same result
+        self.overlap = (d.dim == 2 and not self.deterministic and not self.full_model and self.evolve_rho)
         D2 = d.dim * d.dim
         self.state = ParticleState(d.dim, capacity=int(d.n_particles / self.comm.size * 1.6) + 16,
                                    dumbbells_per_particle=self.K, aux_width=D2 + 3 if self.full_model else D2,
@@ -223,18 +227,47 @@ class Simulation:
 
     def _rates_isothermal(self):
         st, d, dom = self.state, self.d, self.domain
+        if self.dim == 2 and not self.deterministic:
+            self._rates_2d(None)
+            return
         self._stress()
         args = (st.x, st.v_pred, st.rho_pred, st.stress_rho2, st.n_owned, dom.nbr_start, dom.nbr_rows,
                 d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, st.acc, st.drhodt, st.gradv)
         if self.deterministic:
             pairs.compute_rates_gather(*args, self._no_virials, self._no_virials)
-        elif self.dim == 2:
-            if self._rows_in.shape[0] < st.capacity:  # grows with the state, not at every rebuild
-                self._rows_in = np.empty((st.capacity, 8))
-                self._rows_out = np.empty((st.capacity, 8))
-            pairs.compute_rates_2d(*args, self._rows_in, self._rows_out, st.n_total, dom.max_row_length)
         else:
             pairs.compute_rates_3d(*args)
+
+    def _rates_2d(self, halo):
+        """The 2D rates of the paper's model in two parts: owned entries, then (halo in) ghost entries.
+
+        halo: a refresh posted by domain.update_start, received between the parts,
+        or None when the ghosts are current. Either way the sums are bitwise those
+        of one pass (pairs.pair_pass_2d).
+        """
+        st, d, dom = self.state, self.d, self.domain
+        n = st.n_owned
+        if self._rows_in.shape[0] < st.capacity:  # grows with the state, not at every rebuild
+            self._rows_in = np.empty((st.capacity, 8))
+            self._rows_out = np.empty((st.capacity, 8))
+            self._rows_self = np.empty((st.capacity, 8))
+        pressure_const = self.C3_momentum - d.pressure_offset
+        start, split = dom.nbr_start, dom.nbr_split
+        pass_args = (n, d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length)
+        pairs.compute_stress_rho2(st.rho_pred, st.aux, n, d.C5, pressure_const, self.C4_momentum, st.stress_rho2)
+        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, n, self._rows_in)
+        pairs.pair_pass_2d(self._rows_in, self._rows_out, self._rows_self, dom.nbr_rows, start[:n], split[:n],
+                           pass_args[0], False, *pass_args[1:])
+        if halo is not None:
+            dom.update_finish(st, halo, self.step)
+        nt = st.n_total
+        pairs.compute_stress_rho2(st.rho_pred[n:], st.aux[n:], nt - n, d.C5, pressure_const, self.C4_momentum,
+                                  st.stress_rho2[n:])
+        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, nt, self._rows_in)
+        pairs.pair_pass_2d(self._rows_in, self._rows_out, self._rows_self, dom.nbr_rows, split[:n],
+                           start[1:n + 1], pass_args[0], True, *pass_args[1:])
+        pairs.finish_rates_2d(self._rows_out, self._rows_self, st.rho_pred, d.mass, n, st.acc, st.drhodt,
+                              st.gradv)
 
     def _shift(self):
         """Particle shifting (sph.shifting > 0): nudge owned rows away from crowded places."""
@@ -260,9 +293,10 @@ class Simulation:
     def advance(self, n_steps):
         """Take n_steps steps without output (the hot loop: numba calls only)."""
         self.start()
-        st, d = self.state, self.d
+        st, d, dom = self.state, self.d, self.domain
         step_strain = self.protocol.kind == "step"
-        for _ in range(n_steps):
+        pending_criterion = None  # the rebuild decision's reduction, posted a step ahead
+        for k in range(n_steps):
             n = st.n_owned
             integrate.first_half(st.x, st.v, st.v_pred, st.rho, st.rho_pred, st.acc, st.drhodt, n,
                                  self.dt, self.evolve_rho)
@@ -279,8 +313,21 @@ class Simulation:
                     integrate.strain_particles(st.x, st.Q, n, jump, 0.5 * d.lengths[1])
             self.step += 1
             self._fill_aux()
-            self._neighbours()
-            self._rates()
+            if dom.must_rebuild(st, self.step, pending_criterion):
+                dom.rebuild(st, self.step)
+                halo = None
+            elif self.overlap:
+                halo = dom.update_start(st)
+            else:
+                dom.update(st, self.step)
+                halo = None
+            if self.overlap:
+                self._rates_2d(halo)
+                if self.body_force_id:
+                    forces.add_body_force(st.x, st.acc, st.n_owned, self.body_force_id, self.body_force,
+                                          d.lengths[1])
+            else:
+                self._rates()
             n = st.n_owned  # n changes on migration
             integrate.second_half(st.v, st.rho, st.acc, st.drhodt, n, self.dt, self.evolve_rho)
             if d.non_isothermal:
@@ -289,6 +336,11 @@ class Simulation:
                 integrate.second_half_scalar(st.Nd, st.dNddt, n, self.dt)
             if self.shifting > 0.0:
                 self._shift()
+            # the next decision can be reduced now when only first_half moves the particles before it
+            # (not across a call: the caller may change the state; not with step strain: it jumps x)
+            pending_criterion = (dom.start_next_criterion(st, self.step, self.dt)
+                                 if self.overlap and k + 1 < n_steps and not step_strain else None)
+        self.comm.complete_sends()
 
     # ------------------------------------------------------------ observables
     def observables(self):

@@ -248,3 +248,25 @@ def test_lost_particle_reported_once_on_every_rank(comm):
     assert text.count("lost particles: expected 256, found 255") == 1
     assert f"missing ids [{victim}]" in text and f"id {victim} was last at" in text and f"on rank {last}" in text
     assert comm.allgather(text) == [text] * comm.Get_size()
+
+
+@pytest.mark.mpi(min_size=2)
+@pytest.mark.mpi3
+def test_overlapped_step_equals_blocking_step(comm):
+    """The overlapped step (halo and rebuild reduction in flight during the owned pairs) changes
+    when data arrive, not what is computed: bitwise the blocking step, rebuild decisions included."""
+    cfg = sheared(2, deterministic=False)
+    runs = []
+    for overlap in (True, False):
+        sim = Simulation(cfg, comm=comm, **quiet)
+        assert sim.overlap  # the 2D paper model takes the overlapped path by default
+        sim.overlap = overlap
+        sim.advance(150)
+        sim.advance(50)
+        runs.append(sim)
+    a, b = runs
+    assert a.domain.n_builds == b.domain.n_builds > 5
+    n = a.state.n_owned
+    assert n == b.state.n_owned
+    for name in ("gid", "x", "v", "Q", "rho", "acc", "gradv"):
+        assert np.array_equal(getattr(a.state, name)[:n], getattr(b.state, name)[:n]), name

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from parsph import analysis
-from parsph.kernels import pairs
+from parsph.kernels import integrate, pairs
 from parsph.kernels.sph import lucy_norm
 from parsph.simulation import Simulation
 from util import reduced_config
@@ -187,3 +187,33 @@ def test_pair_virial_matches_the_forces_of_the_rate_kernel():
                         np.empty((N, 2)), np.empty(N), np.empty((N, 2, 2)), vc, vv)
     direct = np.einsum("ia,ib->ab", x, mass * acc)
     assert np.allclose(vc + vv, direct, rtol=1e-10, atol=1e-12 * np.abs(direct).max())
+
+
+def test_overlapped_step_is_the_blocking_step_on_one_rank():
+    """The rebuild decision posted a step ahead (next_peculiar_displacement2) is bitwise the one taken
+    after first_half: same rebuild steps, same state, at a high shear rate (frequent rebuilds)."""
+    cfg = reduced_config(n_side=16, shear_rate=5.0, t_end=1.0)
+    runs = []
+    for overlap in (True, False):
+        sim = Simulation(cfg, log=lambda *a: None)
+        sim.overlap = overlap
+        sim.advance(120)
+        sim.advance(80)
+        runs.append(sim)
+    a, b = runs
+    assert a.domain.n_builds == b.domain.n_builds > 10
+    n = a.state.n_owned
+    for name in ("x", "v", "Q", "rho", "acc", "gradv"):
+        assert np.array_equal(getattr(a.state, name)[:n], getattr(b.state, name)[:n]), name
+
+
+def test_next_displacement_equals_displacement_after_first_half():
+    rng = np.random.default_rng(5)
+    n, dim, dt = 500, 2, 3e-3
+    x = rng.random((n, dim))
+    x_build = x + rng.normal(scale=1e-3, size=(n, dim))
+    v, acc = rng.normal(size=(n, dim)), rng.normal(scale=50.0, size=(n, dim))
+    predicted = integrate.next_peculiar_displacement2(x, v, acc, x_build, n, dt, 0.013, 0.5)
+    v_pred, rho = np.empty_like(v), np.ones(n)
+    integrate.first_half(x, v, v_pred, rho, rho.copy(), acc, np.zeros(n), n, dt, True)
+    assert predicted == integrate.max_peculiar_displacement2(x, x_build, n, 0.013, 0.5)

@@ -77,6 +77,12 @@ def test_pair_set_equals_brute_force(dim, offset_fraction):
     dv = st.v_pred[n:n + ng] - st.v_pred[src]
     assert np.allclose(dv[:, 0], dom.ghost_iy * gdot * lengths[1], atol=1e-14)
     assert np.allclose(dv[:, 1:], 0.0)
+    # every row lists its owned neighbours first, then its ghosts, split at nbr_split (the overlapped step)
+    for i in range(n):
+        row = dom.nbr_rows[dom.nbr_start[i]:dom.nbr_start[i + 1]]
+        k = dom.nbr_split[i] - dom.nbr_start[i]
+        assert np.all(row[:k] < n) and np.all(row[k:] >= n)
+    assert np.any(dom.nbr_split[:n] < dom.nbr_start[1:n + 1])  # some rows do have ghosts
 
 
 def test_refresh_between_rebuilds_matches_fresh_build():

@@ -139,6 +139,22 @@ def build_half_list_sorted(x, n_owned, cell_of, owned_start, ghost_start, ghost_
 
 
 @njit(cache=True)
+def ghost_split(nbr_start, nbr_rows, n_owned, split):
+    """split[i] = first entry of row i that names a ghost row (>= n_owned), or the row's end.
+
+    build_half_list_sorted lists a row's owned neighbours before its ghosts, so
+    [nbr_start[i], split[i]) can be summed before the halo arrives (the
+    overlapped step) and [split[i], nbr_start[i + 1]) after it.
+    """
+    for i in range(n_owned):
+        k = nbr_start[i]
+        end = nbr_start[i + 1]
+        while k < end and nbr_rows[k] < n_owned:
+            k += 1
+        split[i] = k
+
+
+@njit(cache=True)
 def build_full_list_sorted(x, n_owned, cell_of, owned_start, ghost_start, ghost_rows, n_cells, r_list,
                            nbr_start, nbr_rows):
     """Verlet full list (deterministic mode); the inputs are those of build_half_list_sorted.

@@ -288,6 +288,31 @@ def max_peculiar_displacement2(x, x_build, n, strain_since_build, y_ref):
 
 
 @njit(cache=True, error_model="numpy")
+def next_peculiar_displacement2(x, v, acc, x_build, n, dt, strain_since_build, y_ref):
+    """max_peculiar_displacement2 of the positions the next first_half will produce.
+
+    first_half drifts x by dt (v + dt/2 a) with v and a of the end of this step,
+    and this evaluates the very same expression, so the value is bitwise the one
+    the next step would compute: the rebuild decision's reduction can be posted
+    a step ahead and its latency hidden behind the next step's first half.
+    """
+    dim = x.shape[1]
+    h = 0.5 * dt
+    m = 0.0
+    for i in range(n):
+        s = 0.0
+        for a in range(dim):
+            vh = v[i, a] + h * acc[i, a]
+            d = (x[i, a] + dt * vh) - x_build[i, a]
+            if a == 0:
+                d -= strain_since_build * (x_build[i, 1] - y_ref)
+            s += d * d
+        if s > m:
+            m = s
+    return m
+
+
+@njit(cache=True, error_model="numpy")
 def local_sums(x, v, Q, mass, n, shear_rate, y_mid, gradv):
     """Partial sums over owned rows for the time series, packed in one vector.
 

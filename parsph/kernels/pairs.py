@@ -193,8 +193,8 @@ def compute_stress_rho2_full(rho, aux, n_rows, pressure_coef, ideal, pressure_of
 @njit(cache=True, error_model="numpy")
 def compute_rates_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
                      rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv, rows_in, rows_out,
-                     n_rows, max_row_length):
-    """compute_rates specialised to D = 2: the same arithmetic in the same order, faster.
+                     n_rows, max_row_length, rows_self=None):
+    """compute_rates specialised to D = 2: the same pair terms, faster (results equal to round-off).
 
     - the inputs of rows [0, n_rows) (owned + ghost) are packed into rows_in
       (>= n_rows, 8) = [x, y, v_x, v_y, rho, S_xx, S_xy, S_yy] and the
@@ -204,10 +204,26 @@ def compute_rates_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
       cut-off test is unpredictable once particles are disordered), then the
       pair terms run over them.
     Together about 30 % faster than the plain form at 4e4 particles (measured
-    side by side); results are bit-identical.
-    max_row_length: the longest list row (kept by the domain), sizes the scratch.
+    side by side). max_row_length: the longest list row (kept by the domain),
+    sizes the scratch. rows_self (>= n_owned, 8): scratch of each row's own sums
+    (allocated here when not given).
+
+    This single call is pack_rows_2d + pair_pass_2d + finish_rates_2d over whole
+    rows; the step of a parallel run makes the same calls in two parts (owned
+    entries, then ghost entries, see pair_pass_2d) with bitwise the same result.
     """
-    for r in range(n_rows):
+    if rows_self is None:
+        rows_self = np.empty((n_owned, 8))
+    pack_rows_2d(x, v, rho, stress_rho2, 0, n_rows, rows_in)
+    pair_pass_2d(rows_in, rows_out, rows_self, nbr_rows, nbr_start[:n_owned], nbr_start[1:n_owned + 1],
+                 n_owned, False, rc, cw, kernel_id, mass, visc_a, visc_ab, max_row_length)
+    finish_rates_2d(rows_out, rows_self, rho, mass, n_owned, acc, drhodt, gradv)
+
+
+@njit(cache=True, error_model="numpy")
+def pack_rows_2d(x, v, rho, stress_rho2, r_begin, r_end, rows_in):
+    """rows_in[r] = [x, y, v_x, v_y, rho, S_xx, S_xy, S_yy] of rows r in [r_begin, r_end)."""
+    for r in range(r_begin, r_end):
         rows_in[r, 0] = x[r, 0]
         rows_in[r, 1] = x[r, 1]
         rows_in[r, 2] = v[r, 0]
@@ -216,24 +232,43 @@ def compute_rates_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
         rows_in[r, 5] = stress_rho2[r, 0, 0]
         rows_in[r, 6] = stress_rho2[r, 0, 1]
         rows_in[r, 7] = stress_rho2[r, 1, 1]
-    P = rows_in
-    O = rows_out
+
+
+@njit(cache=True, error_model="numpy")
+def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_id, mass, visc_a, visc_ab,
+                 max_row_length):
+    """The 2D pair terms of the list entries [begin[i], end[i]) of every owned row i.
+
+    P: packed rows (pack_rows_2d) of every row the entries name. O[j]: the
+    Newton's-third-law sums that other rows give owned row j; S[i]: row i's own
+    running sums. resume = False zeroes both first; resume = True continues
+    them. A row's sums run over its entries in list order whatever the split,
+    and only owned neighbours (j < n_owned) write to O, so splitting every row
+    into its owned entries and then its ghost entries (the list keeps them in
+    that order) gives bitwise the result of one pass: the parallel step computes
+    the owned part while the halo is still in flight.
+    Columns of O and S: [a_x, a_y, drho/dt, sum F dx_a dv_b (00, 01, 10, 11)].
+    """
     rc2 = rc * rc
     f0 = f_prefactor(kernel_id) * cw / rc2
     inv_rc = 1.0 / rc
-    for i in range(n_owned):
-        for c in range(8):
-            O[i, c] = 0.0
+    if not resume:
+        for i in range(n_owned):
+            for c in range(8):
+                O[i, c] = 0.0
+                S[i, c] = 0.0
     # scratch for the entries of one row that lie within rc
     near_row = np.empty(max_row_length, np.int64)
     near_dx0 = np.empty(max_row_length)
     near_dx1 = np.empty(max_row_length)
     near_r2 = np.empty(max_row_length)
     for i in range(n_owned):
+        if begin[i] == end[i]:
+            continue
         xi0 = P[i, 0]
         xi1 = P[i, 1]
         m = 0
-        for k in range(nbr_start[i], nbr_start[i + 1]):
+        for k in range(begin[i], end[i]):
             j = nbr_rows[k]
             dx0 = xi0 - P[j, 0]
             dx1 = xi1 - P[j, 1]
@@ -250,13 +285,13 @@ def compute_rates_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
         sxx = P[i, 5]
         sxy = P[i, 6]
         syy = P[i, 7]
-        a0 = 0.0
-        a1 = 0.0
-        dri = 0.0
-        g00 = 0.0
-        g01 = 0.0
-        g10 = 0.0
-        g11 = 0.0
+        a0 = S[i, 0]
+        a1 = S[i, 1]
+        dri = S[i, 2]
+        g00 = S[i, 3]
+        g01 = S[i, 4]
+        g10 = S[i, 5]
+        g11 = S[i, 6]
         for q in range(m):
             j = near_row[q]
             dx0 = near_dx0[q]
@@ -296,22 +331,27 @@ def compute_rates_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
                 O[j, 4] += h01
                 O[j, 5] += h10
                 O[j, 6] += h11
-        O[i, 0] += a0
-        O[i, 1] += a1
-        O[i, 2] += dri
-        O[i, 3] += g00
-        O[i, 4] += g01
-        O[i, 5] += g10
-        O[i, 6] += g11
+        S[i, 0] = a0
+        S[i, 1] = a1
+        S[i, 2] = dri
+        S[i, 3] = g00
+        S[i, 4] = g01
+        S[i, 5] = g10
+        S[i, 6] = g11
+
+
+@njit(cache=True, error_model="numpy")
+def finish_rates_2d(O, S, rho, mass, n_owned, acc, drhodt, gradv):
+    """acc, drho/dt and grad v of the owned rows from the pair sums of pair_pass_2d (O + S)."""
     for i in range(n_owned):
         d_inv = mass / rho[i]
-        acc[i, 0] = O[i, 0]
-        acc[i, 1] = O[i, 1]
-        drhodt[i] = O[i, 2]
-        gradv[i, 0, 0] = O[i, 3] * d_inv
-        gradv[i, 0, 1] = O[i, 4] * d_inv
-        gradv[i, 1, 0] = O[i, 5] * d_inv
-        gradv[i, 1, 1] = O[i, 6] * d_inv
+        acc[i, 0] = O[i, 0] + S[i, 0]
+        acc[i, 1] = O[i, 1] + S[i, 1]
+        drhodt[i] = O[i, 2] + S[i, 2]
+        gradv[i, 0, 0] = (O[i, 3] + S[i, 3]) * d_inv
+        gradv[i, 0, 1] = (O[i, 4] + S[i, 4]) * d_inv
+        gradv[i, 1, 0] = (O[i, 5] + S[i, 5]) * d_inv
+        gradv[i, 1, 1] = (O[i, 6] + S[i, 6]) * d_inv
 
 
 @njit(cache=True, error_model="numpy")

@@ -13,6 +13,12 @@ Two implementations with one interface:
 The domain code is the same for both, so one rank and P ranks do the same
 arithmetic.
 
+Non-blocking forms (`exchange_start`, `allreduce_max_start`) return a pending
+operation whose `wait()` gives the result: the step posts the halo refresh and
+the next rebuild decision early and computes meanwhile, so a rank that is late
+by a little (the jitter of a shared node) does not stall its neighbours. The
+same rule holds: every rank starts them in the same order.
+
 Messages are float64 matrices (rows x columns); integer ids travel bit-exact
 as float64 views (`ids_as_float`, `float_as_ids`).
 """
@@ -40,6 +46,35 @@ class _Timed:
     def reset_timers(self):
         for k in self.seconds:
             self.seconds[k] = 0.0
+
+
+class _Done:
+    """A pending operation that completed when it was started (one rank)."""
+
+    def __init__(self, *result):
+        self._result = result[0] if len(result) == 1 else result
+
+    def wait(self):
+        return self._result
+
+
+class _Pending:
+    """A started MPI operation: wait() completes its requests and returns the result."""
+
+    def __init__(self, comm, requests, result, kind, keep=None, value=None):
+        self._comm = comm
+        self._requests = requests
+        self._result = result
+        self._kind = kind
+        self._keep = keep  # a send buffer that must live until the requests complete
+        self._value = value
+
+    def wait(self):
+        t0 = time.perf_counter()
+        self._comm._MPI.Request.Waitall(self._requests)
+        self._comm.seconds[self._kind] += time.perf_counter() - t0
+        self._keep = None
+        return self._value(self._result) if self._value is not None else self._result
 
 
 class SelfComm(_Timed):
@@ -82,6 +117,17 @@ class SelfComm(_Timed):
         """Send a matrix up and one down; return (received from below, received from above)."""
         return send_up, send_down
 
+    def exchange_start(self, send_up, send_down, recv_rows, kind="halo"):
+        """Non-blocking exchange: .wait() gives (received from below, received from above)."""
+        return _Done(send_up, send_down)
+
+    def allreduce_max_start(self, value):
+        """Non-blocking allreduce_max: .wait() gives the maximum."""
+        return _Done(value)
+
+    def complete_sends(self):
+        pass
+
     def route(self, rows, dest):
         """Send each row to rank dest[row] (any distance); return the rows received."""
         return rows
@@ -102,6 +148,8 @@ class MPIComm(_Timed):
         self.size = self.mpi.Get_size()
         self.rank = self.mpi.Get_rank()
         self.below, self.above = self.mpi.Shift(0, 1)
+        self._sends = []  # Isend requests of the last exchange_start
+        self._send_buffers = None
 
     def allreduce_sum(self, values):
         t0 = time.perf_counter()
@@ -160,6 +208,44 @@ class MPIComm(_Timed):
         from_above = self._sendrecv(send_down, self.below, self.above, ncol, 20, above_rows)
         self.seconds[kind] += time.perf_counter() - t0
         return from_below, from_above
+
+    def exchange_start(self, send_up, send_down, recv_rows, kind="halo"):
+        """Non-blocking exchange of matrices whose received row counts are known.
+
+        .wait() waits for the two receives only and returns (received from below,
+        received from above). The sends are completed later (complete_sends, or the
+        next exchange_start): waiting for them here would wait for the neighbour to
+        take the data, which is the coupling this form exists to avoid.
+        """
+        t0 = time.perf_counter()
+        self.complete_sends()
+        ncol = send_up.shape[1]
+        from_below = np.empty((recv_rows[0], ncol))
+        from_above = np.empty((recv_rows[1], ncol))
+        recvs = [self.mpi.Irecv(from_below, source=self.below, tag=31),
+                 self.mpi.Irecv(from_above, source=self.above, tag=41)]
+        up = np.ascontiguousarray(send_up)
+        down = np.ascontiguousarray(send_down)
+        self._sends = [self.mpi.Isend(up, dest=self.above, tag=31), self.mpi.Isend(down, dest=self.below, tag=41)]
+        self._send_buffers = (up, down)  # alive until the sends complete
+        self.seconds[kind] += time.perf_counter() - t0
+        return _Pending(self, recvs, (from_below, from_above), kind)
+
+    def complete_sends(self):
+        """Wait for the sends of the last exchange_start (their buffers may then be dropped)."""
+        if self._sends:
+            self._MPI.Request.Waitall(self._sends)
+        self._sends = []
+        self._send_buffers = None
+
+    def allreduce_max_start(self, value):
+        """Non-blocking allreduce_max of one float: .wait() gives the maximum over ranks."""
+        t0 = time.perf_counter()
+        send = np.array([value], np.float64)
+        out = np.empty(1)
+        request = self.mpi.Iallreduce(send, out, op=self._MPI.MAX)
+        self.seconds["reduce"] += time.perf_counter() - t0
+        return _Pending(self, [request], out, "reduce", keep=send, value=lambda a: float(a[0]))
 
     def route(self, rows, dest):
         """Send each row to rank dest[row] (any distance) with one Alltoallv; return the rows received."""
