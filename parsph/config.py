@@ -99,6 +99,14 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "dumbbells_per_particle": P(1, int, "1",
                                     "K sample dumbbells per fluid particle (Secs. II-V, CONNFESSIT-like), each "
                                     "with its own noise; stress of Eq. 32 weighted by N^d/K; 1 = the model of Sec. VI"),
+        "representation": P("samples", str, "-",
+                            "how a particle carries its N^d dumbbells: 'samples' = K stochastic sample dumbbells "
+                            "(dumbbells_per_particle; K = 1 is the paper's model, whose single-Q stress noise is "
+                            "~100 % per particle); 'conformation' = the K -> infinity limit: the conformation "
+                            "tensor c_i = <Q Q> of the particle's dumbbells, evolved by the second moment of the "
+                            "same Hookean update (noise of relative size 1/sqrt(N^d) ~ 1e-4 neglected); the K "
+                            "samples then ride along as passive tracers (snapshots, Fig. 7); Hookean, isothermal, "
+                            "no diffusion", ("samples", "conformation")),
         "diffusion": P(False, bool, "-", "polymer diffusion: N_i^d evolves by Eq. 53 (as corrected in PHYSICS.md 3)"),
         "diffusivity": P(0.0, float, "L0^2/lambda_H",
                          "dumbbell diffusivity D_p (reduced units in both modes); 0 = Eq. 54: kB T0/zeta = C2^2/4"),
@@ -302,6 +310,7 @@ class Derived:
     Q2_eq: float
     shear_rate: float
     dumbbells_per_particle: int
+    conformation: bool
     spring_id: int
     fene_b: float
     Q0sq: float
@@ -448,6 +457,16 @@ def resolve(cfg: dict) -> Derived:
     if po["spring"] == "fene" and po["fene_b"] <= 0:
         raise ConfigError(f"polymer.fene_b = {po['fene_b']}: the FENE extensibility b must be positive (e.g. 50)")
     Q0sq = po["fene_b"] * C2 ** 2 if po["spring"] == "fene" else math.inf
+    conformation = po["representation"] == "conformation"
+    if conformation:
+        other = [f"{k} = {v!r}" for k, v, ok in (
+            ("polymer.spring", po["spring"], po["spring"] == "hookean"),
+            ("energy.model", en["model"], en["model"] == "isothermal"),
+            ("polymer.diffusion", po["diffusion"], not po["diffusion"])) if not ok]
+        if other:
+            raise ConfigError(f"polymer.representation = 'conformation' is the Hookean isothermal model without "
+                              f"diffusion (its closed moment equation); {', '.join(other)} needs "
+                              f"representation = 'samples'")
     if po["diffusivity"] < 0:
         raise ConfigError(f"polymer.diffusivity = {po['diffusivity']}: must be >= 0 (0 = Eq. 54, C2^2/4)")
     diffusivity = (po["diffusivity"] if po["diffusivity"] > 0 else 0.25 * C2 ** 2) if po["diffusion"] else 0.0
@@ -520,7 +539,7 @@ def resolve(cfg: dict) -> Derived:
                    mass=mass, rho0=1.0, cutoff=rc, skin=skin, neighbours=neighbours, eta=eta,
                    bulk_viscosity=zeta_b, visc_a=visc_a, visc_ab=visc_ab, c_s=c_s, C1=C1, C2=C2, C3=C3, pressure_offset=fl['pressure_offset'], C4=C4,
                    C5=C5, eta_p=C3, psi_1=2.0 * C3, Q2_eq=dim * C2 ** 2, shear_rate=gdot,
-                   dumbbells_per_particle=K, spring_id=SPRING_IDS[po["spring"]], fene_b=po["fene_b"], Q0sq=Q0sq,
+                   dumbbells_per_particle=K, conformation=conformation, spring_id=SPRING_IDS[po["spring"]], fene_b=po["fene_b"], Q0sq=Q0sq,
                    non_isothermal=non_iso, ideal_pressure=ideal, c_v=c_v, conductivity=kappa if non_iso else 0.0,
                    initial_temperature=en["initial_temperature"] if non_iso else 1.0,
                    diffusion=po["diffusion"], diffusivity=diffusivity,
@@ -583,8 +602,10 @@ def describe(d: Derived) -> str:
         f"  shear rate {d.shear_rate:g}, dt = {d.dt:.5g} (limit {d.dt_limit:.4g}), {d.n_steps} steps, "
         f"time series every {d.timeseries_every} steps",
         f"  MPI: slabs along y, at most {max_ranks(d.lengths, d.cutoff, d.skin)} ranks (slab >= rc + skin)",
-        f"  dumbbells: {d.dumbbells_per_particle} per particle, "
-        + (f"FENE b = {d.fene_b:g} (Q0 = {math.sqrt(d.Q0sq):.4g} L0)" if d.spring_id == 1 else "Hookean"),
+        (f"  dumbbells: conformation tensor per particle (the K -> infinity limit), Hookean; "
+         f"{d.dumbbells_per_particle} passive tracer sample(s) per particle" if d.conformation else
+         f"  dumbbells: {d.dumbbells_per_particle} per particle, "
+         + (f"FENE b = {d.fene_b:g} (Q0 = {math.sqrt(d.Q0sq):.4g} L0)" if d.spring_id == 1 else "Hookean")),
     ]
     if d.non_isothermal:
         s.append(f"  energy: non-isothermal, c_v = {d.c_v:.5g} v0^2/T0, kappa = {d.conductivity:.5g}, "

@@ -75,7 +75,10 @@ class Simulation:
         self.cw = kernel_norm(cfg['sph']['kernel'], d.dim, d.cutoff)
         self.K = d.dumbbells_per_particle
         # the paper's model (isothermal, Hookean, one Q per particle): tau = Q Q straight into aux
-        self._hookean_single = d.spring_id == dumbbells.HOOKEAN and self.K == 1 and not d.non_isothermal
+        self._hookean_single = (d.spring_id == dumbbells.HOOKEAN and self.K == 1 and not d.non_isothermal
+                                and not d.conformation)
+        # polymer.representation = 'conformation': c_i = <Q Q> carries the stress, Q are passive tracers
+        self.conformation = d.conformation
         # full model: energy equation and/or dumbbell diffusion (kernels/full_pairs.py)
         self.full_model = d.non_isothermal or d.diffusion
         self.spring_term = bool(cfg["polymer"]["diffusion_spring_term"]) and d.diffusion
@@ -99,7 +102,8 @@ class Simulation:
         D2 = d.dim * d.dim
         self.state = ParticleState(d.dim, capacity=int(d.n_particles / self.comm.size * 1.6) + 16,
                                    dumbbells_per_particle=self.K, aux_width=D2 + 3 if self.full_model else D2,
-                                   energy=d.non_isothermal, dumbbell_number=d.diffusion)
+                                   energy=d.non_isothermal, dumbbell_number=d.diffusion,
+                                   conformation=d.conformation)
         self._scratch = {}
         self.step = 0
         self.out_dir = Path(out_dir) if out_dir else None
@@ -123,6 +127,12 @@ class Simulation:
                                   f"give initial Q inside the ball (or raise polymer.fene_b)")
             self.state.set_owned(init["gid"][mine], init["x"][mine], init["v"][mine], Q[mine], init["rho"][mine],
                                  E=d.mass * d.c_v * theta[mine], Nd=Nd[mine])
+            if d.conformation:  # equilibrium c = C2^2 1 (or a given initial "conformation", or zero like Q)
+                conf = init.get("conformation")
+                if conf is None:
+                    zero = cfg["polymer"]["initial_Q"] == "zero"
+                    conf = np.broadcast_to((0.0 if zero else d.C2 ** 2) * np.eye(d.dim), (n_all, d.dim, d.dim))
+                self.state.conf[:self.state.n_owned] = np.asarray(conf)[mine]
             self._fill_aux()
 
     # ------------------------------------------------------------------ core
@@ -172,6 +182,9 @@ class Simulation:
         n = st.n_owned
         D = self.dim
         D2 = D * D
+        if self.conformation:  # isothermal Hookean: tau = c
+            st.aux[:n, :D2] = st.conf[:n].reshape(n, D2)
+            return
         if self._hookean_single and not self.full_model:
             integrate.outer_into(st.Q, n, st.aux)  # tau = Q Q (the paper's model, no scratch)
             return
@@ -307,10 +320,16 @@ class Simulation:
             # K = 1 Hookean at T0 is bitwise the paper's update (tests/test_dumbbells.py)
             dumbbells.update_dumbbells_k(st.Q, st.gradv, st.gid, self.temperature(), n, self.dt, d.C2,
                                          d.spring_id, d.Q0sq, self.seed, np.uint64(self.step), self.fene_counts)
+            if self.conformation:
+                dumbbells.update_conformation(st.conf, st.gradv, self.temperature(), n, self.dt, d.C2)
             if step_strain:
                 jump = self.protocol.strain_jump(self.step, self.step + 1, self.dt)
                 if jump != 0.0:  # impulsive affine deformation of particles and dumbbells
                     integrate.strain_particles(st.x, st.Q, n, jump, 0.5 * d.lengths[1])
+                    if self.conformation:  # c <- F c F^T, F = 1 + jump e_x e_y
+                        F = np.eye(self.dim)
+                        F[0, 1] = jump
+                        st.conf[:n] = np.einsum("ab,ibc,dc->iad", F, st.conf[:n], F)
             self.step += 1
             self._fill_aux()
             if dom.must_rebuild(st, self.step, pending_criterion):
@@ -351,6 +370,10 @@ class Simulation:
         D = self.dim
         gdot_now = self.box.shear_rate_at(self.step)
         s = integrate.local_sums(st.x, st.v, st.Q, d.mass, n, gdot_now, 0.5 * d.lengths[1], st.gradv)
+        if self.conformation:  # QQ_mean and Q2_mean are those of the conformation tensors, not the tracers
+            conf_sum = st.conf[:n].sum(axis=0)
+            s[:D * D] = conf_sum.ravel()
+            s[D * D] = np.trace(conf_sum)
         s = np.concatenate([s, self._model_sums()])
         # pair virials of the last rate evaluation, recomputed on the same inputs into scratch
         # rates (the integrator's acc, drhodt, gradv are left alone)
@@ -405,7 +428,10 @@ class Simulation:
         theta = self.temperature()
         tau = self._buffer("tau_obs", (n, D, D))
         phi = self._buffer("phi_obs", (n,))
-        dumbbells.polymer_tensor(st.Q, n, d.spring_id, d.Q0sq, d.C2, theta, tau, phi)
+        if self.conformation:
+            tau[:n] = st.conf[:n]
+        else:
+            dumbbells.polymer_tensor(st.Q, n, d.spring_id, d.Q0sq, d.C2, theta, tau, phi)
         Nd = self.dumbbell_number()
         nhat = Nd * st.rho[:n] if d.particle_number_density else np.ones(n)
         stress = (-d.C4 * np.einsum("i,iab->ab", nhat, tau[:n]) + d.C3 * np.sum(theta * nhat) * np.eye(D))
@@ -498,10 +524,13 @@ class Simulation:
         integrate.wrap_lees_edwards(x, v, vp, n, self.box.lengths, self.box.offset(self.step),
                                     self.box.shear_velocity_at(self.step))
         Q = st.Q[:n].copy()
-        return {"id": st.gid[:n].copy(), "r": x, "v": v, "Q": Q.reshape(n, self.dim) if self.K == 1 else Q,
-                "rho": st.rho[:n].copy(), "temperature": self.temperature(),
-                "dumbbell_number": self.dumbbell_number().copy(),
-                "dumbbell_density": self.dumbbell_number() * st.rho[:n] if d.particle_number_density else np.ones(n)}
+        out = {"id": st.gid[:n].copy(), "r": x, "v": v, "Q": Q.reshape(n, self.dim) if self.K == 1 else Q,
+               "rho": st.rho[:n].copy(), "temperature": self.temperature(),
+               "dumbbell_number": self.dumbbell_number().copy(),
+               "dumbbell_density": self.dumbbell_number() * st.rho[:n] if d.particle_number_density else np.ones(n)}
+        if self.conformation:
+            out["conformation"] = st.conf[:n].copy()
+        return out
 
     def write_snapshot(self, path):
         """Collective snapshot: rows routed to ranks by id range, so the file is sorted by id."""

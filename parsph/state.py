@@ -14,6 +14,8 @@ Fields (reduced units, D = dim):
   Nd       f8 ()        dumbbell number N_i^d in units of N0 = n0 m/rho0 (1 = uniform) [1]
   Nd_pred  f8 ()        dumbbell number read by the pair terms
   dNddt    f8 ()        dN_i^d/dt of owned rows [N0/lambda_H]
+  conf     f8 (D, D)    conformation tensor <Q Q> of the particle's dumbbells [L0^2] (polymer.representation =
+                        'conformation' only; then Q holds passive tracer samples)
   aux      f8 (W,)      what the pair terms read of every row besides x, v_pred, rho_pred, computed by the
                         owner and sent to the ghosts: [tau (D*D) | theta | Nd_pred | phi], tau = (1/K)
                         sum f(Q) Q Q [L0^2], theta = T/T0, phi = (1/K) sum V(Q)/(kB T); W = D*D (isothermal
@@ -29,22 +31,25 @@ import numpy as np
 
 # fields that belong to a particle and move with it (sorting, migration, checkpoints)
 PARTICLE_FIELDS = ("gid", "x", "v", "v_pred", "Q", "rho", "rho_pred", "acc", "drhodt", "gradv",
-                   "E", "E_pred", "dEdt", "Nd", "Nd_pred", "dNddt", "aux")
+                   "E", "E_pred", "dEdt", "Nd", "Nd_pred", "dNddt", "conf", "aux")
 # what a checkpoint holds per particle: the above plus the positions of the last list build
 # (the rebuild criterion and the restart's reconstruction of that build read them)
 CHECKPOINT_FIELDS = PARTICLE_FIELDS + ("x_build",)
 ENERGY_FIELDS = ("E", "E_pred", "dEdt")        # only with the energy equation (energy.model = non_isothermal)
 NUMBER_FIELDS = ("Nd", "Nd_pred", "dNddt")     # only with polymer diffusion
+CONFORMATION_FIELDS = ("conf",)                # only with polymer.representation = 'conformation'
 
 
 class ParticleState:
-    def __init__(self, dim, capacity=16, dumbbells_per_particle=1, aux_width=None, energy=True, dumbbell_number=True):
-        """energy, dumbbell_number: whether E_i and N_i^d evolve; their fields are allocated, moved and
-        checkpointed only then (self.fields, self.checkpoint_fields), so the paper's model pays nothing."""
+    def __init__(self, dim, capacity=16, dumbbells_per_particle=1, aux_width=None, energy=True, dumbbell_number=True,
+                 conformation=False):
+        """energy, dumbbell_number, conformation: whether E_i, N_i^d, c_i evolve; their fields are allocated,
+        moved and checkpointed only then (self.fields, self.checkpoint_fields), so the paper's model pays nothing."""
         self.dim = dim
         self.K = int(dumbbells_per_particle)
         self.aux_width = dim * dim if aux_width is None else int(aux_width)
-        skip = (() if energy else ENERGY_FIELDS) + (() if dumbbell_number else NUMBER_FIELDS)
+        skip = ((() if energy else ENERGY_FIELDS) + (() if dumbbell_number else NUMBER_FIELDS)
+                + (() if conformation else CONFORMATION_FIELDS))
         self.fields = tuple(f for f in PARTICLE_FIELDS if f not in skip)
         self.checkpoint_fields = self.fields + ("x_build",)
         self.n_owned = 0
@@ -61,6 +66,7 @@ class ParticleState:
             "v_pred": ((d,), np.float64), "Q": ((self.K, d), np.float64), "rho": ((), np.float64),
             "E": ((), np.float64), "E_pred": ((), np.float64), "dEdt": ((), np.float64),
             "Nd": ((), np.float64), "Nd_pred": ((), np.float64), "dNddt": ((), np.float64),
+            "conf": ((d, d), np.float64),
             "aux": ((self.aux_width,), np.float64),
             "rho_pred": ((), np.float64), "acc": ((d,), np.float64), "drhodt": ((), np.float64),
             "gradv": ((d, d), np.float64), "stress_rho2": ((d, d), np.float64),

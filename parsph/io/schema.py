@@ -56,3 +56,8 @@ SNAPSHOT = {
     "dumbbell_number": ("N0", "dumbbell number N_i^d in units of N0 = n0 m/rho0"),
     "dumbbell_density": ("n0", "dumbbell number density n_i^d/n0 = N_i^d rho_i (Eq. 50; 1 when n^d = n0, Eq. 60)"),
 }
+# written when the model has them
+SNAPSHOT_OPTIONAL = {
+    "conformation": ("L0^2", "conformation tensor <Q Q> of the particle's dumbbells, shape (N, D, D) "
+                             "(polymer.representation = 'conformation'; Q then holds passive tracers)"),
+}

@@ -8,7 +8,7 @@ import numpy as np
 
 from .. import __version__
 from .particles import read_particle_file, write_particle_file
-from .schema import SCHEMA_VERSION, SNAPSHOT
+from .schema import SCHEMA_VERSION, SNAPSHOT, SNAPSHOT_OPTIONAL
 
 
 def write_snapshot(path, comm, fields, attrs, backend="auto"):
@@ -20,7 +20,8 @@ def write_snapshot(path, comm, fields, attrs, backend="auto"):
         raise ValueError(f"snapshot fields missing: {missing}")
     meta = {"schema": "parsph.snapshot", "schema_version": SCHEMA_VERSION, "parsph_version": __version__,
             **attrs}
-    ds_attrs = {name: {"units": units, "description": desc} for name, (units, desc) in SNAPSHOT.items()}
+    ds_attrs = {name: {"units": units, "description": desc}
+                for name, (units, desc) in {**SNAPSHOT, **SNAPSHOT_OPTIONAL}.items() if name in fields}
     return write_particle_file(path, comm, fields, meta, dataset_attrs=ds_attrs, backend=backend)
 
 
@@ -29,7 +30,13 @@ def read_snapshot(path, comm=None):
     if comm is None:
         from mpi4py import MPI
         comm = MPI.COMM_SELF
-    fields, attrs = read_particle_file(path, comm, names=list(SNAPSHOT), block="all")
+    import h5py
+    try:
+        with h5py.File(path, "r") as f:
+            optional = [k for k in SNAPSHOT_OPTIONAL if k in f]
+    except OSError:
+        optional = []  # read_particle_file reports the unreadable file
+    fields, attrs = read_particle_file(path, comm, names=list(SNAPSHOT) + optional, block="all")
     order = np.argsort(fields["id"], kind="stable")
     out = {k: v[order] for k, v in fields.items()}
     out["attrs"] = attrs
