@@ -270,3 +270,24 @@ def test_overlapped_step_equals_blocking_step(comm):
     assert n == b.state.n_owned
     for name in ("gid", "x", "v", "Q", "rho", "acc", "gradv"):
         assert np.array_equal(getattr(a.state, name)[:n], getattr(b.state, name)[:n]), name
+
+
+@pytest.mark.mpi(min_size=2)
+@pytest.mark.mpi3
+@pytest.mark.parametrize("dim", [2, 3])
+def test_decomposition_independence_conformation(dim, comm):
+    """polymer.representation = 'conformation' on P ranks equals 1 rank bitwise per particle id
+    (deterministic mode): c migrates and is checkpointed with its particle."""
+    cfg = sheared(dim, extra=["polymer.representation=conformation"])
+    ref = Simulation(cfg, comm=MPI.COMM_SELF, **quiet)
+    par = Simulation(cfg, comm=comm, **quiet)
+    ref.advance(200)
+    par.advance(200)
+    ra, rb = ref.observables(), par.observables()
+    for k in ("polymer_stress", "QQ_mean", "Q2_mean"):
+        x, y = np.asarray(ra[k], float), np.asarray(rb[k], float)
+        assert np.max(np.abs(x - y)) <= 1e-10 * np.max(np.abs(x)), k
+    fields = ("x", "v", "Q", "conf", "rho", "acc")
+    a, b = gather_state(ref, fields), gather_state(par, fields)
+    assert all(np.array_equal(a[f], b[f]) for f in fields)
+    assert np.ptp(a["conf"][:, 0, 1]) > 0  # c moved, and differs between particles

@@ -2,7 +2,8 @@
 """Shear-rate sweep of parsph: the steady-shear experiment of Ellero et al. (2003), Figs. 2-7.
 
 usage: python tools/sweep.py [CONFIG] [--rates R1,R2,...] [--np N] [--jobs J] [--out DIR]
-                             [--set KEY=VALUE ...] [--restart [FILE]] [--status-seconds S] [--dry-run]
+                             [--discretisation smooth|paper] [--set KEY=VALUE ...] [--restart [FILE]]
+                             [--status-seconds S] [--dry-run]
 
 Runs one simulation per shear rate,
     python -m parsph run [CONFIG] --out DIR/gdot_<rate> --set lees_edwards.shear_rate=<rate> [--set ...]
@@ -15,6 +16,14 @@ checkpoints/LATEST (--restart FILE: one rate, from FILE); the run folders are ke
 The largest rate also writes the particle snapshots of Fig. 7
 (output.snapshot_times = [0.1, 0.3, 0.6, 1, 2, 4]) unless the configuration sets
 snapshot_times. Without --restart a previous run in DIR/gdot_<rate> is replaced.
+
+--discretisation smooth (the default) runs the paper's parameters in the discretisation that
+reproduces its results: each particle carries the conformation tensor of its dumbbells
+(polymer.representation = 'conformation', the K -> infinity limit of the sample dumbbells),
+no background pressure (fluid.pressure_offset = c_s^2 rho0) and summation density. Each of
+these three keys is set only where CONFIG and --set leave it at its default. --discretisation
+paper runs Eqs. 56-60 as printed (one stochastic Q per particle, continuity density, pressure
+c_s^2 rho): the particle noise of that discretisation keeps it far from theory (README, Status).
 
 The rates and the configuration (for every rate) are checked before anything starts.
 Every ~30 s one status line shows each running rate's last progress line; a failed run
@@ -347,6 +356,9 @@ def build_parser():
     p.add_argument("--jobs", type=int, default=None, metavar="J",
                    help="runs at once (default: max(1, cpu_count // N))")
     p.add_argument("--out", default="runs/shear", metavar="DIR", help="sweep folder (default: runs/shear)")
+    p.add_argument("--discretisation", choices=DISCRETISATIONS, default="smooth",
+                   help="smooth (default): conformation tensor per particle, no background pressure, summation "
+                        "density; paper: Eqs. 56-60 as printed (see the description)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="configuration override passed to every run (repeatable)")
     p.add_argument("--status-seconds", type=float, default=30.0, metavar="S",
@@ -355,6 +367,22 @@ def build_parser():
                    help="continue each rate from DIR/gdot_<rate>/checkpoints/LATEST (FILE: one rate only)")
     p.add_argument("--dry-run", action="store_true", help="check the input and print the commands, run nothing")
     return p
+
+
+DISCRETISATIONS = ("smooth", "paper")
+
+
+def discretisation_sets(config_path, sets, name):
+    """The --set items of --discretisation `name` for the keys CONFIG and --set leave at their defaults."""
+    if name == "paper":
+        return []
+    config, _ = import_parsph_config()
+    cfg = check_config(config_path, sets, {"base": []})["base"]
+    d = config.resolve(cfg)
+    wanted = (("polymer", "representation", "conformation"), ("fluid", "pressure_offset", d.C5),
+              ("sph", "density", "summation"))
+    return [f"{sec}.{key}={value!r}" if isinstance(value, float) else f"{sec}.{key}={value}"
+            for sec, key, value in wanted if cfg[sec][key] == config.SCHEMA[sec][key].default]
 
 
 def plan(args):
@@ -374,6 +402,8 @@ def plan(args):
     config_path = str(Path(args.config).resolve()) if args.config else None
     if args.config and not Path(args.config).is_file():
         raise UsageError(f"configuration file {args.config} not found")
+    # the discretisation's keys go first, so that CONFIG-independent --set items still win
+    args.sets = discretisation_sets(config_path, args.sets, args.discretisation) + list(args.sets)
     rates = sorted(rates, reverse=True)
     top = rate_label(rates[0])
     base = check_config(config_path, args.sets, {f"gdot = {top}": [f"lees_edwards.shear_rate={rates[0]!r}"]})
@@ -422,6 +452,10 @@ def main(argv=None):
         pass
     print(f"sweep: {len(jobs)} shear rate(s) {', '.join(rate_label(j.key) for j in jobs)} into {out}, "
           f"{n_jobs} at once, {args.np_} rank(s) each")
+    preset = [s for s in args.sets if s.split("=", 1)[0] in ("polymer.representation", "fluid.pressure_offset",
+                                                            "sph.density")]
+    print(f"sweep: discretisation {args.discretisation}" + (f" ({', '.join(preset)})" if preset else
+                                                           " (the configuration's own)"))
     if args.dry_run:
         for j in jobs:
             print(" ".join(_quote(c) for c in j.cmd) + f"  > {j.log}")
