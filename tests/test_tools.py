@@ -279,3 +279,18 @@ def test_run_jobs_reports_failures_and_stops_after_startup_failure(tmp_path):
     aborted, _ = sw.run_jobs(jobs, 1, status_seconds=10, log=lines.append, poll_seconds=0.05)
     assert aborted == [jobs[1]] and jobs[1].proc is None
     assert "bad set-up" in "\n".join(lines) and "not starting the 1 remaining" in "\n".join(lines)
+
+
+def test_a_run_that_ran_away_fails_as_unresolved(tmp_path, asw):
+    """A stress that grows without bound has so much block scatter that 3 SE + 2 % would admit it:
+    a check whose 3 SE exceed 10 % of theory fails as unresolved."""
+    runaway = lambda t: (1.0 * np.exp(0.3 * t), 3.0 * np.exp(0.6 * t))  # noqa: E731
+    write_run(tmp_path / "gdot_1", 1.0, A_of_t=runaway)
+    res = asw.analyse(tmp_path, figures=False)
+    (r,) = res["runs"]
+    assert r["verdict"] == "FAIL"
+    assert r["acceptance"]["eta_p"]["passed"] is False
+    assert r["acceptance"]["eta_p"]["why"].startswith("unresolved")
+    # without the resolution rule the bound would have admitted it
+    c = r["acceptance"]["eta_p"]
+    assert abs(c["deviation"]) <= 3 * c["se_rel"] + c["tol"]

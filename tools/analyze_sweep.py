@@ -43,6 +43,9 @@ from parsph import analysis  # noqa: E402
 
 # name -> (relative tolerance, minimum shear rate for the check)
 ACCEPTANCE = {"eta_p": (0.02, 0.0), "Q2_ratio": (0.02, 0.0), "psi_1": (0.04, 1.0)}
+# a checked quantity must be resolved: with 3 SE above this fraction of theory the 3 SE + tol rule
+# cannot fail (a run that ran away has huge block scatter), so such a check fails as unresolved
+MAX_3SE = 0.10
 FIG7_TIMES = (0.1, 0.3, 0.6, 1.0, 2.0, 4.0)
 FIG6_RATE = 0.156
 QUANTITIES = ("tau_xy", "N1", "eta_p", "psi_1", "Q2_ratio", "Ayy_ratio", "shear_rate_sph")
@@ -233,6 +236,10 @@ def acceptance(rec):
             c.update(applies=True, deviation=dev, se_rel=se_rel)
             if not math.isfinite(se_rel):
                 c.update(passed=None, why="no standard error (fewer than 2 blocks)")
+            elif 3.0 * se_rel > MAX_3SE:
+                c.update(bound=3.0 * se_rel + tol, passed=False,
+                         why=f"unresolved: 3 SE = {300 * se_rel:.3g} % of theory > {100 * MAX_3SE:g} % "
+                             f"(not stationary, or too short)")
             else:
                 bound = 3.0 * se_rel + tol
                 c.update(bound=bound, passed=bool(abs(dev) <= bound))
@@ -311,6 +318,8 @@ def _dev(c):
     if not c.get("applies"):
         return f"{100 * c['deviation']:+.2f}% (not checked)"
     b = c.get("bound")
+    if c.get("why", "").startswith("unresolved"):
+        return f"{100 * c['deviation']:+.2f}% (3 SE > {100 * MAX_3SE:g}%)"
     return f"{100 * c['deviation']:+.2f}%" + (f" (<= {100 * b:.1f}%)" if b is not None else "")
 
 
