@@ -42,6 +42,9 @@ from .state import ParticleState
 RESTART_MAY_CHANGE = {"run": ("t_end", "progress_seconds", "max_wall_hours"), "output": ("*",)}
 MODEL_SUMS = ("internal_energy", "temperature", "entropy", "dumbbell_number", "fene_acts")  # observables' order
 EXIT_STOPPED = 3  # exit code of a run stopped for resubmission (signal, STOP file, max_wall_hours)
+# a weakly compressible solvent stays within a few % of rho0 (|drho/rho| ~ Mach^2): a density outside
+# [1/DENSITY_GUARD, DENSITY_GUARD] rho0 means the SPH solution has broken down, finite or not
+DENSITY_GUARD = 5.0
 POLL_STEPS = 100  # steps between polls of signals, STOP file and wall clock (one small allreduce)
 
 
@@ -459,6 +462,14 @@ class Simulation:
                 problems.append(f"non-finite {name} at step {self.step} (t = {self.time:.4g}) on rank {self.rank} "
                                 f"for particle ids {st.gid[bad].tolist()}: the time step may be too large "
                                 f"(run.dt = {self.dt:.4g})")
+        rho = st.rho[:n]
+        wild = np.nonzero(np.isfinite(rho) & ((rho > DENSITY_GUARD) | (rho < 1.0 / DENSITY_GUARD)))[0]
+        if len(wild):
+            bad = wild[:5]
+            problems.append(f"density outside [{1 / DENSITY_GUARD:g}, {DENSITY_GUARD:g}] rho0 at step {self.step} "
+                            f"(t = {self.time:.4g}) on rank {self.rank} for particle ids {st.gid[bad].tolist()} "
+                            f"(rho {np.round(rho[bad], 4).tolist()}): the SPH solution has broken down; reduce "
+                            f"run.dt (now {self.dt:.4g}) or the shear rate, or raise fluid.c_s")
         # physical ranges of the full model: no silent clipping, the run stops and says where
         for name, arr, what in (("temperature", self.temperature() if self.d.non_isothermal else None, "T <= 0"),
                                 ("dumbbell_number", st.Nd[:n] if self.d.diffusion else None, "N^d <= 0")):

@@ -126,3 +126,11 @@ def test_exception_on_one_rank_aborts_the_job_instead_of_hanging(tmp_path):
     assert r.returncode != 0
     assert "injected failure on rank 1" in r.stderr and "aborting all 2 ranks" in r.stderr
     assert time.monotonic() - t0 < 60
+
+
+def test_a_wild_but_finite_density_stops_the_run():
+    """A density far from rho0 is a broken solution even while every number is finite."""
+    sim = Simulation(reduced_config(n_side=16, t_end=0.1), log=lambda *a: None)
+    sim.state.rho[3] = 7.5
+    with pytest.raises(RuntimeGuardError, match=r"density outside \[0.2, 5\] rho0 .*particle ids \[\d+\].*7.5"):
+        sim.check_state()
