@@ -79,6 +79,11 @@ def steady_summary(ts, dim, shear_rate, C2, C4, t_min, block_time):
 def format_summary(s):
     th = s["theory"]
     lines = [f"steady state (t >= {s['t_min']:g}, {s['n_blocks']} blocks of {s['block_time']:g}):"]
+    if s["n_blocks"] < 2:  # no mean or no standard error: say why instead of printing nan
+        lines.append(f"  too short for the steady-state averages: they need t >= {s['t_min']:g} plus at least two "
+                     f"blocks of {s['block_time']:g} (raise run.t_end, or lower output.steady_after / "
+                     f"output.block_time)")
+        return "\n".join(lines)
 
     def row(label, key, ref):
         m, se = s.get(key), s.get(key + "_se")

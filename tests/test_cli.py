@@ -134,3 +134,11 @@ def test_a_wild_but_finite_density_stops_the_run():
     sim.state.rho[3] = 7.5
     with pytest.raises(RuntimeGuardError, match=r"density outside \[0.2, 5\] rho0 .*particle ids \[\d+\].*7.5"):
         sim.check_state()
+
+
+def test_summary_of_a_run_too_short_for_averages_says_so():
+    from parsph import analysis
+    s = {"t_min": 5.0, "block_time": 5.0, "n_blocks": 0, "theory": {}, "eta_p": float("nan")}
+    text = analysis.format_summary(s)
+    assert "too short for the steady-state averages" in text and "run.t_end" in text
+    assert "nan" not in text
