@@ -359,7 +359,8 @@ class SlabDomain:
         up = state.rho_pred[self.send_up].reshape(-1, 1)
         down = state.rho_pred[self.send_down].reshape(-1, 1)
         nb = self.n_from_below
-        from_below, from_above = self.comm.exchange(up, down, kind="halo", recv_rows=(nb, self.n_halo - nb))
+        from_below, from_above = self.comm.exchange_start(up, down, (nb, self.n_halo - nb), kind="halo").wait()
+        self.comm.complete_sends()  # a blocking refresh: nothing to overlap with
         state.rho_pred[n:n + nb] = from_below[:, 0]
         state.rho_pred[n + nb:n + self.n_halo] = from_above[:, 0]
         # the periodic copies in creation order (a z copy may copy an x copy); x, v, Q come out unchanged

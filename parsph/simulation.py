@@ -163,11 +163,11 @@ class Simulation:
         st, d = self.state, self.d
         n = st.n_owned if rows is None else rows
         if not d.non_isothermal:
-            return self._unit_temperature(n)
+            return self._ones(n)
         return st.E[:n] / (d.mass * d.c_v)
 
-    def _unit_temperature(self, n):
-        """T/T0 = 1 for n rows, without an allocation per step (the isothermal model)."""
+    def _ones(self, n):
+        """n ones (T/T0 of the isothermal model, N^d without diffusion), read-only, not allocated per step."""
         ones = self._scratch.get("ones")
         if ones is None or ones.shape[0] < n:
             ones = np.ones(max(n, self.state.capacity))
@@ -177,7 +177,7 @@ class Simulation:
     def dumbbell_number(self):
         """N_i^d/N0 of owned rows: evolved with polymer diffusion, 1 otherwise."""
         st = self.state
-        return st.Nd[:st.n_owned] if self.d.diffusion else np.ones(st.n_owned)
+        return st.Nd[:st.n_owned] if self.d.diffusion else self._ones(st.n_owned)
 
     def _fill_aux(self):
         """aux of the owned rows from their Q, E_pred and N^d_pred: what the ghosts of these rows carry."""
@@ -193,7 +193,7 @@ class Simulation:
             return
         tau = self._buffer("tau", (n, D, D))
         phi = self._buffer("phi", (n,))
-        theta = st.E_pred[:n] / (d.mass * d.c_v) if d.non_isothermal else self._unit_temperature(n)
+        theta = st.E_pred[:n] / (d.mass * d.c_v) if d.non_isothermal else self._ones(n)
         dumbbells.polymer_tensor(st.Q, n, d.spring_id, d.Q0sq, d.C2, theta, tau, phi)
         st.aux[:n, :D2] = tau[:n].reshape(n, D2)
         if self.full_model:
@@ -201,7 +201,12 @@ class Simulation:
             st.aux[:n, D2 + 1] = st.Nd_pred[:n] if d.diffusion else 1.0
             st.aux[:n, D2 + 2] = phi[:n] if self.spring_term else 0.0
 
-    def _rates(self):
+    def _rates(self, halo=None):
+        """acc, drho/dt, grad v (and dE/dt, dN^d/dt) of the owned rows at the current state.
+
+        halo: a ghost refresh posted by domain.update_start (the overlapped step, Simulation.overlap),
+        received by the 2D pass between its owned and ghost parts; None when the ghosts are current.
+        """
         st, d, dom = self.state, self.d, self.domain
         if not self.evolve_rho:
             density = pairs.compute_density_sum_gather if self.deterministic else pairs.compute_density_sum
@@ -211,7 +216,7 @@ class Simulation:
         if self.full_model:
             self._rates_full()
         else:
-            self._rates_isothermal()
+            self._rates_isothermal(halo)
         if self.body_force_id:
             forces.add_body_force(st.x, st.acc, st.n_owned, self.body_force_id, self.body_force, d.lengths[1])
 
@@ -220,8 +225,7 @@ class Simulation:
         st, d = self.state, self.d
         nt = st.n_total
         if not self.full_model:
-            pairs.compute_stress_rho2(st.rho_pred, st.aux, nt, d.C5, self.C3_momentum - d.pressure_offset,
-                                      self.C4_momentum, st.stress_rho2)
+            self._stress_isothermal(0, nt)
             return None
         theta = self._buffer("theta_rows", (nt,))
         nhat = self._buffer("nhat_rows", (nt,))
@@ -230,6 +234,12 @@ class Simulation:
                                        self.C3_momentum, self.C4_momentum, d.particle_number_density,
                                        st.stress_rho2, theta, nhat, chem)
         return theta, nhat, chem
+
+    def _stress_isothermal(self, lo, hi):
+        """Pi/rho^2 (Eq. 60) of rows [lo, hi) from rho_pred and aux (isothermal model)."""
+        st, d = self.state, self.d
+        pairs.compute_stress_rho2(st.rho_pred[lo:], st.aux[lo:], hi - lo, d.C5, self.C3_momentum - d.pressure_offset,
+                                  self.C4_momentum, st.stress_rho2[lo:])
 
     def _rates_full(self):
         st, d, dom = self.state, self.d, self.domain
@@ -241,11 +251,12 @@ class Simulation:
                st.dEdt if d.non_isothermal else self._buffer("dEdt_unused", (st.n_owned,)),
                st.dNddt if d.diffusion else self._buffer("dNddt_unused", (st.n_owned,)))
 
-    def _rates_isothermal(self):
+    def _rates_isothermal(self, halo=None):
         st, d, dom = self.state, self.d, self.domain
         if self.dim == 2 and not self.deterministic:
-            self._rates_2d(None)
+            self._rates_2d(halo)
             return
+        assert halo is None, "only the 2D half-list pass receives the halo between its parts"
         self._stress()
         args = (st.x, st.v_pred, st.rho_pred, st.stress_rho2, st.n_owned, dom.nbr_start, dom.nbr_rows,
                 d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, st.acc, st.drhodt, st.gradv)
@@ -267,21 +278,19 @@ class Simulation:
             self._rows_in = np.empty((st.capacity, 8))
             self._rows_out = np.empty((st.capacity, 8))
             self._rows_self = np.empty((st.capacity, 8))
-        pressure_const = self.C3_momentum - d.pressure_offset
         start, split = dom.nbr_start, dom.nbr_split
-        pass_args = (n, d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length)
-        pairs.compute_stress_rho2(st.rho_pred, st.aux, n, d.C5, pressure_const, self.C4_momentum, st.stress_rho2)
+        consts = (d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length)
+        self._stress_isothermal(0, n)
         pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, n, self._rows_in)
         pairs.pair_pass_2d(self._rows_in, self._rows_out, self._rows_self, dom.nbr_rows, start[:n], split[:n],
-                           pass_args[0], False, *pass_args[1:])
+                           n, False, *consts)
         if halo is not None:
             dom.update_finish(st, halo, self.step)
         nt = st.n_total
-        pairs.compute_stress_rho2(st.rho_pred[n:], st.aux[n:], nt - n, d.C5, pressure_const, self.C4_momentum,
-                                  st.stress_rho2[n:])
+        self._stress_isothermal(n, nt)
         pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, nt, self._rows_in)
         pairs.pair_pass_2d(self._rows_in, self._rows_out, self._rows_self, dom.nbr_rows, split[:n],
-                           start[1:n + 1], pass_args[0], True, *pass_args[1:])
+                           start[1:n + 1], n, True, *consts)
         pairs.finish_rates_2d(self._rows_out, self._rows_self, st.rho_pred, d.mass, n, st.acc, st.drhodt,
                               st.gradv)
 
@@ -343,13 +352,7 @@ class Simulation:
             else:
                 dom.update(st, self.step)
                 halo = None
-            if self.overlap:
-                self._rates_2d(halo)
-                if self.body_force_id:
-                    forces.add_body_force(st.x, st.acc, st.n_owned, self.body_force_id, self.body_force,
-                                          d.lengths[1])
-            else:
-                self._rates()
+            self._rates(halo)
             n = st.n_owned  # n changes on migration
             integrate.second_half(st.v, st.rho, st.acc, st.drhodt, n, self.dt, self.evolve_rho)
             if d.non_isothermal:
@@ -429,14 +432,14 @@ class Simulation:
         D = self.dim
         D2 = D * D
         theta = self.temperature()
-        tau = self._buffer("tau_obs", (n, D, D))
         phi = self._buffer("phi_obs", (n,))
         if self.conformation:
-            tau[:n] = st.conf[:n]
+            tau = st.conf  # Hookean: the stress tensor is c itself
         else:
+            tau = self._buffer("tau_obs", (n, D, D))
             dumbbells.polymer_tensor(st.Q, n, d.spring_id, d.Q0sq, d.C2, theta, tau, phi)
         Nd = self.dumbbell_number()
-        nhat = Nd * st.rho[:n] if d.particle_number_density else np.ones(n)
+        nhat = Nd * st.rho[:n] if d.particle_number_density else self._ones(n)
         stress = (-d.C4 * np.einsum("i,iab->ab", nhat, tau[:n]) + d.C3 * np.sum(theta * nhat) * np.eye(D))
         entropy = 0.0
         if d.non_isothermal and n:
@@ -535,10 +538,10 @@ class Simulation:
         integrate.wrap_lees_edwards(x, v, vp, n, self.box.lengths, self.box.offset(self.step),
                                     self.box.shear_velocity_at(self.step))
         Q = st.Q[:n].copy()
+        Nd = self.dumbbell_number()
         out = {"id": st.gid[:n].copy(), "r": x, "v": v, "Q": Q.reshape(n, self.dim) if self.K == 1 else Q,
-               "rho": st.rho[:n].copy(), "temperature": self.temperature(),
-               "dumbbell_number": self.dumbbell_number().copy(),
-               "dumbbell_density": self.dumbbell_number() * st.rho[:n] if d.particle_number_density else np.ones(n)}
+               "rho": st.rho[:n].copy(), "temperature": self.temperature().copy(), "dumbbell_number": Nd.copy(),
+               "dumbbell_density": Nd * st.rho[:n] if d.particle_number_density else np.ones(n)}
         if self.conformation:
             out["conformation"] = st.conf[:n].copy()
         return out

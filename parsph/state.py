@@ -32,9 +32,6 @@ import numpy as np
 # fields that belong to a particle and move with it (sorting, migration, checkpoints)
 PARTICLE_FIELDS = ("gid", "x", "v", "v_pred", "Q", "rho", "rho_pred", "acc", "drhodt", "gradv",
                    "E", "E_pred", "dEdt", "Nd", "Nd_pred", "dNddt", "conf", "aux")
-# what a checkpoint holds per particle: the above plus the positions of the last list build
-# (the rebuild criterion and the restart's reconstruction of that build read them)
-CHECKPOINT_FIELDS = PARTICLE_FIELDS + ("x_build",)
 ENERGY_FIELDS = ("E", "E_pred", "dEdt")        # only with the energy equation (energy.model = non_isothermal)
 NUMBER_FIELDS = ("Nd", "Nd_pred", "dNddt")     # only with polymer diffusion
 CONFORMATION_FIELDS = ("conf",)                # only with polymer.representation = 'conformation'
@@ -51,6 +48,8 @@ class ParticleState:
         skip = ((() if energy else ENERGY_FIELDS) + (() if dumbbell_number else NUMBER_FIELDS)
                 + (() if conformation else CONFORMATION_FIELDS))
         self.fields = tuple(f for f in PARTICLE_FIELDS if f not in skip)
+        # a checkpoint also holds the positions of the last list build (the rebuild criterion and the
+        # restart's reconstruction of that build read them)
         self.checkpoint_fields = self.fields + ("x_build",)
         self.n_owned = 0
         self.n_ghost = 0

@@ -9,7 +9,8 @@ import pytest
 from mpi4py import MPI
 
 from parsph.simulation import Simulation
-from util import gather_state, max_relative_difference, reduced_config, shared_dir
+from util import (assert_same_owned_rows, gather_state, max_relative_difference, overlapped_and_blocking,
+                  reduced_config, shared_dir)
 
 quiet = dict(log=lambda *a: None)
 
@@ -255,21 +256,10 @@ def test_lost_particle_reported_once_on_every_rank(comm):
 def test_overlapped_step_equals_blocking_step(comm):
     """The overlapped step (halo and rebuild reduction in flight during the owned pairs) changes
     when data arrive, not what is computed: bitwise the blocking step, rebuild decisions included."""
-    cfg = sheared(2, deterministic=False)
-    runs = []
-    for overlap in (True, False):
-        sim = Simulation(cfg, comm=comm, **quiet)
-        assert sim.overlap  # the 2D paper model takes the overlapped path by default
-        sim.overlap = overlap
-        sim.advance(150)
-        sim.advance(50)
-        runs.append(sim)
-    a, b = runs
+    (a, b), default = overlapped_and_blocking(sheared(2, deterministic=False), (150, 50), comm=comm)
+    assert default  # the 2D paper model takes the overlapped path by default
     assert a.domain.n_builds == b.domain.n_builds > 5
-    n = a.state.n_owned
-    assert n == b.state.n_owned
-    for name in ("gid", "x", "v", "Q", "rho", "acc", "gradv"):
-        assert np.array_equal(getattr(a.state, name)[:n], getattr(b.state, name)[:n]), name
+    assert_same_owned_rows(a, b, ("gid", "x", "v", "Q", "rho", "acc", "gradv"))
 
 
 @pytest.mark.mpi(min_size=2)

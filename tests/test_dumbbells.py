@@ -395,6 +395,29 @@ def test_fene_strong_elongation_stays_inside(dim):
     assert np.max(np.abs(s - (1.0 - 1.0 / 40.0))) < 1e-9
 
 
+def _fene_shear_response(dim, b, Wi, n, draw_seed, noise_seed, response):
+    """Group means (G groups of rows) of response(Q, Qref) averaged over t in (4, 20], sampled every 0.1:
+    Q in the prescribed shear gradv[1, 0] = Wi, Qref its Wi = 0 control copy (same draws, same noise keys).
+    n rows x K = 8 FENE dumbbells, dt = 0.01."""
+    K, dt, t_end, t_min = 8, 0.01, 20.0, 4.0
+    Q0sq = b * C2 ** 2
+    gid, Q = fene_draws(n, K, dim, b, seed=draw_seed)
+    Qref = Q.copy()
+    A = np.zeros((n, dim, dim))
+    A[:, 1, 0] = Wi
+    A0 = np.zeros_like(A)
+    theta = np.ones(n)
+    acc = np.zeros(G)
+    m = 0
+    for step in range(int(round(t_end / dt))):
+        step_k(Q, A, gid, theta, dt, step, db.FENE, Q0sq, seed=noise_seed)
+        step_k(Qref, A0, gid, theta, dt, step, db.FENE, Q0sq, seed=noise_seed)
+        if (step + 1) % 10 == 0 and (step + 1) * dt > t_min:
+            acc += response(Q, Qref).reshape(G, -1).mean(axis=1)
+            m += 1
+    return acc / m
+
+
 @pytest.mark.parametrize("b,dim", [(10, 2), (10, 3)])
 def test_fene_zero_shear_viscosity(b, dim):
     """Prescribed shear v_x = Wi y, i.e. gradv[1, 0] = d_y v_x = Wi = 0.1 (as in
@@ -409,29 +432,21 @@ def test_fene_zero_shear_viscosity(b, dim):
     eta_p(Wi)/eta_p0 - 1 = -k Wi^2 with k = 0.08 (3D), 0.10 (2D) at b = 10, measured
     with this estimator at Wi = 0.5 (16000 dumbbells, SE 0.3 %), i.e. -0.1 % at Wi = 0.1.
     """
-    n, K, Wi, dt, t_end, t_min = 500, 8, 0.1, 0.01, 20.0, 4.0
+    Wi = 0.1
     Q0sq = b * C2 ** 2
-    gid, Q = fene_draws(n, K, dim, b, seed=_u(900 + dim))
-    Qref = Q.copy()
-    A = np.zeros((n, dim, dim))
-    A[:, 1, 0] = Wi
-    A0 = np.zeros_like(A)
+    n = 500
     theta = np.ones(n)
     tau = np.empty((n, dim, dim))
     tau0 = np.empty((n, dim, dim))
     phi = np.empty(n)
-    acc = np.zeros(G)
-    m = 0
-    seed = _u(4242 + dim)
-    for step in range(int(round(t_end / dt))):
-        step_k(Q, A, gid, theta, dt, step, db.FENE, Q0sq, seed=seed)
-        step_k(Qref, A0, gid, theta, dt, step, db.FENE, Q0sq, seed=seed)
-        if (step + 1) % 10 == 0 and (step + 1) * dt > t_min:
-            db.polymer_tensor(Q, n, db.FENE, Q0sq, C2, theta, tau, phi)
-            db.polymer_tensor(Qref, n, db.FENE, Q0sq, C2, theta, tau0, phi)
-            acc += (tau[:, 0, 1] - tau0[:, 0, 1]).reshape(G, -1).mean(axis=1)
-            m += 1
-    eta, se = group_mean_se(acc / m / (Wi * C2 ** 2))
+
+    def f_qxqy_response(Q, Qref):
+        db.polymer_tensor(Q, n, db.FENE, Q0sq, C2, theta, tau, phi)
+        db.polymer_tensor(Qref, n, db.FENE, Q0sq, C2, theta, tau0, phi)
+        return tau[:, 0, 1] - tau0[:, 0, 1]
+
+    acc = _fene_shear_response(dim, b, Wi, n, _u(900 + dim), _u(4242 + dim), f_qxqy_response)
+    eta, se = group_mean_se(acc / (Wi * C2 ** 2))
     expect = b / (b + dim + 2)
     thinning = 0.1 * Wi ** 2
     assert abs(eta / expect - 1) <= 3 * se / expect + 0.02 + thinning, (eta, expect, se)
@@ -465,25 +480,10 @@ def test_fene_zero_shear_first_normal_stress_coefficient(b, dim):
     k = 0.16 +- 0.02 (3D), 0.18 +- 0.02 (2D) at Wi = 0.5, 0.14 / 0.16 at Wi = 1, about
     twice eta_p's; k = 0.2 bounds it, i.e. -0.2 % at Wi = 0.1.
     """
-    n, K, Wi, dt, t_end, t_min = 500, 8, 0.1, 0.01, 20.0, 4.0
-    Q0sq = b * C2 ** 2
-    gid, Q = fene_draws(n, K, dim, b, seed=_u(1900 + dim))
-    Qref = Q.copy()
-    A = np.zeros((n, dim, dim))
-    A[:, 1, 0] = Wi
-    A0 = np.zeros_like(A)
-    theta = np.ones(n)
-    acc = np.zeros(G)
-    m = 0
-    seed = _u(5252 + dim)
-    for step in range(int(round(t_end / dt))):
-        step_k(Q, A, gid, theta, dt, step, db.FENE, Q0sq, seed=seed)
-        step_k(Qref, A0, gid, theta, dt, step, db.FENE, Q0sq, seed=seed)
-        if (step + 1) % 10 == 0 and (step + 1) * dt > t_min:
-            dxy = Q[..., 0] * Q[..., 1] - Qref[..., 0] * Qref[..., 1]
-            acc += dxy.reshape(G, -1).mean(axis=1)
-            m += 1
-    psi1, se = group_mean_se(2.0 * acc / m / (Wi * C2 ** 2))
+    Wi = 0.1
+    acc = _fene_shear_response(dim, b, Wi, 500, _u(1900 + dim), _u(5252 + dim),
+                               lambda Q, Qref: Q[..., 0] * Q[..., 1] - Qref[..., 0] * Qref[..., 1])
+    psi1, se = group_mean_se(2.0 * acc / (Wi * C2 ** 2))
     expect = 2.0 * b ** 2 / ((b + dim + 2) * (b + dim + 4))
     thinning = 0.2 * Wi ** 2
     assert abs(psi1 / expect - 1) <= 3 * se / expect + 0.02 + thinning, (psi1, expect, se)

@@ -6,7 +6,7 @@ from parsph import analysis
 from parsph.kernels import integrate, pairs
 from parsph.kernels.sph import lucy_norm
 from parsph.simulation import Simulation
-from util import reduced_config
+from util import assert_same_owned_rows, overlapped_and_blocking, reduced_config
 
 
 def test_momentum_conserved_to_round_off_over_1000_steps():
@@ -192,19 +192,9 @@ def test_pair_virial_matches_the_forces_of_the_rate_kernel():
 def test_overlapped_step_is_the_blocking_step_on_one_rank():
     """The rebuild decision posted a step ahead (next_peculiar_displacement2) is bitwise the one taken
     after first_half: same rebuild steps, same state, at a high shear rate (frequent rebuilds)."""
-    cfg = reduced_config(n_side=16, shear_rate=5.0, t_end=1.0)
-    runs = []
-    for overlap in (True, False):
-        sim = Simulation(cfg, log=lambda *a: None)
-        sim.overlap = overlap
-        sim.advance(120)
-        sim.advance(80)
-        runs.append(sim)
-    a, b = runs
+    (a, b), _ = overlapped_and_blocking(reduced_config(n_side=16, shear_rate=5.0, t_end=1.0), (120, 80))
     assert a.domain.n_builds == b.domain.n_builds > 10
-    n = a.state.n_owned
-    for name in ("x", "v", "Q", "rho", "acc", "gradv"):
-        assert np.array_equal(getattr(a.state, name)[:n], getattr(b.state, name)[:n]), name
+    assert_same_owned_rows(a, b, ("x", "v", "Q", "rho", "acc", "gradv"))
 
 
 def test_next_displacement_equals_displacement_after_first_half():

@@ -89,3 +89,27 @@ def two_particle_systems(rng, K, dim, rc):
     sep *= (rc * rng.uniform(0.05, 0.99, K) / np.linalg.norm(sep, axis=1))[:, None]
     pos = np.stack([xa, xa + sep], axis=1).reshape(2 * K, dim)
     return pos, rng.normal(size=(2 * K, dim)), rng.uniform(0.6, 1.7, 2 * K)
+
+
+def overlapped_and_blocking(cfg, chunks, comm=None):
+    """The same run twice, with the overlapped step and with the blocking step (sim.overlap), each
+    advanced by advance(c) for c in chunks. Returns ((overlapped, blocking), the default sim.overlap)."""
+    from parsph.simulation import Simulation
+    runs, default = [], []
+    for overlap in (True, False):
+        sim = Simulation(cfg, comm=comm, log=lambda *a: None)
+        default.append(sim.overlap)
+        sim.overlap = overlap
+        for c in chunks:
+            sim.advance(c)
+        runs.append(sim)
+    return tuple(runs), all(default)
+
+
+def assert_same_owned_rows(a, b, names):
+    """Owned rows of the two simulations' states bitwise equal, field by field (same storage order)."""
+    import numpy as np
+    n = a.state.n_owned
+    assert n == b.state.n_owned
+    for name in names:
+        assert np.array_equal(getattr(a.state, name)[:n], getattr(b.state, name)[:n]), name

@@ -111,7 +111,7 @@ def write_particle_file(path, comm, fields, attrs, dataset_attrs=None, backend="
     return backend
 
 
-def read_particle_file(path, comm, names=None, block="even") -> tuple[dict, dict]:
+def read_particle_file(path, comm, names=None, block="even", optional=()) -> tuple[dict, dict]:
     """Read this rank's block of a particle file; collective (every rank of `comm` calls it).
 
     Every rank opens the file read-only with serial h5py. `names` selects datasets
@@ -120,6 +120,7 @@ def read_particle_file(path, comm, names=None, block="even") -> tuple[dict, dict
     - "own": rank r reads what rank r wrote, [rank_offsets[r], rank_offsets[r+1]); the
       file's n_ranks must equal comm.Get_size();
     - "all": every rank reads every row.
+    `optional`: further datasets read when the file has them (a model's extra fields).
 
     Returns (fields, attrs): name -> numpy array of this rank's rows, and the root attributes.
     Raises CheckpointError on every rank, with a message naming the file, when on any rank
@@ -132,7 +133,7 @@ def read_particle_file(path, comm, names=None, block="even") -> tuple[dict, dict
     path = str(path)
     fields, attrs, problem = {}, {}, None
     try:
-        fields, attrs = _read_block(path, comm.Get_rank(), comm.Get_size(), names, block)
+        fields, attrs = _read_block(path, comm.Get_rank(), comm.Get_size(), names, block, optional)
     except CheckpointError as exc:
         problem = str(exc)
     except Exception as exc:  # anything else must not leave the other ranks waiting
@@ -346,7 +347,7 @@ def _publish(tmp, path):
 # reading
 
 
-def _read_block(path, rank, size, names, block):
+def _read_block(path, rank, size, names, block, optional=()):
     """One rank's part of read_particle_file: checks and reads, raising CheckpointError."""
     if not os.path.exists(path):
         raise CheckpointError(f"particle file {path} does not exist; check the path "
@@ -369,6 +370,7 @@ def _read_block(path, rank, size, names, block):
         n_total = int(offsets[-1])
         if names is None:
             names = [key for key, item in f.items() if isinstance(item, h5py.Dataset)]
+        names = list(names) + [k for k in optional if k not in names and isinstance(f.get(k), h5py.Dataset)]
         for name in names:
             if not isinstance(f.get(name), h5py.Dataset):
                 raise CheckpointError(f"particle file {path} has no dataset {name!r} (it has "

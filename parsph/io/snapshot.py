@@ -30,13 +30,7 @@ def read_snapshot(path, comm=None):
     if comm is None:
         from mpi4py import MPI
         comm = MPI.COMM_SELF
-    import h5py
-    try:
-        with h5py.File(path, "r") as f:
-            optional = [k for k in SNAPSHOT_OPTIONAL if k in f]
-    except OSError:
-        optional = []  # read_particle_file reports the unreadable file
-    fields, attrs = read_particle_file(path, comm, names=list(SNAPSHOT) + optional, block="all")
+    fields, attrs = read_particle_file(path, comm, names=list(SNAPSHOT), block="all", optional=list(SNAPSHOT_OPTIONAL))
     order = np.argsort(fields["id"], kind="stable")
     out = {k: v[order] for k, v in fields.items()}
     out["attrs"] = attrs

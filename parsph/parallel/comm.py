@@ -113,7 +113,7 @@ class SelfComm(_Timed):
     def barrier(self):
         pass
 
-    def exchange(self, send_up, send_down, kind="halo", recv_rows=None):
+    def exchange(self, send_up, send_down, kind="halo"):
         """Send a matrix up and one down; return (received from below, received from above)."""
         return send_up, send_down
 
@@ -183,29 +183,26 @@ class MPIComm(_Timed):
     def barrier(self):
         self.mpi.Barrier()
 
-    def _sendrecv(self, send, dest, source, ncol, tag, recv_rows):
-        if recv_rows is None:  # size unknown (a rebuild): the row count goes first
-            counts = np.array([send.shape[0]], np.int64)
-            recv_count = np.empty(1, np.int64)
-            self.mpi.Sendrecv(counts, dest=dest, sendtag=tag, recvbuf=recv_count, source=source, recvtag=tag)
-            recv_rows = int(recv_count[0])
-        recv = np.empty((recv_rows, ncol))
+    def _sendrecv(self, send, dest, source, ncol, tag):
+        counts = np.array([send.shape[0]], np.int64)  # the receiver does not know the size: it goes first
+        recv_count = np.empty(1, np.int64)
+        self.mpi.Sendrecv(counts, dest=dest, sendtag=tag, recvbuf=recv_count, source=source, recvtag=tag)
+        recv = np.empty((int(recv_count[0]), ncol))
         self.mpi.Sendrecv(np.ascontiguousarray(send), dest=dest, sendtag=tag + 1, recvbuf=recv, source=source,
                           recvtag=tag + 1)
         return recv
 
-    def exchange(self, send_up, send_down, kind="halo", recv_rows=None):
+    def exchange(self, send_up, send_down, kind="halo"):
         """Send a matrix up and one down; return (received from below, received from above).
 
-        Two Sendrecv phases (up, then down). recv_rows = (rows from below, rows from
-        above) when the receiver knows them (halo refreshes between rebuilds);
-        otherwise each phase sends the row count first.
+        Two Sendrecv phases (up, then down), each sending the row count first (a
+        rebuild: the receiver does not know it). Refreshes between rebuilds, where it
+        is known, use exchange_start.
         """
         t0 = time.perf_counter()
         ncol = send_up.shape[1]
-        below_rows, above_rows = recv_rows if recv_rows is not None else (None, None)
-        from_below = self._sendrecv(send_up, self.above, self.below, ncol, 10, below_rows)
-        from_above = self._sendrecv(send_down, self.below, self.above, ncol, 20, above_rows)
+        from_below = self._sendrecv(send_up, self.above, self.below, ncol, 10)
+        from_above = self._sendrecv(send_down, self.below, self.above, ncol, 20)
         self.seconds[kind] += time.perf_counter() - t0
         return from_below, from_above
 
