@@ -65,6 +65,11 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "shifting": P(0.0, float, "1",
                       "particle shifting dr = -shifting rc^2 grad C per step (not in the paper; use with "
                       "fluid.pressure_offset = c_s^2 rho0); 0 = off"),
+        "subtract_mean_stress": P(False, bool, "-",
+                                  "momentum equation with Pi_i - <Pi>, the box mean of the particle stress taken out at "
+                                  "every step (not in the paper): a uniform stress exerts no force on a periodic or "
+                                  "Lees-Edwards flow, but on SPH particles it drives the pairing/tensile instability of "
+                                  "the lattice; makes fluid.pressure_offset irrelevant; isothermal model only"),
         "cfl": P(0.25, float, "1", "acoustic Courant number for the automatic dt; dt above 2x this limit is refused"),
         "min_neighbours": P(20, int, "1", "refuse configurations with fewer mean neighbours than this"),
     },
@@ -467,6 +472,10 @@ def resolve(cfg: dict) -> Derived:
             raise ConfigError(f"polymer.representation = 'conformation' is the Hookean isothermal model without "
                               f"diffusion (its closed moment equation); {', '.join(other)} needs "
                               f"representation = 'samples'")
+    if sph["subtract_mean_stress"] and (en["model"] != "isothermal" or po["diffusion"]):
+        raise ConfigError("sph.subtract_mean_stress = true is implemented for the isothermal model without "
+                          "diffusion (the energy equation needs the work of the whole stress): set it to false, "
+                          "or energy.model = 'isothermal' and polymer.diffusion = false")
     if po["diffusivity"] < 0:
         raise ConfigError(f"polymer.diffusivity = {po['diffusivity']}: must be >= 0 (0 = Eq. 54, C2^2/4)")
     diffusivity = (po["diffusivity"] if po["diffusivity"] > 0 else 0.25 * C2 ** 2) if po["diffusion"] else 0.0

@@ -35,7 +35,7 @@ from .errors import CheckpointError, ConfigError, RuntimeGuardError
 from .initial import make_initial
 from .kernels import dumbbells, forces, full_pairs, integrate, pairs
 from .kernels.sph import KERNEL_IDS, kernel_norm
-from .parallel.comm import make_comm
+from .parallel.comm import make_comm, reproducible_sums
 from .state import ParticleState
 
 # configuration keys a restart may change (everything else is physics and must match the checkpoint)
@@ -90,6 +90,12 @@ class Simulation:
         self.body_force = cfg["body_force"]["magnitude"]
         self.protocol = config_mod.shear_protocol(cfg)
         self.shifting = cfg["sph"]["shifting"]
+        # sph.subtract_mean_stress: the box mean of Pi is taken out of the momentum equation; the
+        # mean of the last rate evaluation (tau part, and the whole tensor for the virial observable)
+        self.subtract_mean_stress = bool(cfg["sph"]["subtract_mean_stress"])
+        self._tau_mean = np.zeros(d.dim * d.dim)
+        self._pressure_const = self.C3_momentum - d.pressure_offset
+        self._mean_stress = np.zeros((d.dim, d.dim))
         self._grad_c = np.zeros((0, d.dim))
         self._rows_in = np.empty((0, 8))   # packed-row scratch of the 2D rate kernel
         self._rows_out = np.empty((0, 8))
@@ -238,8 +244,30 @@ class Simulation:
     def _stress_isothermal(self, lo, hi):
         """Pi/rho^2 (Eq. 60) of rows [lo, hi) from rho_pred and aux (isothermal model)."""
         st, d = self.state, self.d
-        pairs.compute_stress_rho2(st.rho_pred[lo:], st.aux[lo:], hi - lo, d.C5, self.C3_momentum - d.pressure_offset,
-                                  self.C4_momentum, st.stress_rho2[lo:])
+        pairs.compute_stress_rho2(st.rho_pred[lo:], st.aux[lo:], hi - lo, d.C5, self._pressure_const,
+                                  self.C4_momentum, self._tau_mean, st.stress_rho2[lo:])
+
+    def _update_mean_stress(self):
+        """<rho> and <tau> over all particles (a collective, bitwise the same on any decomposition).
+
+        With these, Pi_i - <Pi> = c_s^2 (rho_i - <rho>) 1 - C4 (tau_i - <tau>): the osmotic C3 and
+        any pressure offset drop out.
+        """
+        st, d = self.state, self.d
+        n, D2 = st.n_owned, self.dim * self.dim
+        cols = self._buffer("mean_stress_columns", (n, 1 + D2))
+        cols[:n, 0] = st.rho_pred[:n]
+        cols[:n, 1:] = st.aux[:n, :D2]
+        try:
+            mean = reproducible_sums(self.comm, cols, n) / d.n_particles
+        except ValueError as err:  # raised on every rank alike
+            raise RuntimeGuardError(f"mean stress at step {self.step} (t = {self.time:.4g}): {err} of density or "
+                                    f"polymer stress: the SPH solution has broken down; reduce run.dt "
+                                    f"(now {self.dt:.4g}) or the shear rate") from None
+        self._tau_mean[:] = mean[1:]
+        self._pressure_const = -d.C5 * mean[0]
+        self._mean_stress = ((d.C5 * mean[0] + self.C3_momentum - d.pressure_offset) * np.eye(self.dim)
+                             - self.C4_momentum * mean[1:].reshape(self.dim, self.dim))
 
     def _rates_full(self):
         st, d, dom = self.state, self.d, self.domain
@@ -253,6 +281,8 @@ class Simulation:
 
     def _rates_isothermal(self, halo=None):
         st, d, dom = self.state, self.d, self.domain
+        if self.subtract_mean_stress:
+            self._update_mean_stress()
         if self.dim == 2 and not self.deterministic:
             self._rates_2d(halo)
             return
@@ -418,7 +448,10 @@ class Simulation:
             "shear_rate_sph": grad_mean[1, 0],
             "kinetic_energy": s[D2 + 1], "kinetic_energy_peculiar": 0.5 * np.trace(kin),
             "momentum": momentum,
-            "pressure_kinetic": kin / V, "pressure_conservative": vir_c / V, "pressure_friction": vir_v / V,
+            # the conservative virial of the forces, plus the box-mean stress that the momentum
+            # equation left out (sph.subtract_mean_stress; zeros otherwise): the stress of the whole fluid
+            "pressure_kinetic": kin / V, "pressure_conservative": vir_c / V + self._mean_stress,
+            "pressure_friction": vir_v / V,
             "density_min": rho_min, "density_max": rho_max,
             "n_particles": n_global, "wall_seconds": time.monotonic() - self._t_wall0,
         }

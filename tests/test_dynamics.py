@@ -172,7 +172,7 @@ def test_pair_virial_matches_the_forces_of_the_rate_kernel():
     Q = rng.normal(scale=0.3, size=(N, 2))
     S = np.zeros((N, 2, 2))
     tau = np.einsum("ia,ib->iab", Q, Q).reshape(N, 4)  # Q Q of one dumbbell per particle
-    pairs.compute_stress_rho2(rho, tau, N, 10.0, 0.1, 2.0, S)
+    pairs.compute_stress_rho2(rho, tau, N, 10.0, 0.1, 2.0, np.zeros(4), S)
     starts, rows = [0], []
     for i in range(N):
         rows.extend(j for j in range(i + 1, N) if np.sum((x[i] - x[j]) ** 2) < rc * rc)

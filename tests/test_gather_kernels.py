@@ -85,7 +85,8 @@ def brute_force_pairs(gid, x, box, r_list):
 def rates_inputs(st):
     """Pi/rho^2 of every row from rho_pred and tau = Q Q (ghosts carry copies in aux)."""
     nt = st.n_total
-    pairs.compute_stress_rho2(st.rho_pred, st.aux, nt, PRESSURE_COEF, PRESSURE_CONST, POLYMER_COEF, st.stress_rho2)
+    pairs.compute_stress_rho2(st.rho_pred, st.aux, nt, PRESSURE_COEF, PRESSURE_CONST, POLYMER_COEF,
+                              np.zeros(st.dim * st.dim), st.stress_rho2)
     return (st.x, st.v_pred, st.rho_pred, st.stress_rho2, st.n_owned)
 
 

@@ -20,8 +20,10 @@ snapshot_times. Without --restart a previous run in DIR/gdot_<rate> is replaced.
 --discretisation smooth (the default) runs the paper's parameters in the discretisation that
 reproduces its results: each particle carries the conformation tensor of its dumbbells
 (polymer.representation = 'conformation', the K -> infinity limit of the sample dumbbells),
-no background pressure (fluid.pressure_offset = c_s^2 rho0) and summation density. Each of
-these three keys is set only where CONFIG and --set leave it at its default. --discretisation
+no background pressure (fluid.pressure_offset = c_s^2 rho0), summation density, and the
+box-mean stress taken out of the momentum equation (sph.subtract_mean_stress = true: the
+uniform part of Pi does nothing to a Lees-Edwards flow but breaks the particle lattice).
+Each of these four keys is set only where CONFIG and --set leave it at its default. --discretisation
 paper runs Eqs. 56-60 as printed (one stochastic Q per particle, continuity density, pressure
 c_s^2 rho): the particle noise of that discretisation keeps it far from theory (README, Status).
 
@@ -358,7 +360,7 @@ def build_parser():
     p.add_argument("--out", default="runs/shear", metavar="DIR", help="sweep folder (default: runs/shear)")
     p.add_argument("--discretisation", choices=DISCRETISATIONS, default="smooth",
                    help="smooth (default): conformation tensor per particle, no background pressure, summation "
-                        "density; paper: Eqs. 56-60 as printed (see the description)")
+                        "density, mean stress subtracted; paper: Eqs. 56-60 as printed (see the description)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="configuration override passed to every run (repeatable)")
     p.add_argument("--status-seconds", type=float, default=30.0, metavar="S",
@@ -380,9 +382,12 @@ def discretisation_sets(config_path, sets, name):
     cfg = check_config(config_path, sets, {"base": []})["base"]
     d = config.resolve(cfg)
     wanted = (("polymer", "representation", "conformation"), ("fluid", "pressure_offset", d.C5),
-              ("sph", "density", "summation"))
-    return [f"{sec}.{key}={value!r}" if isinstance(value, float) else f"{sec}.{key}={value}"
-            for sec, key, value in wanted if cfg[sec][key] == config.SCHEMA[sec][key].default]
+              ("sph", "density", "summation"), ("sph", "subtract_mean_stress", True))
+
+    def item(sec, key, value):
+        text = str(value).lower() if isinstance(value, bool) else repr(value) if isinstance(value, float) else value
+        return f"{sec}.{key}={text}"
+    return [item(sec, key, value) for sec, key, value in wanted if cfg[sec][key] == config.SCHEMA[sec][key].default]
 
 
 def plan(args):
@@ -453,7 +458,7 @@ def main(argv=None):
     print(f"sweep: {len(jobs)} shear rate(s) {', '.join(rate_label(j.key) for j in jobs)} into {out}, "
           f"{n_jobs} at once, {args.np_} rank(s) each")
     preset = [s for s in args.sets if s.split("=", 1)[0] in ("polymer.representation", "fluid.pressure_offset",
-                                                            "sph.density")]
+                                                            "sph.density", "sph.subtract_mean_stress")]
     print(f"sweep: discretisation {args.discretisation}" + (f" ({', '.join(preset)})" if preset else
                                                            " (the configuration's own)"))
     if args.dry_run:

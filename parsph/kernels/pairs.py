@@ -142,12 +142,13 @@ def compute_density_sum(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass
 
 
 @njit(cache=True, error_model="numpy")
-def compute_stress_rho2(rho, aux, n_rows, pressure_coef, pressure_const, polymer_coef, out):
-    """out_i = Pi_i / rho_i^2 with Pi_i = (c_s^2 rho_i + C3) 1 - C4 tau_i (Eq. 60), the isothermal model.
+def compute_stress_rho2(rho, aux, n_rows, pressure_coef, pressure_const, polymer_coef, tau_mean, out):
+    """out_i = Pi_i / rho_i^2 with Pi_i = (c_s^2 rho_i + C3) 1 - C4 (tau_i - tau_mean) (Eq. 60), isothermal.
 
     tau_i = aux[i, :D*D] = (1/K) sum_alpha f(Q_alpha) Q_alpha Q_alpha [L0^2] (Hookean K = 1: Q_i Q_i).
     pressure_coef = c_s^2 (= C5), pressure_const = C3 (osmotic kB T0 n0) minus any pressure offset,
-    polymer_coef = C4.
+    polymer_coef = C4; tau_mean (D*D): zeros, or the box mean of tau when the mean stress is taken
+    out of the momentum equation (sph.subtract_mean_stress; pressure_const is then -c_s^2 <rho>).
     """
     dim = out.shape[1]
     for i in range(n_rows):
@@ -155,7 +156,7 @@ def compute_stress_rho2(rho, aux, n_rows, pressure_coef, pressure_const, polymer
         p = pressure_coef * rho[i] + pressure_const
         for a in range(dim):
             for b in range(dim):
-                out[i, a, b] = -polymer_coef * aux[i, a * dim + b] * inv2
+                out[i, a, b] = -polymer_coef * (aux[i, a * dim + b] - tau_mean[a * dim + b]) * inv2
             out[i, a, a] += p * inv2
 
 

@@ -23,8 +23,11 @@ Messages are float64 matrices (rows x columns); integer ids travel bit-exact
 as float64 views (`ids_as_float`, `float_as_ids`).
 """
 import time
+from fractions import Fraction
 
 import numpy as np
+
+from ..kernels.reduce import FRACTION_LIMBS, LIMB_BITS, VALUE_BOUND, limb_sums
 
 
 def ids_as_float(ids):
@@ -104,6 +107,9 @@ class SelfComm(_Timed):
     def sum_int(self, value):
         return int(value)
 
+    def allreduce_sum_int64(self, values):
+        return np.array(values, dtype=np.int64, copy=True)
+
     def bcast(self, obj):
         return obj
 
@@ -173,6 +179,14 @@ class MPIComm(_Timed):
 
     def sum_int(self, value):
         return int(self.mpi.allreduce(int(value), op=self._MPI.SUM))
+
+    def allreduce_sum_int64(self, values):
+        t0 = time.perf_counter()
+        send = np.ascontiguousarray(values, dtype=np.int64)
+        out = np.empty_like(send)
+        self.mpi.Allreduce(send, out, op=self._MPI.SUM)
+        self.seconds["reduce"] += time.perf_counter() - t0
+        return out
 
     def bcast(self, obj):
         return self.mpi.bcast(obj, root=0)
@@ -280,3 +294,27 @@ def make_comm(mpi_comm=None):
     if mpi_comm.Get_size() == 1:
         return SelfComm()
     return MPIComm(mpi_comm)
+
+
+def reproducible_sums(comm, values, n):
+    """Column sums of values[:n] over all ranks, bitwise the same for any decomposition and row order.
+
+    A collective (every rank calls it, also with n = 0). The limbs of
+    kernels/reduce.py are added as integers over the ranks and the exact total is
+    rounded once to float64. Raises ValueError on every rank when any rank holds a
+    value that is not finite or exceeds the limb range, so that no rank is left
+    waiting in the next collective.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    limbs = np.zeros((values.shape[1], FRACTION_LIMBS + 2), np.int64)
+    limb_sums(values, n, limbs)
+    limbs = comm.allreduce_sum_int64(limbs)
+    if limbs[:, 0].any():
+        raise ValueError(f"{int(limbs[:, 0].sum())} value(s) not finite or beyond +-{VALUE_BOUND:g} in a reproducible sum")
+    out = np.empty(values.shape[1])
+    for k in range(values.shape[1]):
+        total = Fraction(int(limbs[k, 1]))
+        for c in range(FRACTION_LIMBS):
+            total += Fraction(int(limbs[k, 2 + c]), 1 << (LIMB_BITS * (c + 1)))
+        out[k] = float(total)  # Fraction -> float rounds correctly
+    return out
