@@ -230,6 +230,24 @@ def test_sweep_plan_order_and_snapshots(tmp_path):
     assert p.returncode == 0 and p.stdout.count("snapshot_times") == 2, p.stdout
 
 
+def test_sweep_smooth_discretisation_sets_only_keys_left_at_default(tmp_path):
+    """--discretisation smooth adds its four keys; a key the user sets is left alone; paper adds none."""
+    out = tmp_path / "sw"
+    p = run_tool(["--rates", "1", "--out", str(out), "--dry-run"], tmp_path)
+    assert p.returncode == 0, p.stderr
+    cmd = next(s for s in p.stdout.splitlines() if " -m parsph run " in s)
+    for item in ("polymer.representation=conformation", "sph.density=summation", "sph.subtract_mean_stress=true",
+                 "fluid.pressure_offset=1385.99"):
+        assert item in cmd, item
+    p = run_tool(["--rates", "1", "--out", str(out), "--dry-run", "--set", "sph.subtract_mean_stress=false"],
+                 tmp_path)
+    cmd = next(s for s in p.stdout.splitlines() if " -m parsph run " in s)
+    assert "sph.subtract_mean_stress=true" not in cmd and "sph.subtract_mean_stress=false" in cmd
+    p = run_tool(["--rates", "1", "--out", str(out), "--dry-run", "--discretisation", "paper"], tmp_path)
+    cmd = next(s for s in p.stdout.splitlines() if " -m parsph run " in s)
+    assert "subtract_mean_stress" not in cmd and "representation" not in cmd
+
+
 def _startup_replicas(folder, R, factor=1.0, noise=0.03):
     from parsph.analysis import startup_theory
 

@@ -375,7 +375,8 @@ DISCRETISATIONS = ("smooth", "paper")
 
 
 def discretisation_sets(config_path, sets, name):
-    """The --set items of --discretisation `name` for the keys CONFIG and --set leave at their defaults."""
+    """The --set items of --discretisation `name` for the keys that CONFIG leaves at their defaults and
+    --set does not name."""
     if name == "paper":
         return []
     config, _ = import_parsph_config()
@@ -387,7 +388,9 @@ def discretisation_sets(config_path, sets, name):
     def item(sec, key, value):
         text = str(value).lower() if isinstance(value, bool) else repr(value) if isinstance(value, float) else value
         return f"{sec}.{key}={text}"
-    return [item(sec, key, value) for sec, key, value in wanted if cfg[sec][key] == config.SCHEMA[sec][key].default]
+    named = {s.split("=", 1)[0].strip() for s in sets}  # a key given with --set is the user's, even at its default
+    return [item(sec, key, value) for sec, key, value in wanted
+            if f"{sec}.{key}" not in named and cfg[sec][key] == config.SCHEMA[sec][key].default]
 
 
 def plan(args):
