@@ -157,13 +157,16 @@ class MPIComm(_Timed):
         self._sends = []  # Isend requests of the last exchange_start
         self._send_buffers = None
 
-    def allreduce_sum(self, values):
+    def _sum_array(self, values, dtype):
         t0 = time.perf_counter()
-        send = np.ascontiguousarray(values, dtype=np.float64)
+        send = np.ascontiguousarray(values, dtype=dtype)
         out = np.empty_like(send)
         self.mpi.Allreduce(send, out, op=self._MPI.SUM)
         self.seconds["reduce"] += time.perf_counter() - t0
         return out
+
+    def allreduce_sum(self, values):
+        return self._sum_array(values, np.float64)
 
     def allreduce_max(self, value):
         t0 = time.perf_counter()
@@ -181,12 +184,7 @@ class MPIComm(_Timed):
         return int(self.mpi.allreduce(int(value), op=self._MPI.SUM))
 
     def allreduce_sum_int64(self, values):
-        t0 = time.perf_counter()
-        send = np.ascontiguousarray(values, dtype=np.int64)
-        out = np.empty_like(send)
-        self.mpi.Allreduce(send, out, op=self._MPI.SUM)
-        self.seconds["reduce"] += time.perf_counter() - t0
-        return out
+        return self._sum_array(values, np.int64)  # integers: exact in any order
 
     def bcast(self, obj):
         return self.mpi.bcast(obj, root=0)
