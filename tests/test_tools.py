@@ -231,7 +231,8 @@ def test_sweep_plan_order_and_snapshots(tmp_path):
 
 
 def test_sweep_smooth_discretisation_sets_only_keys_left_at_default(tmp_path):
-    """--discretisation smooth adds its four keys; a key the user sets is left alone; paper adds none."""
+    """--discretisation smooth adds its four keys; a key the user sets is left alone; the mean stress only
+    with the conformation tensor; paper adds none."""
     out = tmp_path / "sw"
     p = run_tool(["--rates", "1", "--out", str(out), "--dry-run"], tmp_path)
     assert p.returncode == 0, p.stderr
@@ -243,6 +244,12 @@ def test_sweep_smooth_discretisation_sets_only_keys_left_at_default(tmp_path):
                  tmp_path)
     cmd = next(s for s in p.stdout.splitlines() if " -m parsph run " in s)
     assert "sph.subtract_mean_stress=true" not in cmd and "sph.subtract_mean_stress=false" in cmd
+    # sample dumbbells: the mean stress stays in the momentum equation (a disordered arrangement needs the
+    # lattice pressure)
+    p = run_tool(["--rates", "1", "--out", str(out), "--dry-run", "--set", "polymer.representation=samples"],
+                 tmp_path)
+    cmd = next(s for s in p.stdout.splitlines() if " -m parsph run " in s)
+    assert "subtract_mean_stress" not in cmd and "sph.density=summation" in cmd
     p = run_tool(["--rates", "1", "--out", str(out), "--dry-run", "--discretisation", "paper"], tmp_path)
     cmd = next(s for s in p.stdout.splitlines() if " -m parsph run " in s)
     assert "subtract_mean_stress" not in cmd and "representation" not in cmd

@@ -22,8 +22,10 @@ reproduces its results: each particle carries the conformation tensor of its dum
 (polymer.representation = 'conformation', the K -> infinity limit of the sample dumbbells),
 no background pressure (fluid.pressure_offset = c_s^2 rho0), summation density, and the
 box-mean stress taken out of the momentum equation (sph.subtract_mean_stress = true: the
-uniform part of Pi does nothing to a Lees-Edwards flow but breaks the particle lattice).
-Each of these four keys is set only where CONFIG and --set leave it at its default. --discretisation
+uniform part of Pi does nothing to a Lees-Edwards flow but breaks the particle lattice;
+only with the conformation tensor: noisy sample dumbbells disorder the particles, and a
+disordered arrangement needs the small positive pressure of the lattice). Each of these
+four keys is set only where CONFIG leaves it at its default and --set does not name it. --discretisation
 paper runs Eqs. 56-60 as printed (one stochastic Q per particle, continuity density, pressure
 c_s^2 rho): the particle noise of that discretisation keeps it far from theory (README, Status).
 
@@ -360,7 +362,7 @@ def build_parser():
     p.add_argument("--out", default="runs/shear", metavar="DIR", help="sweep folder (default: runs/shear)")
     p.add_argument("--discretisation", choices=DISCRETISATIONS, default="smooth",
                    help="smooth (default): conformation tensor per particle, no background pressure, summation "
-                        "density, mean stress subtracted; paper: Eqs. 56-60 as printed (see the description)")
+                        "density, mean stress subtracted (with the conformation tensor only); paper: Eqs. 56-60 as printed (see the description)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="configuration override passed to every run (repeatable)")
     p.add_argument("--status-seconds", type=float, default=30.0, metavar="S",
@@ -389,8 +391,15 @@ def discretisation_sets(config_path, sets, name):
         text = str(value).lower() if isinstance(value, bool) else repr(value) if isinstance(value, float) else value
         return f"{sec}.{key}={text}"
     named = {s.split("=", 1)[0].strip() for s in sets}  # a key given with --set is the user's, even at its default
-    return [item(sec, key, value) for sec, key, value in wanted
-            if f"{sec}.{key}" not in named and cfg[sec][key] == config.SCHEMA[sec][key].default]
+    items = [(sec, key, value) for sec, key, value in wanted
+             if f"{sec}.{key}" not in named and cfg[sec][key] == config.SCHEMA[sec][key].default]
+    conformation = cfg["polymer"]["representation"] == "conformation" or ("polymer", "representation",
+                                                                           "conformation") in items
+    if not conformation:
+        # sample dumbbells disorder the particles; a disordered arrangement needs the lattice's small
+        # positive pressure, and without it the sweep fails from gdot = 2.5 (README, Status)
+        items = [i for i in items if i[1] != "subtract_mean_stress"]
+    return [item(*i) for i in items]
 
 
 def plan(args):
