@@ -248,7 +248,8 @@ class Simulation:
                                   self.C4_momentum, self._tau_mean, st.stress_rho2[lo:])
 
     def _update_mean_stress(self):
-        """<rho> and <tau> over all particles (a collective, bitwise the same on any decomposition).
+        """<rho> and <tau> over all particles (a collective; deterministic mode: bitwise the same on any
+        decomposition).
 
         With these, Pi_i - <Pi> = c_s^2 (rho_i - <rho>) 1 - C4 (tau_i - <tau>): the osmotic C3 and
         any pressure offset drop out.
@@ -258,12 +259,15 @@ class Simulation:
         cols = self._buffer("mean_stress_columns", (n, 1 + D2))
         cols[:n, 0] = st.rho_pred[:n]
         cols[:n, 1:] = st.aux[:n, :D2]
-        try:
-            mean = reproducible_sums(self.comm, cols, n) / d.n_particles
-        except ValueError as err:  # raised on every rank alike
-            raise RuntimeGuardError(f"mean stress at step {self.step} (t = {self.time:.4g}): {err} of density or "
-                                    f"polymer stress: the SPH solution has broken down; reduce run.dt "
-                                    f"(now {self.dt:.4g}) or the shear rate") from None
+        if self.deterministic:  # bitwise the same on any decomposition (integer limbs, ~8 % of a 2D step)
+            try:
+                mean = reproducible_sums(self.comm, cols, n) / d.n_particles
+            except ValueError as err:  # raised on every rank alike
+                raise RuntimeGuardError(f"mean stress at step {self.step} (t = {self.time:.4g}): {err} of density "
+                                        f"or polymer stress: the SPH solution has broken down; reduce run.dt "
+                                        f"(now {self.dt:.4g}) or the shear rate") from None
+        else:  # a float sum: the same to round-off (the run's NaN guard catches a broken state)
+            mean = self.comm.allreduce_sum(cols[:n].sum(axis=0)) / d.n_particles
         self._tau_mean[:] = mean[1:]
         self._pressure_const = -d.C5 * mean[0]
         self._mean_stress = ((d.C5 * mean[0] + self.C3_momentum - d.pressure_offset) * np.eye(self.dim)
