@@ -41,7 +41,9 @@ def main(argv=None):
             return _info()
         if args.command == "check":
             cfg = config.load(args.config, args.assign)
-            print(config.describe(config.resolve(cfg)))
+            d = config.resolve(cfg)
+            print(config.describe(d))
+            print(config.describe_solvent(cfg, d))
             return 0
         if args.command == "run":
             return _run(args)

@@ -599,6 +599,21 @@ def max_ranks(lengths, cutoff, skin) -> int:
     return max(1, int(math.floor(lengths[1] / (cutoff + skin) * (1 + 1e-12))))
 
 
+def describe_solvent(cfg: dict, d: Derived) -> str:
+    """One line on the SPH discretisation of the solvent (the keys that `./run shear --discretisation` sets)."""
+    sph = cfg["sph"]
+    background = d.C5 - d.pressure_offset  # the pressure at rho0 (C3 cancels the equilibrium polymer stress)
+    if abs(background) <= 1e-12 * d.C5:  # an offset of c_s^2 typed with fewer digits
+        background = 0.0
+    parts = [f"{sph['kernel']} kernel", f"{sph['density']} density",
+             f"background pressure c_s^2 rho0 - offset = {background:.5g} rho0 v0^2"]
+    if sph["subtract_mean_stress"]:
+        parts.append("box-mean stress subtracted (sph.subtract_mean_stress)")
+    if sph["shifting"] > 0:
+        parts.append(f"particle shifting {sph['shifting']:g}")
+    return "  solvent: " + ", ".join(parts)
+
+
 def describe(d: Derived) -> str:
     """Human-readable summary of the derived constants, printed at start."""
     s = [

@@ -714,6 +714,7 @@ class Simulation:
             self.log(f"  restarted at step {self.step} (t = {self.time:.6g}) from a checkpoint written on "
                      f"{int(self.restart_attrs['n_ranks'])} rank(s)")
         self.log(config_mod.describe(d))
+        self.log(config_mod.describe_solvent(cfg, d))
         every = d.timeseries_every
         o = cfg["output"]
         snap_every = int(round(o["snapshot_every"] / self.dt)) if o["snapshot_every"] > 0 else 0
