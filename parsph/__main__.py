@@ -14,6 +14,11 @@ def _parser():
     r.add_argument("--out", default="out", help="run folder (default: out)")
     r.add_argument("--set", dest="assign", action="append", default=[], metavar="KEY=VALUE",
                    help="override a configuration key, e.g. --set lees_edwards.shear_rate=2")
+    disc_help = ("paper (default): Eqs. 56-60 as printed; smooth: the paper's parameters with the conformation "
+                 "tensor, no background pressure, summation density and the mean stress taken out (what "
+                 "./run shear uses; README, Status); sets only keys that CONFIG leaves at their defaults and "
+                 "--set does not name")
+    r.add_argument("--discretisation", choices=("paper", "smooth"), default="paper", help=disc_help)
     r.add_argument("--restart", nargs="?", const="LATEST", default=None, metavar="FILE",
                    help="continue from a checkpoint (default: the one named by OUT/checkpoints/LATEST); "
                         "without CONFIG the checkpoint's configuration is used, --set may change run.t_end "
@@ -21,6 +26,7 @@ def _parser():
     c = sub.add_parser("check", help="validate a configuration and print the derived constants")
     c.add_argument("config", nargs="?")
     c.add_argument("--set", dest="assign", action="append", default=[], metavar="KEY=VALUE")
+    c.add_argument("--discretisation", choices=("paper", "smooth"), default="paper", help=disc_help)
     sub.add_parser("defaults", help="print a commented configuration with every key and its default")
     sub.add_parser("info", help="versions, MPI library, h5py MPI-IO, numba threading layer")
     return p
@@ -40,7 +46,7 @@ def main(argv=None):
         if args.command == "info":
             return _info()
         if args.command == "check":
-            cfg = config.load(args.config, args.assign)
+            cfg = _load_config(args.config, args.assign, args.discretisation)
             d = config.resolve(cfg)
             print(config.describe(d))
             print(config.describe_solvent(cfg, d))
@@ -55,6 +61,15 @@ def main(argv=None):
     return 0
 
 
+def _load_config(path, assign, discretisation):
+    """The configuration of CONFIG and --set, with the preset of --discretisation under them."""
+    from . import config
+    cfg = config.load(path, assign)
+    named = {a.split("=", 1)[0].strip() for a in assign}
+    preset = config.discretisation_assignments(discretisation, cfg, named)
+    return config.load(path, preset + list(assign)) if preset else cfg
+
+
 def _rank():
     from .parallel import world_size
     if world_size() == 1:
@@ -66,6 +81,7 @@ def _rank():
 def _run(args):
     """python -m parsph run: on every rank of COMM_WORLD; an unexpected exception on any rank aborts the job."""
     from . import config
+    from .errors import ConfigError
     from .parallel.comm import make_comm
     from .simulation import EXIT_STOPPED, Simulation
     comm = make_comm()
@@ -76,11 +92,14 @@ def _run(args):
             from .io.checkpoint import latest_checkpoint
             restart = latest_checkpoint(out / "checkpoints") if args.restart == "LATEST" else Path(args.restart)
             if args.config is None:
+                if args.discretisation != "paper":
+                    raise ConfigError("--discretisation with --restart and no CONFIG: the checkpoint's "
+                                      "configuration already fixes the discretisation; drop the option")
                 cfg = config.load(text=_checkpoint_config(restart, comm), assignments=args.assign)
             else:
-                cfg = config.load(args.config, args.assign)
+                cfg = _load_config(args.config, args.assign, args.discretisation)
         else:
-            cfg = config.load(args.config, args.assign)
+            cfg = _load_config(args.config, args.assign, args.discretisation)
         sim = Simulation(cfg, out_dir=out, log=lambda s: print(s, flush=True), comm=comm, restart=restart)
         try:
             summary = sim.run()

@@ -599,6 +599,36 @@ def max_ranks(lengths, cutoff, skin) -> int:
     return max(1, int(math.floor(lengths[1] / (cutoff + skin) * (1 + 1e-12))))
 
 
+DISCRETISATIONS = ("paper", "smooth")
+
+
+def discretisation_assignments(name: str, cfg: dict, named=()) -> list:
+    """KEY=VALUE items of a discretisation preset, for the keys that cfg leaves at their defaults and
+    that are not in `named` (keys the user gave with --set, which stay the user's even at the default).
+
+    'paper': none (Eqs. 56-60 as printed). 'smooth': the paper's parameters with the conformation tensor
+    per particle, no background pressure, summation density and, with the conformation tensor only,
+    the box-mean stress taken out (README, Status: sample dumbbells disorder the particles, and a
+    disordered arrangement needs the lattice's small positive pressure).
+    """
+    if name not in DISCRETISATIONS:
+        raise ConfigError(f"discretisation {name!r}: use one of {', '.join(DISCRETISATIONS)}")
+    if name == "paper":
+        return []
+    d = resolve(cfg)
+    wanted = (("polymer", "representation", "conformation"), ("fluid", "pressure_offset", d.C5),
+              ("sph", "density", "summation"), ("sph", "subtract_mean_stress", True))
+    named = set(named)
+    items = [(sec, key, value) for sec, key, value in wanted
+             if f"{sec}.{key}" not in named and cfg[sec][key] == SCHEMA[sec][key].default]
+    conformation = (cfg["polymer"]["representation"] == "conformation"
+                    or ("polymer", "representation", "conformation") in items)
+    if not conformation:
+        items = [i for i in items if i[1] != "subtract_mean_stress"]
+    # --set syntax: strings bare (as a user types them), bools and floats as in TOML
+    return [f"{sec}.{key}={value if isinstance(value, str) else _toml_value(value)}" for sec, key, value in items]
+
+
 def describe_solvent(cfg: dict, d: Derived) -> str:
     """One line on the SPH discretisation of the solvent (the keys that `./run shear --discretisation` sets)."""
     sph = cfg["sph"]

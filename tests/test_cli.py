@@ -44,6 +44,27 @@ def test_defaults_and_check():
     assert r.returncode == 0 and "C4 = 188.5" in r.stdout
 
 
+def test_discretisation_preset_for_single_runs(tmp_path):
+    """--discretisation smooth sets the solvent keys of ./run shear; the resolved file records them; a key
+    named with --set stays the user's; the paper's model is the default."""
+    r = parsph("check")
+    assert "continuity density" in r.stdout and "mean stress" not in r.stdout
+    r = parsph("check", "--discretisation", "smooth")
+    assert r.returncode == 0, r.stderr
+    assert "summation density" in r.stdout and "background pressure c_s^2 rho0 - offset = 0 " in r.stdout
+    assert "box-mean stress subtracted" in r.stdout and "conformation tensor per particle" in r.stdout
+    r = parsph("check", "--discretisation", "smooth", "--set", "sph.density=continuity")
+    assert "continuity density" in r.stdout and "box-mean stress subtracted" in r.stdout
+    sets = [a for s in SMALL for a in ("--set", s)]
+    r = parsph("run", "--out", str(tmp_path / "r"), "--discretisation", "smooth", *sets)
+    assert r.returncode == 0, r.stderr
+    resolved = tomllib.loads((tmp_path / "r" / "config.resolved.toml").read_text())
+    assert resolved["sph"]["subtract_mean_stress"] is True and resolved["polymer"]["representation"] == "conformation"
+    assert resolved["fluid"]["pressure_offset"] == 25.0  # c_s^2 rho0 of the SMALL box
+    r = parsph("run", "--out", str(tmp_path / "r"), "--discretisation", "smooth", "--restart")
+    assert r.returncode == 2 and "drop the option" in r.stderr
+
+
 def test_info():
     r = parsph("info")
     assert r.returncode == 0 and "h5py" in r.stdout and "MPI-IO" in r.stdout and "numba" in r.stdout

@@ -373,33 +373,18 @@ def build_parser():
     return p
 
 
-DISCRETISATIONS = ("smooth", "paper")
+DISCRETISATIONS = ("smooth", "paper")  # the order of the --discretisation choices; the default first
 
 
 def discretisation_sets(config_path, sets, name):
-    """The --set items of --discretisation `name` for the keys that CONFIG leaves at their defaults and
-    --set does not name."""
+    """The --set items of --discretisation `name` (parsph.config.discretisation_assignments) for the keys
+    that CONFIG leaves at their defaults and --set does not name."""
     if name == "paper":
         return []
     config, _ = import_parsph_config()
     cfg = check_config(config_path, sets, {"base": []})["base"]
-    d = config.resolve(cfg)
-    wanted = (("polymer", "representation", "conformation"), ("fluid", "pressure_offset", d.C5),
-              ("sph", "density", "summation"), ("sph", "subtract_mean_stress", True))
-
-    def item(sec, key, value):
-        text = str(value).lower() if isinstance(value, bool) else repr(value) if isinstance(value, float) else value
-        return f"{sec}.{key}={text}"
-    named = {s.split("=", 1)[0].strip() for s in sets}  # a key given with --set is the user's, even at its default
-    items = [(sec, key, value) for sec, key, value in wanted
-             if f"{sec}.{key}" not in named and cfg[sec][key] == config.SCHEMA[sec][key].default]
-    conformation = cfg["polymer"]["representation"] == "conformation" or ("polymer", "representation",
-                                                                           "conformation") in items
-    if not conformation:
-        # sample dumbbells disorder the particles; a disordered arrangement needs the lattice's small
-        # positive pressure, and without it the sweep fails from gdot = 2.5 (README, Status)
-        items = [i for i in items if i[1] != "subtract_mean_stress"]
-    return [item(*i) for i in items]
+    named = {s.split("=", 1)[0].strip() for s in sets}
+    return config.discretisation_assignments(name, cfg, named)
 
 
 def plan(args):
