@@ -6,6 +6,7 @@ from pathlib import Path
 
 
 def _parser():
+    from .config import DISCRETISATIONS
     p = argparse.ArgumentParser(prog="python -m parsph",
                                 description="Viscoelastic SPH fluid particles (Ellero, Espanol & Flekkoy 2003)")
     sub = p.add_subparsers(dest="command", required=True)
@@ -18,7 +19,7 @@ def _parser():
                  "tensor, no background pressure, summation density and the mean stress taken out (what "
                  "./run shear uses; README, Status); sets only keys that CONFIG leaves at their defaults and "
                  "--set does not name")
-    r.add_argument("--discretisation", choices=("paper", "smooth"), default="paper", help=disc_help)
+    r.add_argument("--discretisation", choices=DISCRETISATIONS, default="paper", help=disc_help)
     r.add_argument("--restart", nargs="?", const="LATEST", default=None, metavar="FILE",
                    help="continue from a checkpoint (default: the one named by OUT/checkpoints/LATEST); "
                         "without CONFIG the checkpoint's configuration is used, --set may change run.t_end "
@@ -26,7 +27,7 @@ def _parser():
     c = sub.add_parser("check", help="validate a configuration and print the derived constants")
     c.add_argument("config", nargs="?")
     c.add_argument("--set", dest="assign", action="append", default=[], metavar="KEY=VALUE")
-    c.add_argument("--discretisation", choices=("paper", "smooth"), default="paper", help=disc_help)
+    c.add_argument("--discretisation", choices=DISCRETISATIONS, default="paper", help=disc_help)
     sub.add_parser("defaults", help="print a commented configuration with every key and its default")
     sub.add_parser("info", help="versions, MPI library, h5py MPI-IO, numba threading layer")
     return p
@@ -65,8 +66,7 @@ def _load_config(path, assign, discretisation):
     """The configuration of CONFIG and --set, with the preset of --discretisation under them."""
     from . import config
     cfg = config.load(path, assign)
-    named = {a.split("=", 1)[0].strip() for a in assign}
-    preset = config.discretisation_assignments(discretisation, cfg, named)
+    preset = config.discretisation_assignments(discretisation, cfg, assign)
     return config.load(path, preset + list(assign)) if preset else cfg
 
 

@@ -600,11 +600,13 @@ def max_ranks(lengths, cutoff, skin) -> int:
 
 
 DISCRETISATIONS = ("paper", "smooth")
+# the keys that --discretisation smooth sets (in this order)
+SMOOTH_KEYS = ("polymer.representation", "fluid.pressure_offset", "sph.density", "sph.subtract_mean_stress")
 
 
-def discretisation_assignments(name: str, cfg: dict, named=()) -> list:
+def discretisation_assignments(name: str, cfg: dict, assignments=()) -> list:
     """KEY=VALUE items of a discretisation preset, for the keys that cfg leaves at their defaults and
-    that are not in `named` (keys the user gave with --set, which stay the user's even at the default).
+    that `assignments` (the user's --set items, which stay the user's even at the default) do not name.
 
     'paper': none (Eqs. 56-60 as printed). 'smooth': the paper's parameters with the conformation tensor
     per particle, no background pressure, summation density and, with the conformation tensor only,
@@ -615,18 +617,17 @@ def discretisation_assignments(name: str, cfg: dict, named=()) -> list:
         raise ConfigError(f"discretisation {name!r}: use one of {', '.join(DISCRETISATIONS)}")
     if name == "paper":
         return []
-    d = resolve(cfg)
-    wanted = (("polymer", "representation", "conformation"), ("fluid", "pressure_offset", d.C5),
-              ("sph", "density", "summation"), ("sph", "subtract_mean_stress", True))
-    named = set(named)
-    items = [(sec, key, value) for sec, key, value in wanted
-             if f"{sec}.{key}" not in named and cfg[sec][key] == SCHEMA[sec][key].default]
-    conformation = (cfg["polymer"]["representation"] == "conformation"
-                    or ("polymer", "representation", "conformation") in items)
-    if not conformation:
-        items = [i for i in items if i[1] != "subtract_mean_stress"]
+    values = dict(zip(SMOOTH_KEYS, ("conformation", resolve(cfg).C5, "summation", True)))
+    named = {a.split("=", 1)[0].strip() for a in assignments}
+
+    def at_default(name):
+        sec, key = name.split(".")
+        return cfg[sec][key] == SCHEMA[sec][key].default
+    items = [k for k in SMOOTH_KEYS if k not in named and at_default(k)]
+    if not (cfg["polymer"]["representation"] == "conformation" or "polymer.representation" in items):
+        items = [k for k in items if k != "sph.subtract_mean_stress"]
     # --set syntax: strings bare (as a user types them), bools and floats as in TOML
-    return [f"{sec}.{key}={value if isinstance(value, str) else _toml_value(value)}" for sec, key, value in items]
+    return [f"{k}={values[k] if isinstance(values[k], str) else _toml_value(values[k])}" for k in items]
 
 
 def describe_solvent(cfg: dict, d: Derived) -> str:

@@ -90,12 +90,12 @@ class Simulation:
         self.body_force = cfg["body_force"]["magnitude"]
         self.protocol = config_mod.shear_protocol(cfg)
         self.shifting = cfg["sph"]["shifting"]
-        # sph.subtract_mean_stress: the box mean of Pi is taken out of the momentum equation; the
-        # mean of the last rate evaluation (tau part, and the whole tensor for the virial observable)
+        # sph.subtract_mean_stress: the box mean of Pi is taken out of the momentum equation;
+        # <rho> and <tau> of the last rate evaluation, and the stress kernel's constants from them
         self.subtract_mean_stress = bool(cfg["sph"]["subtract_mean_stress"])
+        self._rho_mean = 0.0
         self._tau_mean = np.zeros(d.dim * d.dim)
         self._pressure_const = self.C3_momentum - d.pressure_offset
-        self._mean_stress = np.zeros((d.dim, d.dim))
         self._grad_c = np.zeros((0, d.dim))
         self._rows_in = np.empty((0, 8))   # packed-row scratch of the 2D rate kernel
         self._rows_out = np.empty((0, 8))
@@ -256,10 +256,10 @@ class Simulation:
         """
         st, d = self.state, self.d
         n, D2 = st.n_owned, self.dim * self.dim
-        cols = self._buffer("mean_stress_columns", (n, 1 + D2))
-        cols[:n, 0] = st.rho_pred[:n]
-        cols[:n, 1:] = st.aux[:n, :D2]
-        if self.deterministic:  # bitwise the same on any decomposition (integer limbs, ~8 % of a 2D step)
+        if self.deterministic:  # bitwise the same on any decomposition (integer limbs; 8 % of a 4e4 2D step)
+            cols = self._buffer("mean_stress_columns", (n, 1 + D2))
+            cols[:n, 0] = st.rho_pred[:n]
+            cols[:n, 1:] = st.aux[:n, :D2]
             try:
                 mean = reproducible_sums(self.comm, cols, n) / d.n_particles
             except ValueError as err:  # raised on every rank alike
@@ -267,11 +267,21 @@ class Simulation:
                                         f"or polymer stress: the SPH solution has broken down; reduce run.dt "
                                         f"(now {self.dt:.4g}) or the shear rate") from None
         else:  # a float sum: the same to round-off (the run's NaN guard catches a broken state)
-            mean = self.comm.allreduce_sum(cols[:n].sum(axis=0)) / d.n_particles
+            local = np.empty(1 + D2)
+            local[0] = st.rho_pred[:n].sum()
+            local[1:] = st.aux[:n, :D2].sum(axis=0)
+            mean = self.comm.allreduce_sum(local) / d.n_particles
+        self._rho_mean = mean[0]
         self._tau_mean[:] = mean[1:]
         self._pressure_const = -d.C5 * mean[0]
-        self._mean_stress = ((d.C5 * mean[0] + self.C3_momentum - d.pressure_offset) * np.eye(self.dim)
-                             - self.C4_momentum * mean[1:].reshape(self.dim, self.dim))
+
+    def _left_out_stress(self):
+        """The box-mean stress <Pi> that the momentum equation left out (sph.subtract_mean_stress), else 0."""
+        if not self.subtract_mean_stress:
+            return 0.0
+        d, D = self.d, self.dim
+        return ((d.C5 * self._rho_mean + self.C3_momentum - d.pressure_offset) * np.eye(D)
+                - self.C4_momentum * self._tau_mean.reshape(D, D))
 
     def _rates_full(self):
         st, d, dom = self.state, self.d, self.domain
@@ -453,8 +463,8 @@ class Simulation:
             "kinetic_energy": s[D2 + 1], "kinetic_energy_peculiar": 0.5 * np.trace(kin),
             "momentum": momentum,
             # the conservative virial of the forces, plus the box-mean stress that the momentum
-            # equation left out (sph.subtract_mean_stress; zeros otherwise): the stress of the whole fluid
-            "pressure_kinetic": kin / V, "pressure_conservative": vir_c / V + self._mean_stress,
+            # equation left out (sph.subtract_mean_stress; 0 otherwise): the stress of the whole fluid
+            "pressure_kinetic": kin / V, "pressure_conservative": vir_c / V + self._left_out_stress(),
             "pressure_friction": vir_v / V,
             "density_min": rho_min, "density_max": rho_max,
             "n_particles": n_global, "wall_seconds": time.monotonic() - self._t_wall0,

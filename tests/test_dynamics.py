@@ -6,7 +6,7 @@ from parsph import analysis
 from parsph.kernels import integrate, pairs
 from parsph.kernels.sph import lucy_norm
 from parsph.simulation import Simulation
-from util import assert_same_owned_rows, overlapped_and_blocking, reduced_config
+from util import assert_same_owned_rows, overlapped_and_blocking, rates_2d_one_pass, reduced_config
 
 
 def test_momentum_conserved_to_round_off_over_1000_steps():
@@ -54,8 +54,8 @@ def test_sph_gradient_of_linear_field():
     rows = np.array(rows, np.int32)
     starts = np.array(starts)
     longest = int(np.max(np.diff(starts)))
-    pairs.compute_rates_2d(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, 0.0, 0.0,
-                           acc, drho, grad, np.empty((N, 8)), np.empty((N, 8)), N, longest)
+    rates_2d_one_pass(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, 0.0, 0.0,
+                      acc, drho, grad, np.empty((N, 8)), np.empty((N, 8)), N, longest)
     interior = np.all(np.abs(x) < (n // 2 - 4) * h + 1e-9, axis=1)
     i0 = np.nonzero(interior)[0]
     for i in i0:
@@ -95,8 +95,8 @@ def test_specialised_rate_kernels_match_generic(dim):
     outs = [(np.zeros((n, dim)), np.zeros(n), np.zeros((n, dim, dim))) for _ in range(2)]
     pairs.compute_rates(*args, *outs[0], np.zeros((dim, dim)), np.zeros((dim, dim)))
     if dim == 2:
-        pairs.compute_rates_2d(*args, *outs[1], np.empty((st.n_total, 8)), np.empty((n, 8)), st.n_total,
-                               sim.domain.max_row_length)
+        rates_2d_one_pass(*args, *outs[1], np.empty((st.n_total, 8)), np.empty((n, 8)), st.n_total,
+                          sim.domain.max_row_length)
     else:
         pairs.compute_rates_3d(*args, *outs[1])
     for a, b in zip(*outs):
@@ -180,8 +180,8 @@ def test_pair_virial_matches_the_forces_of_the_rate_kernel():
     starts, rows = np.array(starts), np.array(rows, np.int32)
     mass, a, ab = h * h, 0.3, 0.2
     acc, drho, grad = np.zeros((N, 2)), np.zeros(N), np.zeros((N, 2, 2))
-    pairs.compute_rates_2d(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, a, ab, acc, drho, grad,
-                           np.empty((N, 8)), np.empty((N, 8)), N, int(np.max(np.diff(starts))))
+    rates_2d_one_pass(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, a, ab, acc, drho, grad,
+                      np.empty((N, 8)), np.empty((N, 8)), N, int(np.max(np.diff(starts))))
     vc, vv = np.zeros((2, 2)), np.zeros((2, 2))
     pairs.compute_rates(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, a, ab,
                         np.empty((N, 2)), np.empty(N), np.empty((N, 2, 2)), vc, vv)

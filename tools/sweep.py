@@ -360,7 +360,7 @@ def build_parser():
     p.add_argument("--jobs", type=int, default=None, metavar="J",
                    help="runs at once (default: max(1, cpu_count // N))")
     p.add_argument("--out", default="runs/shear", metavar="DIR", help="sweep folder (default: runs/shear)")
-    p.add_argument("--discretisation", choices=DISCRETISATIONS, default="smooth",
+    p.add_argument("--discretisation", choices=import_parsph_config()[0].DISCRETISATIONS, default="smooth",
                    help="smooth (default): conformation tensor per particle, no background pressure, summation "
                         "density, mean stress subtracted (with the conformation tensor only); paper: Eqs. 56-60 as printed (see the description)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
@@ -373,9 +373,6 @@ def build_parser():
     return p
 
 
-DISCRETISATIONS = ("smooth", "paper")  # the order of the --discretisation choices; the default first
-
-
 def discretisation_sets(config_path, sets, name):
     """The --set items of --discretisation `name` (parsph.config.discretisation_assignments) for the keys
     that CONFIG leaves at their defaults and --set does not name."""
@@ -383,8 +380,7 @@ def discretisation_sets(config_path, sets, name):
         return []
     config, _ = import_parsph_config()
     cfg = check_config(config_path, sets, {"base": []})["base"]
-    named = {s.split("=", 1)[0].strip() for s in sets}
-    return config.discretisation_assignments(name, cfg, named)
+    return config.discretisation_assignments(name, cfg, sets)
 
 
 def plan(args):
@@ -454,8 +450,8 @@ def main(argv=None):
         pass
     print(f"sweep: {len(jobs)} shear rate(s) {', '.join(rate_label(j.key) for j in jobs)} into {out}, "
           f"{n_jobs} at once, {args.np_} rank(s) each")
-    preset = [s for s in args.sets if s.split("=", 1)[0] in ("polymer.representation", "fluid.pressure_offset",
-                                                            "sph.density", "sph.subtract_mean_stress")]
+    config, _ = import_parsph_config()
+    preset = [s for s in args.sets if s.split("=", 1)[0] in config.SMOOTH_KEYS]
     print(f"sweep: discretisation {args.discretisation}" + (f" ({', '.join(preset)})" if preset else
                                                            " (the configuration's own)"))
     if args.dry_run:

@@ -24,8 +24,8 @@ def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
                   rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric):
     """One fused pass: acceleration, continuity rate, SPH velocity gradient and pair virials.
 
-    The reference form for any D; compute_rates_2d/3d are its fast copies for the
-    step, and this one also serves the observables (the virials).
+    The reference form for any D; the 2D pass (pair_pass_2d) and compute_rates_3d are its fast
+    copies for the step, and this one also serves the observables (the virials).
 
     x, v         [L], [L/T]    positions and (predicted) velocities, all rows
     rho          [M L^-D]      densities, all rows
@@ -191,34 +191,17 @@ def compute_stress_rho2_full(rho, aux, n_rows, pressure_coef, ideal, pressure_of
             out[i, a, a] += p * inv2
 
 
-@njit(cache=True, error_model="numpy")
-def compute_rates_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
-                     rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv, rows_in, rows_out,
-                     n_rows, max_row_length, rows_self=None):
-    """compute_rates specialised to D = 2: the same pair terms, faster (results equal to round-off).
-
-    - the inputs of rows [0, n_rows) (owned + ghost) are packed into rows_in
-      (>= n_rows, 8) = [x, y, v_x, v_y, rho, S_xx, S_xy, S_yy] and the
-      Newton's-third-law sums go to rows_out (>= n_owned, 8): a neighbour costs
-      one cache line to read and one to update;
-    - the list entries within rc are first compacted without a branch (the
-      cut-off test is unpredictable once particles are disordered), then the
-      pair terms run over them.
-    Together about 30 % faster than the plain form at 4e4 particles (measured
-    side by side). max_row_length: the longest list row (kept by the domain),
-    sizes the scratch. rows_self (>= n_owned, 8): scratch of each row's own sums
-    (allocated here when not given).
-
-    This single call is pack_rows_2d + pair_pass_2d + finish_rates_2d over whole
-    rows; the step of a parallel run makes the same calls in two parts (owned
-    entries, then ghost entries, see pair_pass_2d) with bitwise the same result.
-    """
-    if rows_self is None:
-        rows_self = np.empty((n_owned, 8))
-    pack_rows_2d(x, v, rho, stress_rho2, 0, n_rows, rows_in)
-    pair_pass_2d(rows_in, rows_out, rows_self, nbr_rows, nbr_start[:n_owned], nbr_start[1:n_owned + 1],
-                 n_owned, False, rc, cw, kernel_id, mass, visc_a, visc_ab, max_row_length)
-    finish_rates_2d(rows_out, rows_self, rho, mass, n_owned, acc, drhodt, gradv)
+# --- the 2D step: compute_rates specialised to D = 2 -------------------------------------
+# The same pair terms, faster (results equal to round-off):
+# - the inputs of rows [0, n_rows) (owned + ghost) are packed into rows_in (>= n_rows, 8) =
+#   [x, y, v_x, v_y, rho, S_xx, S_xy, S_yy] and the Newton's-third-law sums go to rows_out
+#   (>= n_owned, 8): a neighbour costs one cache line to read and one to update;
+# - the list entries within rc are first compacted without a branch (the cut-off test is
+#   unpredictable once particles are disordered), then the pair terms run over them.
+# Together about 30 % faster than the plain form at 4e4 particles (measured side by side).
+# A step is pack_rows_2d + pair_pass_2d + finish_rates_2d (Simulation._rates_2d); a parallel
+# step makes the first two in two parts, owned entries and then ghost entries, with bitwise
+# the result of one pass.
 
 
 @njit(cache=True, error_model="numpy")
@@ -608,7 +591,7 @@ def _rates_gather_nd(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
 def _rates_gather_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
                      rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric):
     """compute_rates_gather for D = 2: scalar locals; the entries within rc are first
-    compacted without a branch (as in compute_rates_2d), then the pair terms run over them.
+    compacted without a branch (as in pair_pass_2d), then the pair terms run over them.
     The same arithmetic in the same order as _rates_gather_nd: bit-identical results.
     The body is inlined twice with a constant flag, so the step (no virials) does not
     pay for them (they cost ~25 % of the kernel, measured)."""
