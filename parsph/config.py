@@ -112,6 +112,11 @@ SCHEMA: dict[str, dict[str, Param]] = {
                             "same Hookean update (noise of relative size 1/sqrt(N^d) ~ 1e-4 neglected); the K "
                             "samples then ride along as passive tracers (snapshots, Fig. 7); Hookean, isothermal, "
                             "no diffusion", ("samples", "conformation")),
+        "conformation_diffusivity": P(0.0, float, "L0^2/lambda_H",
+                                      "diffusion D_c lap(c) added to the conformation equation (not in the paper; "
+                                      "representation = 'conformation' only): a numerical stress diffusion that damps "
+                                      "the lattice-scale polymer mode of the sheared SPH lattice (README, Status); "
+                                      "leaves any uniform c, hence homogeneous shear, exactly unchanged; 0 = off"),
         "diffusion": P(False, bool, "-", "polymer diffusion: N_i^d evolves by Eq. 53 (as corrected in PHYSICS.md 3)"),
         "diffusivity": P(0.0, float, "L0^2/lambda_H",
                          "dumbbell diffusivity D_p (reduced units in both modes); 0 = Eq. 54: kB T0/zeta = C2^2/4"),
@@ -263,8 +268,12 @@ def parse_set(assignments) -> dict:
     return upd
 
 
-def load(path=None, assignments=None, text=None) -> dict:
-    """Defaults <- TOML file (or text) <- --set assignments; validated and resolved."""
+def load(path=None, assignments=None, text=None, validate=True) -> dict:
+    """Defaults <- TOML file (or text) <- --set assignments; validated and resolved.
+
+    validate=False: keys and types are checked, values are not (for discretisation_assignments, whose
+    preset may be what makes the user's values consistent; load the result again with validation).
+    """
     cfg = defaults()
     if path is not None:
         path = Path(path)
@@ -281,7 +290,8 @@ def load(path=None, assignments=None, text=None) -> dict:
     if assignments:
         upd = parse_set(assignments)
         cfg = merge(cfg, upd, "--set")
-    cfg["box"]["lengths"] = list(resolve(cfg).lengths)  # validates; the stored config names the box
+    if validate:
+        cfg["box"]["lengths"] = list(resolve(cfg).lengths)  # validates; the stored config names the box
     return cfg
 
 
@@ -316,6 +326,7 @@ class Derived:
     shear_rate: float
     dumbbells_per_particle: int
     conformation: bool
+    conformation_diffusivity: float
     spring_id: int
     fene_b: float
     Q0sq: float
@@ -472,6 +483,12 @@ def resolve(cfg: dict) -> Derived:
             raise ConfigError(f"polymer.representation = 'conformation' is the Hookean isothermal model without "
                               f"diffusion (its closed moment equation); {', '.join(other)} needs "
                               f"representation = 'samples'")
+    conf_diffusivity = po["conformation_diffusivity"]
+    if conf_diffusivity < 0:
+        raise ConfigError(f"polymer.conformation_diffusivity = {conf_diffusivity}: must be >= 0 (0 = off)")
+    if conf_diffusivity > 0 and not conformation:
+        raise ConfigError(f"polymer.conformation_diffusivity = {conf_diffusivity} acts on the conformation tensor: "
+                          "set polymer.representation = 'conformation', or the diffusivity to 0")
     if sph["subtract_mean_stress"] and (en["model"] != "isothermal" or po["diffusion"]):
         raise ConfigError("sph.subtract_mean_stress = true is implemented for the isothermal model without "
                           "diffusion (the energy equation needs the work of the whole stress): set it to false, "
@@ -514,15 +531,21 @@ def resolve(cfg: dict) -> Derived:
     dt_relax = 0.1  # Q relaxation: dt <= 0.1 lambda_H
     dt_heat = 0.05 * rc ** 2 * c_v / kappa if non_iso and kappa > 0 else math.inf
     dt_diffusion = 0.025 * rc ** 2 / diffusivity if diffusivity > 0 else math.inf
-    dt_auto = min(dt_acoustic, dt_viscous, dt_relax, dt_heat, dt_diffusion)
-    dt_limit = min(2.0 * dt_acoustic, 2.0 * dt_viscous, dt_relax, 2.0 * dt_heat, 2.0 * dt_diffusion)
+    # explicit conformation diffusion keeps c positive definite (a convex combination of the c_j)
+    # while its weights sum below 1: 2 dt D_c sum_j (m/rho_j) F_ij ~ 2 dt D_c (10 or 14)/rc^2 <= 1
+    # (Lucy or Wendland C2 in 2D; about 12 or 17 in 3D): the limit 0.028 rc^2/D_c, automatic half of it
+    dt_conformation = 0.028 * rc ** 2 / conf_diffusivity if conf_diffusivity > 0 else math.inf
+    dt_auto = min(dt_acoustic, dt_viscous, dt_relax, dt_heat, dt_diffusion, 0.5 * dt_conformation)
+    dt_limit = min(2.0 * dt_acoustic, 2.0 * dt_viscous, dt_relax, 2.0 * dt_heat, 2.0 * dt_diffusion,
+                   dt_conformation)
     dt = run["dt"] if run["dt"] > 0 else dt_auto
     if run["dt"] < 0:
         raise ConfigError(f"run.dt = {run['dt']}: must be positive (or 0 for automatic)")
     if dt > dt_limit:
         raise ConfigError(f"run.dt = {dt:.4g} exceeds the stability limit {dt_limit:.4g} "
                           f"(acoustic 0.5 rc/(c_s+|v|max) = {2 * dt_acoustic:.3g}, viscous {2 * dt_viscous:.3g}, "
-                          f"relaxation 0.1, heat {2 * dt_heat:.3g}, diffusion {2 * dt_diffusion:.3g}): "
+                          f"relaxation 0.1, heat {2 * dt_heat:.3g}, diffusion {2 * dt_diffusion:.3g}, "
+                          f"conformation diffusion {dt_conformation:.3g}): "
                           f"use run.dt <= {dt_limit:.4g} or run.dt = 0 for automatic")
     if po["spring"] == "fene" and dt * max(max_rate, 1.0) > 0.1:
         # the semi-implicit FENE step stays bounded but loses the stretched state when dt gdot ~ 0.2
@@ -548,7 +571,7 @@ def resolve(cfg: dict) -> Derived:
                    mass=mass, rho0=1.0, cutoff=rc, skin=skin, neighbours=neighbours, eta=eta,
                    bulk_viscosity=zeta_b, visc_a=visc_a, visc_ab=visc_ab, c_s=c_s, C1=C1, C2=C2, C3=C3, pressure_offset=fl['pressure_offset'], C4=C4,
                    C5=C5, eta_p=C3, psi_1=2.0 * C3, Q2_eq=dim * C2 ** 2, shear_rate=gdot,
-                   dumbbells_per_particle=K, conformation=conformation, spring_id=SPRING_IDS[po["spring"]], fene_b=po["fene_b"], Q0sq=Q0sq,
+                   dumbbells_per_particle=K, conformation=conformation, conformation_diffusivity=conf_diffusivity, spring_id=SPRING_IDS[po["spring"]], fene_b=po["fene_b"], Q0sq=Q0sq,
                    non_isothermal=non_iso, ideal_pressure=ideal, c_v=c_v, conductivity=kappa if non_iso else 0.0,
                    initial_temperature=en["initial_temperature"] if non_iso else 1.0,
                    diffusion=po["diffusion"], diffusivity=diffusivity,
@@ -600,8 +623,14 @@ def max_ranks(lengths, cutoff, skin) -> int:
 
 
 DISCRETISATIONS = ("paper", "smooth")
-# the keys that --discretisation smooth sets (in this order)
-SMOOTH_KEYS = ("polymer.representation", "fluid.pressure_offset", "sph.density", "sph.subtract_mean_stress")
+# the keys that --discretisation smooth sets (in this order), and those it sets with the conformation
+# tensor only (measured with it; README, Status)
+SMOOTH_KEYS = ("polymer.representation", "fluid.pressure_offset", "sph.density", "sph.subtract_mean_stress",
+               "sph.kernel", "polymer.conformation_diffusivity")
+SMOOTH_CONFORMATION_ONLY = ("sph.subtract_mean_stress", "sph.kernel", "polymer.conformation_diffusivity")
+# D_c of the smooth preset [L0^2/lambda_H]: the sheared Wendland lattice is linearly stable at gdot = 10
+# from D_c ~ 1e-3 (tools/lattice_stability.py; 1e-4 is not), Schmidt number eta_s/(rho0 D_c) = 10
+SMOOTH_CONFORMATION_DIFFUSIVITY = 1e-3
 
 
 def discretisation_assignments(name: str, cfg: dict, assignments=()) -> list:
@@ -610,22 +639,28 @@ def discretisation_assignments(name: str, cfg: dict, assignments=()) -> list:
 
     'paper': none (Eqs. 56-60 as printed). 'smooth': the paper's parameters with the conformation tensor
     per particle, no background pressure, summation density and, with the conformation tensor only,
-    the box-mean stress taken out (README, Status: sample dumbbells disorder the particles, and a
-    disordered arrangement needs the lattice's small positive pressure).
+    the box-mean stress taken out (sample dumbbells disorder the particles, and a disordered
+    arrangement needs the lattice's small positive pressure), the Wendland C2 kernel and a small
+    conformation diffusion (the sheared lattice is linearly unstable at gdot = 10 with the Lucy
+    kernel, and with Wendland through the polymer without the diffusion: README, Status).
     """
     if name not in DISCRETISATIONS:
         raise ConfigError(f"discretisation {name!r}: use one of {', '.join(DISCRETISATIONS)}")
     if name == "paper":
         return []
-    values = dict(zip(SMOOTH_KEYS, ("conformation", resolve(cfg).C5, "summation", True)))
     named = {a.split("=", 1)[0].strip() for a in assignments}
 
     def at_default(name):
         sec, key = name.split(".")
         return cfg[sec][key] == SCHEMA[sec][key].default
     items = [k for k in SMOOTH_KEYS if k not in named and at_default(k)]
+    probe = copy.deepcopy(cfg)  # C5 of the configuration as the preset will make it
+    if "polymer.representation" in items:
+        probe["polymer"]["representation"] = "conformation"
+    values = dict(zip(SMOOTH_KEYS, ("conformation", resolve(probe).C5, "summation", True, "wendland_c2",
+                                    SMOOTH_CONFORMATION_DIFFUSIVITY)))
     if not (cfg["polymer"]["representation"] == "conformation" or "polymer.representation" in items):
-        items = [k for k in items if k != "sph.subtract_mean_stress"]
+        items = [k for k in items if k not in SMOOTH_CONFORMATION_ONLY]
     # --set syntax: strings bare (as a user types them), bools and floats as in TOML
     return [f"{k}={values[k] if isinstance(values[k], str) else _toml_value(values[k])}" for k in items]
 
@@ -658,7 +693,9 @@ def describe(d: Derived) -> str:
         f"time series every {d.timeseries_every} steps",
         f"  MPI: slabs along y, at most {max_ranks(d.lengths, d.cutoff, d.skin)} ranks (slab >= rc + skin)",
         (f"  dumbbells: conformation tensor per particle (the K -> infinity limit), Hookean; "
-         f"{d.dumbbells_per_particle} passive tracer sample(s) per particle" if d.conformation else
+         f"{d.dumbbells_per_particle} passive tracer sample(s) per particle"
+         + (f"; conformation diffusivity D_c = {d.conformation_diffusivity:.4g} L0^2/lambda_H"
+            if d.conformation_diffusivity > 0 else "") if d.conformation else
          f"  dumbbells: {d.dumbbells_per_particle} per particle, "
          + (f"FENE b = {d.fene_b:g} (Q0 = {math.sqrt(d.Q0sq):.4g} L0)" if d.spring_id == 1 else "Hookean")),
     ]

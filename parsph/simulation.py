@@ -97,6 +97,9 @@ class Simulation:
         self._tau_mean = np.zeros(d.dim * d.dim)
         self._pressure_const = self.C3_momentum - d.pressure_offset
         self._grad_c = np.zeros((0, d.dim))
+        # polymer.conformation_diffusivity: lap(c) of the owned rows at the last rate evaluation
+        self.conformation_diffusivity = d.conformation_diffusivity
+        self._lap_conf = np.zeros((0, d.dim * d.dim))
         self._rows_in = np.empty((0, 8))   # packed-row scratch of the 2D rate kernel
         self._rows_out = np.empty((0, 8))
         self._rows_self = np.empty((0, 8))
@@ -225,6 +228,17 @@ class Simulation:
             self._rates_isothermal(halo)
         if self.body_force_id:
             forces.add_body_force(st.x, st.acc, st.n_owned, self.body_force_id, self.body_force, d.lengths[1])
+        if self.conformation_diffusivity > 0.0:
+            self._conformation_laplacian()
+
+    def _conformation_laplacian(self):
+        """lap(c) of the owned rows from the current positions, densities and ghost conformations (aux)."""
+        st, d, dom = self.state, self.d, self.domain
+        if self._lap_conf.shape[0] < st.capacity:
+            self._lap_conf = np.zeros((st.capacity, self.dim * self.dim))
+        lap = pairs.compute_field_laplacian_gather if self.deterministic else pairs.compute_field_laplacian
+        lap(st.x, st.rho_pred, st.aux, self.dim * self.dim, st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff,
+            self.cw, self.kernel_id, d.mass, self._lap_conf)
 
     def _stress(self):
         """Pi/rho^2 of every row (owned and ghost) from rho_pred and aux; full model: also theta, nhat, chem."""
@@ -377,6 +391,8 @@ class Simulation:
             dumbbells.update_dumbbells_k(st.Q, st.gradv, st.gid, self.temperature(), n, self.dt, d.C2,
                                          d.spring_id, d.Q0sq, self.seed, np.uint64(self.step), self.fene_counts)
             if self.conformation:
+                if self.conformation_diffusivity > 0.0:  # explicit Euler with lap(c^n), before the update of c^n
+                    dumbbells.add_scaled_rows(st.conf, self._lap_conf, n, self.dt * self.conformation_diffusivity)
                 dumbbells.update_conformation(st.conf, st.gradv, self.temperature(), n, self.dt, d.C2)
             if step_strain:
                 jump = self.protocol.strain_jump(self.step, self.step + 1, self.dt)
@@ -675,6 +691,8 @@ class Simulation:
             return
         dom.reconstruct(st, step_build, self.step)
         self._stress()
+        if self.conformation_diffusivity > 0.0:  # not checkpointed: bitwise again on the reconstructed list
+            self._conformation_laplacian()
         self._started = True  # the rates of the last step come from the checkpoint
 
     # ------------------------------------------------------------------- run

@@ -119,8 +119,9 @@ def test_conformation_refuses_what_it_cannot_represent(other):
         Simulation(reduced_config(n_side=16, extra=extra), **quiet)
 
 
-def test_conformation_restart_is_bitwise(tmp_path):
-    cfg = _smooth(1.0, ["run.t_end=0.5"])
+@pytest.mark.parametrize("D_c", [0.0, 0.01])
+def test_conformation_restart_is_bitwise(tmp_path, D_c):
+    cfg = _smooth(1.0, ["run.t_end=0.5", f"polymer.conformation_diffusivity={D_c}"])
     full = Simulation(cfg, **quiet)
     full.advance(200)
     first = Simulation(cfg, out_dir=tmp_path, **quiet)

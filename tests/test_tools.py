@@ -319,3 +319,28 @@ def test_a_run_that_ran_away_fails_as_unresolved(tmp_path, asw):
     # without the resolution rule the bound would have admitted it
     c = r["acceptance"]["eta_p"]
     assert abs(c["deviation"]) <= 3 * c["se_rel"] + c["tol"]
+
+
+def _paper_case(sets):
+    cfg = pconfig.load(None, sets, validate=False)
+    return pconfig.load(None, pconfig.discretisation_assignments("smooth", cfg, sets) + list(sets))
+
+
+def test_lattice_stability_reproduces_the_measured_growth_and_the_cure():
+    """tools/lattice_stability.py at gdot = 10, the paper's parameters: with the Lucy kernel and no
+    conformation diffusion its largest mode grows at 1.42/lambda_H (full run, peculiar kinetic energy
+    e^2.82: amplitude 1.41); with the smooth preset (Wendland C2, D_c = 1e-3) the modes that grow
+    without it decay. T = 12 for the rate (T = 6 still holds the transient: 1.80), 6 for the signs;
+    the coarser RK4 step of courant 1.2 (within 1 % of a converged step for this mode) for speed."""
+    ls = load_tool("lattice_stability")
+    q = 2 * np.pi * np.array([[0.25, 0.375], [0.125, 0.75]])
+    lucy = ls.LatticeModel(_paper_case(["sph.kernel=lucy", "polymer.conformation_diffusivity=0"]), 10.0)
+    rates = ls.growth_rates(lucy, q[:1], 12.0, ls.stable_dt(lucy, 1.2))
+    assert rates[0] == pytest.approx(1.41, rel=0.05)
+    smooth = ls.LatticeModel(_paper_case([]), 10.0)
+    assert smooth.kernel_id == 1 and smooth.D_c > 0
+    rates = ls.growth_rates(smooth, q, 6.0, ls.stable_dt(smooth, 1.2))
+    assert np.all(rates < 0.1), rates
+    # without the diffusion the Wendland lattice's polymer mode grows (full run: e^3.5 in energy)
+    no_dc = ls.LatticeModel(_paper_case(["polymer.conformation_diffusivity=0"]), 10.0)
+    assert ls.growth_rates(no_dc, q[1:], 6.0, ls.stable_dt(no_dc, 1.2))[0] > 1.0

@@ -378,9 +378,12 @@ def discretisation_sets(config_path, sets, name):
     that CONFIG leaves at their defaults and --set does not name."""
     if name == "paper":
         return []
-    config, _ = import_parsph_config()
-    cfg = check_config(config_path, sets, {"base": []})["base"]
-    return config.discretisation_assignments(name, cfg, sets)
+    config, ConfigError = import_parsph_config()
+    try:  # the preset may be what makes the --set values consistent: validated after it (check_config)
+        cfg = config.load(config_path, list(sets), validate=False)
+        return config.discretisation_assignments(name, cfg, sets)
+    except ConfigError as e:
+        raise UsageError(f"configuration: {e}") from None
 
 
 def plan(args):

@@ -512,3 +512,14 @@ def equilibrium_dumbbells(gid, K, dim, C2, spring_id, Q0sq, seed, out):
                 if n2 <= q2max:
                     break
                 scale *= _SHRINK_VEC
+
+
+@njit(cache=True)
+def add_scaled_rows(tensors, rows, n, coef):
+    """tensors[i] += coef * rows[i] (reshaped to D x D) for i in [0, n): the explicit step
+    c_i += dt D_c lap(c)_i of the conformation diffusion (coef = dt D_c [L0^2])."""
+    dim = tensors.shape[1]
+    for i in range(n):
+        for a in range(dim):
+            for b in range(dim):
+                tensors[i, a, b] += coef * rows[i, a * dim + b]

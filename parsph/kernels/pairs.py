@@ -900,3 +900,62 @@ def compute_concentration_gradient_gather(x, rho, n_owned, nbr_start, nbr_rows, 
             vjF = mass / rho[j] * F
             for a in range(dim):
                 out[i, a] -= vjF * (x[i, a] - x[j, a])
+
+
+@njit(cache=True, error_model="numpy")
+def compute_field_laplacian(x, rho, field, n_comp, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, out):
+    """Brookshaw's SPH Laplacian of the first n_comp columns of field, owned rows, half list:
+    out[i, c] = 2 sum_j (m/rho_j) F_ij (field_j,c - field_i,c)   [field L^-2].
+
+    Each owned pair once, added to both rows; the weights m F/(rho_i rho_j) are symmetric, so the
+    volume-weighted total sum_i (m/rho_i) out_i is zero (a conserved quantity stays conserved).
+    """
+    dim = x.shape[1]
+    rc2 = rc * rc
+    f0 = f_prefactor(kernel_id) * cw / rc2
+    inv_rc = 1.0 / rc
+    for i in range(n_owned):
+        for c in range(n_comp):
+            out[i, c] = 0.0
+    for i in range(n_owned):
+        for k in range(nbr_start[i], nbr_start[i + 1]):
+            j = nbr_rows[k]
+            r2 = 0.0
+            for a in range(dim):
+                d = x[i, a] - x[j, a]
+                r2 += d * d
+            if r2 >= rc2 or r2 == 0.0:
+                continue
+            F = 2.0 * mass * pair_f(r2, inv_rc, f0, kernel_id)
+            wi = F / rho[j]
+            wj = F / rho[i]
+            owned_j = j < n_owned
+            for c in range(n_comp):
+                diff = field[j, c] - field[i, c]
+                out[i, c] += wi * diff
+                if owned_j:
+                    out[j, c] -= wj * diff
+
+
+@njit(cache=True, error_model="numpy")
+def compute_field_laplacian_gather(x, rho, field, n_comp, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
+                                   out):
+    """compute_field_laplacian in gather form over a full list: the terms of row i in list order."""
+    dim = x.shape[1]
+    rc2 = rc * rc
+    f0 = f_prefactor(kernel_id) * cw / rc2
+    inv_rc = 1.0 / rc
+    for i in range(n_owned):
+        for c in range(n_comp):
+            out[i, c] = 0.0
+        for k in range(nbr_start[i], nbr_start[i + 1]):
+            j = nbr_rows[k]
+            r2 = 0.0
+            for a in range(dim):
+                d = x[i, a] - x[j, a]
+                r2 += d * d
+            if r2 >= rc2 or r2 == 0.0:
+                continue
+            wi = 2.0 * mass * pair_f(r2, inv_rc, f0, kernel_id) / rho[j]
+            for c in range(n_comp):
+                out[i, c] += wi * (field[j, c] - field[i, c])
