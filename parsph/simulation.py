@@ -99,7 +99,10 @@ class Simulation:
         self._grad_c = np.zeros((0, d.dim))
         # polymer.conformation_diffusivity: lap(c) of the owned rows at the last rate evaluation
         self.conformation_diffusivity = d.conformation_diffusivity
-        self._lap_conf = np.zeros((0, d.dim * d.dim))
+        # the independent components of the symmetric c (aux columns) and their packed rows
+        self._conf_columns = np.array([a * d.dim + b for a in range(d.dim) for b in range(a, d.dim)], np.int64)
+        self._lap_conf = np.zeros((0, len(self._conf_columns)))
+        self._lap_rows = np.zeros((0, d.dim + 1 + len(self._conf_columns)))
         self._rows_in = np.empty((0, 8))   # packed-row scratch of the 2D rate kernel
         self._rows_out = np.empty((0, 8))
         self._rows_self = np.empty((0, 8))
@@ -235,10 +238,16 @@ class Simulation:
         """lap(c) of the owned rows from the current positions, densities and ghost conformations (aux)."""
         st, d, dom = self.state, self.d, self.domain
         if self._lap_conf.shape[0] < st.capacity:
-            self._lap_conf = np.zeros((st.capacity, self.dim * self.dim))
-        lap = pairs.compute_field_laplacian_gather if self.deterministic else pairs.compute_field_laplacian
-        lap(st.x, st.rho_pred, st.aux, self.dim * self.dim, st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff,
-            self.cw, self.kernel_id, d.mass, self._lap_conf)
+            self._lap_conf = np.zeros((st.capacity, self._lap_conf.shape[1]))
+            self._lap_rows = np.zeros((st.capacity, self._lap_rows.shape[1]))
+        pairs.pack_laplacian_rows(st.x, st.rho_pred, st.aux, self._conf_columns, st.n_total, self._lap_rows)
+        args = (st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, self._lap_conf)
+        if self.deterministic:
+            pairs.compute_field_laplacian_gather(self._lap_rows, self.dim, *args)
+        elif self.dim == 2:
+            pairs.compute_field_laplacian_2d3(self._lap_rows, *args)
+        else:
+            pairs.compute_field_laplacian(self._lap_rows, self.dim, *args)
 
     def _stress(self):
         """Pi/rho^2 of every row (owned and ghost) from rho_pred and aux; full model: also theta, nhat, chem."""
@@ -392,7 +401,7 @@ class Simulation:
                                          d.spring_id, d.Q0sq, self.seed, np.uint64(self.step), self.fene_counts)
             if self.conformation:
                 if self.conformation_diffusivity > 0.0:  # explicit Euler with lap(c^n), before the update of c^n
-                    dumbbells.add_scaled_rows(st.conf, self._lap_conf, n, self.dt * self.conformation_diffusivity)
+                    dumbbells.add_symmetric_rows(st.conf, self._lap_conf, n, self.dt * self.conformation_diffusivity)
                 dumbbells.update_conformation(st.conf, st.gradv, self.temperature(), n, self.dt, d.C2)
             if step_strain:
                 jump = self.protocol.strain_jump(self.step, self.step + 1, self.dt)

@@ -24,7 +24,7 @@ def _box(n_side, dim=2, extra=(), shear_rate=0.0, D_c=0.01, kernel="wendland_c2"
                                  f"polymer.conformation_diffusivity={D_c}", *extra])
 
 
-def _laplacian(sim, field, gather=False):
+def _laplacian(sim, field, gather=False, specialised=False):
     """lap(field) of the owned rows of a started one-rank sim (field: (n_owned, k), owned row order)."""
     st, d, dom = sim.state, sim.d, sim.domain
     n, nt = st.n_owned, st.n_total
@@ -34,13 +34,18 @@ def _laplacian(sim, field, gather=False):
     pos = {g: i for i, g in enumerate(st.gid[:n])}
     full[n:nt] = field[[pos[g] for g in st.gid[n:nt]]]
     out = np.zeros((n, field.shape[1]))
+    rows = np.zeros((nt, sim.dim + 1 + field.shape[1]))
+    pairs.pack_laplacian_rows(st.x, st.rho_pred, full, np.arange(field.shape[1]), nt, rows)
     kernel = pairs.compute_field_laplacian_gather if gather else pairs.compute_field_laplacian
     if gather:
         from util import full_list
-        start, rows = full_list(dom, st)
+        start, nbr = full_list(dom, st)
     else:
-        start, rows = dom.nbr_start, dom.nbr_rows
-    kernel(st.x, st.rho_pred, full, field.shape[1], n, start, rows, d.cutoff, sim.cw, sim.kernel_id, d.mass, out)
+        start, nbr = dom.nbr_start, dom.nbr_rows
+    if specialised:  # the 2D, three-field pass of the step
+        pairs.compute_field_laplacian_2d3(rows, n, start, nbr, d.cutoff, sim.cw, sim.kernel_id, d.mass, out)
+    else:
+        kernel(rows, sim.dim, n, start, nbr, d.cutoff, sim.cw, sim.kernel_id, d.mass, out)
     return out
 
 
@@ -54,14 +59,16 @@ def test_laplacian_of_a_wave_and_of_a_linear_field(dim, kernel):
     n = st.n_owned
     k = 2 * np.pi
     y = st.x[:n, 1]
-    wave = np.stack([np.cos(k * y), np.sin(k * y)], axis=1)
+    wave = np.stack([np.cos(k * y), np.sin(k * y), np.cos(k * y) - 0.5 * np.sin(k * y)], axis=1)
     lap = _laplacian(sim, wave)
     ratio = np.sum(lap * wave) / np.sum(wave * wave) / -k ** 2
     assert np.allclose(lap, -ratio * k ** 2 * wave, atol=1e-9 * k ** 2)  # an eigenfunction
     krc = k * sim.d.cutoff
     assert abs(ratio - 1) < 0.1 * krc ** 2, (ratio, krc)
-    # the gather form over a full list is the same sum
+    # the gather form over a full list is the same sum; the step's 2D pass is bitwise the generic one
     assert np.allclose(_laplacian(sim, wave, gather=True), lap, rtol=1e-12, atol=1e-10)
+    if dim == 2:
+        assert np.array_equal(_laplacian(sim, wave, specialised=True), lap)
 
 
 def test_laplacian_conserves_the_volume_integral():

@@ -515,11 +515,17 @@ def equilibrium_dumbbells(gid, K, dim, C2, spring_id, Q0sq, seed, out):
 
 
 @njit(cache=True)
-def add_scaled_rows(tensors, rows, n, coef):
-    """tensors[i] += coef * rows[i] (reshaped to D x D) for i in [0, n): the explicit step
-    c_i += dt D_c lap(c)_i of the conformation diffusion (coef = dt D_c [L0^2])."""
+def add_symmetric_rows(tensors, rows, n, coef):
+    """tensors[i] += coef * rows[i] for i in [0, n), rows holding the upper triangle (a <= b, row by
+    row) of symmetric D x D tensors: the explicit step c_i += dt D_c lap(c)_i of the conformation
+    diffusion (coef = dt D_c [L0^2])."""
     dim = tensors.shape[1]
     for i in range(n):
+        k = 0
         for a in range(dim):
-            for b in range(dim):
-                tensors[i, a, b] += coef * rows[i, a * dim + b]
+            for b in range(a, dim):
+                v = coef * rows[i, k]
+                tensors[i, a, b] += v
+                if b != a:
+                    tensors[i, b, a] += v
+                k += 1

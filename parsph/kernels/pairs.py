@@ -903,14 +903,73 @@ def compute_concentration_gradient_gather(x, rho, n_owned, nbr_start, nbr_rows, 
 
 
 @njit(cache=True, error_model="numpy")
-def compute_field_laplacian(x, rho, field, n_comp, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, out):
-    """Brookshaw's SPH Laplacian of the first n_comp columns of field, owned rows, half list:
-    out[i, c] = 2 sum_j (m/rho_j) F_ij (field_j,c - field_i,c)   [field L^-2].
+def pack_laplacian_rows(x, rho, field, columns, n_rows, rows):
+    """rows[i] = (x_i, 1/rho_i, field_i[columns]) for i < n_rows: one cache line per neighbour in
+    the Laplacian pass instead of three arrays, and no division in it."""
+    dim = x.shape[1]
+    for i in range(n_rows):
+        for a in range(dim):
+            rows[i, a] = x[i, a]
+        rows[i, dim] = 1.0 / rho[i]
+        for c in range(columns.shape[0]):
+            rows[i, dim + 1 + c] = field[i, columns[c]]
+
+
+@njit(cache=True, error_model="numpy")
+def compute_field_laplacian_2d3(rows, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, out):
+    """compute_field_laplacian for dim = 2 and three fields (a symmetric 2 x 2 tensor), with the
+    row's sums in scalars: the same terms in the same order, so bitwise the same result."""
+    rc2 = rc * rc
+    f0 = f_prefactor(kernel_id) * cw / rc2
+    inv_rc = 1.0 / rc
+    for i in range(n_owned):
+        out[i, 0] = 0.0
+        out[i, 1] = 0.0
+        out[i, 2] = 0.0
+    for i in range(n_owned):
+        xi = rows[i, 0]
+        yi = rows[i, 1]
+        inv_rhoi = rows[i, 2]
+        fi0 = rows[i, 3]
+        fi1 = rows[i, 4]
+        fi2 = rows[i, 5]
+        s0 = out[i, 0]
+        s1 = out[i, 1]
+        s2 = out[i, 2]
+        for k in range(nbr_start[i], nbr_start[i + 1]):
+            j = nbr_rows[k]
+            dx = xi - rows[j, 0]
+            dy = yi - rows[j, 1]
+            r2 = dx * dx + dy * dy
+            if r2 >= rc2 or r2 == 0.0:
+                continue
+            F = 2.0 * mass * pair_f(r2, inv_rc, f0, kernel_id)
+            wi = F * rows[j, 2]
+            d0 = rows[j, 3] - fi0
+            d1 = rows[j, 4] - fi1
+            d2 = rows[j, 5] - fi2
+            s0 += wi * d0
+            s1 += wi * d1
+            s2 += wi * d2
+            if j < n_owned:
+                wj = F * inv_rhoi
+                out[j, 0] -= wj * d0
+                out[j, 1] -= wj * d1
+                out[j, 2] -= wj * d2
+        out[i, 0] = s0
+        out[i, 1] = s1
+        out[i, 2] = s2
+
+
+@njit(cache=True, error_model="numpy")
+def compute_field_laplacian(rows, dim, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, out):
+    """Brookshaw's SPH Laplacian of the fields packed in rows (pack_laplacian_rows: x, 1/rho, f), owned rows,
+    half list: out[i, c] = 2 sum_j (m/rho_j) F_ij (f_j,c - f_i,c)   [field L^-2].
 
     Each owned pair once, added to both rows; the weights m F/(rho_i rho_j) are symmetric, so the
     volume-weighted total sum_i (m/rho_i) out_i is zero (a conserved quantity stays conserved).
     """
-    dim = x.shape[1]
+    n_comp = rows.shape[1] - dim - 1
     rc2 = rc * rc
     f0 = f_prefactor(kernel_id) * cw / rc2
     inv_rc = 1.0 / rc
@@ -922,26 +981,25 @@ def compute_field_laplacian(x, rho, field, n_comp, n_owned, nbr_start, nbr_rows,
             j = nbr_rows[k]
             r2 = 0.0
             for a in range(dim):
-                d = x[i, a] - x[j, a]
+                d = rows[i, a] - rows[j, a]
                 r2 += d * d
             if r2 >= rc2 or r2 == 0.0:
                 continue
             F = 2.0 * mass * pair_f(r2, inv_rc, f0, kernel_id)
-            wi = F / rho[j]
-            wj = F / rho[i]
+            wi = F * rows[j, dim]
+            wj = F * rows[i, dim]
             owned_j = j < n_owned
             for c in range(n_comp):
-                diff = field[j, c] - field[i, c]
+                diff = rows[j, dim + 1 + c] - rows[i, dim + 1 + c]
                 out[i, c] += wi * diff
                 if owned_j:
                     out[j, c] -= wj * diff
 
 
 @njit(cache=True, error_model="numpy")
-def compute_field_laplacian_gather(x, rho, field, n_comp, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
-                                   out):
+def compute_field_laplacian_gather(rows, dim, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, out):
     """compute_field_laplacian in gather form over a full list: the terms of row i in list order."""
-    dim = x.shape[1]
+    n_comp = rows.shape[1] - dim - 1
     rc2 = rc * rc
     f0 = f_prefactor(kernel_id) * cw / rc2
     inv_rc = 1.0 / rc
@@ -952,10 +1010,10 @@ def compute_field_laplacian_gather(x, rho, field, n_comp, n_owned, nbr_start, nb
             j = nbr_rows[k]
             r2 = 0.0
             for a in range(dim):
-                d = x[i, a] - x[j, a]
+                d = rows[i, a] - rows[j, a]
                 r2 += d * d
             if r2 >= rc2 or r2 == 0.0:
                 continue
-            wi = 2.0 * mass * pair_f(r2, inv_rc, f0, kernel_id) / rho[j]
+            wi = 2.0 * mass * pair_f(r2, inv_rc, f0, kernel_id) * rows[j, dim]
             for c in range(n_comp):
-                out[i, c] += wi * (field[j, c] - field[i, c])
+                out[i, c] += wi * (rows[j, dim + 1 + c] - rows[i, dim + 1 + c])
