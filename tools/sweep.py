@@ -373,17 +373,27 @@ def build_parser():
     return p
 
 
+# run.t_end of a smooth sweep [lambda_H] (where CONFIG and --set leave it): its runs are deterministic,
+# so 4 blocks of 5 lambda_H after t = 5 resolve the averages to < 0.1 %, and 7 rates end in ~15 min
+# on 2 cores; the paper's noisy discretisation keeps the default 40
+SMOOTH_T_END = 25.0
+
+
 def discretisation_sets(config_path, sets, name):
     """The --set items of --discretisation `name` (parsph.config.discretisation_assignments) for the keys
-    that CONFIG leaves at their defaults and --set does not name."""
+    that CONFIG leaves at their defaults and --set does not name; smooth: also run.t_end = SMOOTH_T_END."""
     if name == "paper":
         return []
     config, ConfigError = import_parsph_config()
     try:  # the preset may be what makes the --set values consistent: validated after it (check_config)
         cfg = config.load(config_path, list(sets), validate=False)
-        return config.discretisation_assignments(name, cfg, sets)
+        items = config.discretisation_assignments(name, cfg, sets)
     except ConfigError as e:
         raise UsageError(f"configuration: {e}") from None
+    named = {a.split("=", 1)[0].strip() for a in sets}
+    if "run.t_end" not in named and cfg["run"]["t_end"] == config.SCHEMA["run"]["t_end"].default:
+        items.append(f"run.t_end={SMOOTH_T_END!r}")
+    return items
 
 
 def plan(args):
@@ -404,7 +414,8 @@ def plan(args):
     if args.config and not Path(args.config).is_file():
         raise UsageError(f"configuration file {args.config} not found")
     # the discretisation's keys go first, so that CONFIG-independent --set items still win
-    args.sets = discretisation_sets(config_path, args.sets, args.discretisation) + list(args.sets)
+    args.preset = discretisation_sets(config_path, args.sets, args.discretisation)
+    args.sets = args.preset + list(args.sets)
     rates = sorted(rates, reverse=True)
     top = rate_label(rates[0])
     base = check_config(config_path, args.sets, {f"gdot = {top}": [f"lees_edwards.shear_rate={rates[0]!r}"]})
@@ -453,8 +464,7 @@ def main(argv=None):
         pass
     print(f"sweep: {len(jobs)} shear rate(s) {', '.join(rate_label(j.key) for j in jobs)} into {out}, "
           f"{n_jobs} at once, {args.np_} rank(s) each")
-    config, _ = import_parsph_config()
-    preset = [s for s in args.sets if s.split("=", 1)[0] in config.SMOOTH_KEYS]
+    preset = args.preset
     print(f"sweep: discretisation {args.discretisation}" + (f" ({', '.join(preset)})" if preset else
                                                            " (the configuration's own)"))
     if args.dry_run:
