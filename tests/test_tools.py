@@ -306,6 +306,29 @@ def test_run_jobs_reports_failures_and_stops_after_startup_failure(tmp_path):
     assert "bad set-up" in "\n".join(lines) and "not starting the 1 remaining" in "\n".join(lines)
 
 
+def test_run_jobs_stops_on_sigint_even_when_started_with_it_ignored(tmp_path):
+    """A sweep started with & from a script inherits SIGINT ignored; kill -INT must still stop it
+    (the runs are stopped, the waiting ones are not started)."""
+    import os
+    import signal
+    import threading
+    sw = load_tool("sweep")
+    slow = "import time; time.sleep(30)"
+    jobs = [sw.Job(2, [sys.executable, "-c", slow], tmp_path / "a", "gdot 2"),
+            sw.Job(1, [sys.executable, "-c", slow], tmp_path / "b", "gdot 1")]
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    timer = threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT))
+    try:
+        timer.start()
+        aborted, interrupted = sw.run_jobs(jobs, 1, status_seconds=10, log=lambda *a: None, poll_seconds=0.05)
+    finally:
+        timer.cancel()
+        signal.signal(signal.SIGINT, previous)
+    assert interrupted and aborted == [jobs[1]] and jobs[1].proc is None
+    assert jobs[0].stopped and jobs[0].proc.poll() is not None
+    assert signal.getsignal(signal.SIGINT) is previous
+
+
 def test_a_run_that_ran_away_fails_as_unresolved(tmp_path, asw):
     """A stress that grows without bound has so much block scatter that 3 SE + 2 % would admit it:
     a check whose 3 SE exceed 10 % of theory fails as unresolved."""

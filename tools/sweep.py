@@ -270,11 +270,15 @@ def run_jobs(jobs, max_parallel, status_seconds=30.0, log=print, poll_seconds=0.
     n_ok = n_fail = 0
     aborted = []
     old_term = signal.getsignal(signal.SIGTERM)
+    old_int = signal.getsignal(signal.SIGINT)
 
     def on_term(signum, frame):
         raise Interrupted()
 
     signal.signal(signal.SIGTERM, on_term)
+    # a sweep started with & from a script inherits SIGINT ignored: kill -INT would do nothing,
+    # and runs stopped by hand would count as failures while the waiting ones start
+    signal.signal(signal.SIGINT, on_term)
     try:
         while waiting or running:
             while waiting and len(running) < max_parallel:
@@ -313,6 +317,7 @@ def run_jobs(jobs, max_parallel, status_seconds=30.0, log=print, poll_seconds=0.
         return aborted, True
     finally:
         signal.signal(signal.SIGTERM, old_term)
+        signal.signal(signal.SIGINT, old_int)
     return aborted, False
 
 
