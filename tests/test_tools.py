@@ -367,3 +367,13 @@ def test_lattice_stability_reproduces_the_measured_growth_and_the_cure():
     # without the diffusion the Wendland lattice's polymer mode grows (full run: e^3.5 in energy)
     no_dc = ls.LatticeModel(_paper_case(["polymer.conformation_diffusivity=0"]), 10.0)
     assert ls.growth_rates(no_dc, q[1:], 6.0, ls.stable_dt(no_dc, 1.2))[0] > 1.0
+
+
+def test_lattice_stability_command_line(capsys):
+    """The command runs end to end (a tiny grid and time) and refuses a model it does not linearise."""
+    ls = load_tool("lattice_stability")
+    assert ls.main(["--rate", "10", "--grid", "2", "--t-end", "0.2"]) == 0
+    out = capsys.readouterr().out
+    assert "wendland_c2" in out and "largest growth rate:" in out and "note: T = 0.2 is short" in out
+    assert ls.main(["--discretisation", "paper", "--grid", "2"]) == 2
+    assert "sph.subtract_mean_stress = true" in capsys.readouterr().err

@@ -242,6 +242,9 @@ def main(argv=None):
     verdict = ("UNSTABLE" if top > NEUTRAL_BIAS else
                f"stable (the largest rate is within the neutral modes' algebraic growth, < {NEUTRAL_BIAS})")
     print(f"largest growth rate: {top:.3f} per lambda_H (peculiar kinetic energy {2 * top:.2f}): {verdict}")
+    if args.t_end < 10:
+        print(f"note: T = {args.t_end:g} is short: finite-time rates still hold the initial transient "
+              "(at gdot = 10, T = 6 gave 1.80 where T = 12 gives 1.42); use --t-end 12 or more")
     return 0
 
 
