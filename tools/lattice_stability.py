@@ -23,9 +23,9 @@ Model (what parsph evolves with sph.density = summation and sph.subtract_mean_st
 The base stress is uniform and taken out, so its geometric terms vanish. Mode amplitudes of
 round-off size grow at these rates in parsph runs that start on the lattice. Measured at
 gdot = 10, paper parameters (runs: half the peculiar kinetic energy's rate): Lucy + polymer,
-1.41 (tool, 8x8 grid, courant 1.2: 1.42); Wendland C2 + polymer, 1.76 (an earlier version of
-this analysis, 8x8 grid: 2.05); Wendland C2 + polymer + D_c = 1e-3, stable to t = 40 (tool:
-<= 0.12 on the 8x8 grid, the neutral modes' algebraic growth).
+1.41 (tool, 8x8 grid, courant 1.2: 1.42); Wendland C2 + polymer, 1.76 (tool defaults: 2.05);
+Wendland C2 + polymer + D_c = 1e-3, stable to t = 40 (tool defaults: 0.117, the neutral modes'
+algebraic growth).
 
 Prints the growth rate for every q of an N x N grid over half the Brillouin zone (q_x in [0, 1/2],
 q_y in [0, 1), in units of 2 pi), the largest ones, and a verdict. Exit status 0, or 2 on bad input.
