@@ -65,9 +65,7 @@ def main(argv=None):
 def _load_config(path, assign, discretisation):
     """The configuration of CONFIG and --set, with the preset of --discretisation under them."""
     from . import config
-    cfg = config.load(path, assign, validate=discretisation == "paper")
-    preset = config.discretisation_assignments(discretisation, cfg, assign)
-    return config.load(path, preset + list(assign)) if preset else cfg
+    return config.load_discretised(path, assign, discretisation)
 
 
 def _rank():

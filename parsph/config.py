@@ -623,17 +623,15 @@ def max_ranks(lengths, cutoff, skin) -> int:
 
 
 DISCRETISATIONS = ("paper", "smooth")
-# the keys that --discretisation smooth sets (in this order), and those it sets with the conformation
-# tensor only (measured with it; README, Status)
-SMOOTH_KEYS = ("polymer.representation", "fluid.pressure_offset", "sph.density", "sph.subtract_mean_stress",
-               "sph.kernel", "polymer.conformation_diffusivity")
+# the keys that --discretisation smooth sets with the conformation tensor only (measured with it;
+# README, Status); all its keys and values are in discretisation_assignments
 SMOOTH_CONFORMATION_ONLY = ("sph.subtract_mean_stress", "sph.kernel", "polymer.conformation_diffusivity")
 # D_c of the smooth preset [L0^2/lambda_H]: the sheared Wendland lattice is linearly stable at gdot = 10
 # from D_c ~ 1e-3 (tools/lattice_stability.py; 1e-4 is not), Schmidt number eta_s/(rho0 D_c) = 10
 SMOOTH_CONFORMATION_DIFFUSIVITY = 1e-3
 
 
-def discretisation_assignments(name: str, cfg: dict, assignments=()) -> list:
+def discretisation_assignments(name: str, cfg: dict, assignments=(), extra=()) -> list:
     """KEY=VALUE items of a discretisation preset, for the keys that cfg leaves at their defaults and
     that `assignments` (the user's --set items, which stay the user's even at the default) do not name.
 
@@ -643,26 +641,39 @@ def discretisation_assignments(name: str, cfg: dict, assignments=()) -> list:
     arrangement needs the lattice's small positive pressure), the Wendland C2 kernel and a small
     conformation diffusion (the sheared lattice is linearly unstable at gdot = 10 with the Lucy
     kernel, and with Wendland through the polymer without the diffusion: README, Status).
+    extra: (key, value) pairs a caller adds to 'smooth' under the same rule (the sweep's run.t_end).
+    cfg may be unvalidated (load(validate=False)): the preset may be what makes it consistent.
     """
     if name not in DISCRETISATIONS:
         raise ConfigError(f"discretisation {name!r}: use one of {', '.join(DISCRETISATIONS)}")
     if name == "paper":
         return []
     named = {a.split("=", 1)[0].strip() for a in assignments}
+    values = {"polymer.representation": "conformation", "fluid.pressure_offset": None, "sph.density": "summation",
+              "sph.subtract_mean_stress": True, "sph.kernel": "wendland_c2",
+              "polymer.conformation_diffusivity": SMOOTH_CONFORMATION_DIFFUSIVITY, **dict(extra)}
 
-    def at_default(name):
-        sec, key = name.split(".")
-        return cfg[sec][key] == SCHEMA[sec][key].default
-    items = [k for k in SMOOTH_KEYS if k not in named and at_default(k)]
-    probe = copy.deepcopy(cfg)  # C5 of the configuration as the preset will make it
-    if "polymer.representation" in items:
-        probe["polymer"]["representation"] = "conformation"
-    values = dict(zip(SMOOTH_KEYS, ("conformation", resolve(probe).C5, "summation", True, "wendland_c2",
-                                    SMOOTH_CONFORMATION_DIFFUSIVITY)))
-    if not (cfg["polymer"]["representation"] == "conformation" or "polymer.representation" in items):
-        items = [k for k in items if k not in SMOOTH_CONFORMATION_ONLY]
-    # --set syntax: strings bare (as a user types them), bools and floats as in TOML
-    return [f"{k}={values[k] if isinstance(values[k], str) else _toml_value(values[k])}" for k in items]
+    def at_default(key):
+        sec, k = key.split(".")
+        return cfg[sec][k] == SCHEMA[sec][k].default
+    keys = [k for k in values if k not in named and at_default(k)]
+    if not (cfg["polymer"]["representation"] == "conformation" or "polymer.representation" in keys):
+        keys = [k for k in keys if k not in SMOOTH_CONFORMATION_ONLY]
+
+    def item(k):  # --set syntax: strings bare (as a user types them), bools and floats as in TOML
+        return f"{k}={values[k] if isinstance(values[k], str) else _toml_value(values[k])}"
+    if "fluid.pressure_offset" in keys:
+        # no background pressure: the offset is C5 = c_s^2 of the configuration as the preset makes it
+        others = [item(k) for k in keys if k != "fluid.pressure_offset"]
+        values["fluid.pressure_offset"] = resolve(merge(cfg, parse_set(others), "the preset")).C5
+    return [item(k) for k in keys]
+
+
+def load_discretised(path=None, assignments=(), discretisation="paper") -> dict:
+    """load() of CONFIG and --set with the preset of `discretisation` under them (validated)."""
+    cfg = load(path, assignments, validate=discretisation == "paper")
+    preset = discretisation_assignments(discretisation, cfg, assignments)
+    return load(path, preset + list(assignments)) if preset else cfg
 
 
 def describe_solvent(cfg: dict, d: Derived) -> str:

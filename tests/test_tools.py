@@ -345,8 +345,7 @@ def test_a_run_that_ran_away_fails_as_unresolved(tmp_path, asw):
 
 
 def _paper_case(sets):
-    cfg = pconfig.load(None, sets, validate=False)
-    return pconfig.load(None, pconfig.discretisation_assignments("smooth", cfg, sets) + list(sets))
+    return pconfig.load_discretised(None, sets, "smooth")
 
 
 def test_lattice_stability_reproduces_the_measured_growth_and_the_cure():

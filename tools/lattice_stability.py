@@ -89,17 +89,15 @@ class LatticeModel:
         return self.f0 * (1.0 - r / self.rc) ** self.power
 
     def neighbour_labels(self, strain):
-        """Label offsets m = (m_x, m_y) with 0 < |A m a| < rc at this strain."""
+        """Label offsets m = (m_x, m_y) with 0 < |A m a| < rc at this strain, ordered by (m_y, m_x)."""
         R = int(math.floor(self.rc / self.a))
-        out = []
-        for my in range(-R, R + 1):
-            lo = int(math.floor(-self.rc / self.a - strain * my)) - 1
-            hi = int(math.ceil(self.rc / self.a - strain * my)) + 1
-            for mx in range(lo, hi + 1):
-                r = self.a * math.hypot(mx + strain * my, my)
-                if 0.0 < r < self.rc:
-                    out.append((mx, my))
-        return np.array(out, dtype=float)
+        my = np.arange(-R, R + 1, dtype=float)
+        lo = np.floor(-self.rc / self.a - strain * my) - 1   # |m_x + strain m_y| < rc/a from here on
+        mx = lo[:, None] + np.arange(2 * R + 4)[None, :]
+        MY = np.broadcast_to(my[:, None], mx.shape)
+        r = self.a * np.hypot(mx + strain * MY, MY)
+        keep = (r > 0.0) & (r < self.rc)
+        return np.stack([mx[keep], MY[keep]], axis=1)
 
     def operator(self, t, q):
         """d(state)/dt = A(q, t) state for every q (nq, size, size); state = [xi, eta(, gamma_xx, xy, yy)]."""
@@ -169,15 +167,20 @@ def growth_rates(model, qs, t_end, dt, seed=1):
     n_steps = int(round(t_end / dt))
     t_skip = 0.5 * n_steps * dt
 
-    def rhs(t, y):
-        return np.einsum("qab,qb->qa", model.operator(t, qs), y)
+    def apply(A, y):
+        return np.einsum("qab,qb->qa", A, y)
+    # the operator at t + dt/2 serves k2 and k3, and the one at t + dt is the next step's k1
+    A_start = model.operator(t, qs)
     for _ in range(n_steps):
-        k1 = rhs(t, y)
-        k2 = rhs(t + dt / 2, y + dt / 2 * k1)
-        k3 = rhs(t + dt / 2, y + dt / 2 * k2)
-        k4 = rhs(t + dt, y + dt * k3)
+        A_half = model.operator(t + dt / 2, qs)
+        A_end = model.operator(t + dt, qs)
+        k1 = apply(A_start, y)
+        k2 = apply(A_half, y + dt / 2 * k1)
+        k3 = apply(A_half, y + dt / 2 * k2)
+        k4 = apply(A_end, y + dt * k3)
         y = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         t += dt
+        A_start = A_end
         norm = np.linalg.norm(y, axis=1)
         if t > t_skip:
             log_sum += np.log(norm)
@@ -217,9 +220,7 @@ def main(argv=None):
     p.add_argument("--passive", action="store_true", help="drop the polymer force (passive dumbbells)")
     args = p.parse_args(argv)
     try:
-        cfg = config.load(args.config, args.sets, validate=False)
-        preset = config.discretisation_assignments(args.discretisation, cfg, args.sets)
-        cfg = config.load(args.config, preset + list(args.sets))
+        cfg = config.load_discretised(args.config, args.sets, args.discretisation)
         rate = cfg["lees_edwards"]["shear_rate"] if args.rate is None else args.rate
         model = LatticeModel(cfg, rate, args.passive)
         if args.grid < 2 or args.t_end <= 0:

@@ -392,13 +392,9 @@ def discretisation_sets(config_path, sets, name):
     config, ConfigError = import_parsph_config()
     try:  # the preset may be what makes the --set values consistent: validated after it (check_config)
         cfg = config.load(config_path, list(sets), validate=False)
-        items = config.discretisation_assignments(name, cfg, sets)
+        return config.discretisation_assignments(name, cfg, sets, extra=[("run.t_end", SMOOTH_T_END)])
     except ConfigError as e:
         raise UsageError(f"configuration: {e}") from None
-    named = {a.split("=", 1)[0].strip() for a in sets}
-    if "run.t_end" not in named and cfg["run"]["t_end"] == config.SCHEMA["run"]["t_end"].default:
-        items.append(f"run.t_end={SMOOTH_T_END!r}")
-    return items
 
 
 def plan(args):
