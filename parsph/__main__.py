@@ -24,6 +24,12 @@ def _parser():
                    help="continue from a checkpoint (default: the one named by OUT/checkpoints/LATEST); "
                         "without CONFIG the checkpoint's configuration is used, --set may change run.t_end "
                         "and output.*")
+    r.add_argument("--overwrite", action="store_true",
+                   help="a new run into a folder that holds an earlier run: delete that run's parsph files first "
+                        "(without it the run is refused)")
+    r.add_argument("--new-timeseries", action="store_true",
+                   help="with --restart: start a new timeseries.h5 at the checkpoint step (an existing one is "
+                        "renamed, not deleted) instead of continuing it; for a missing or damaged time series")
     c = sub.add_parser("check", help="validate a configuration and print the derived constants")
     c.add_argument("config", nargs="?")
     c.add_argument("--set", dest="assign", action="append", default=[], metavar="KEY=VALUE")
@@ -58,7 +64,7 @@ def main(argv=None):
         # parsph's checks are collective: every rank raises the same error, rank 0 reports it
         if _rank() == 0:
             print(f"parsph: error: {e}", file=sys.stderr)
-        return 2
+        return e.exit_code
     return 0
 
 
@@ -80,15 +86,22 @@ def _run(args):
     """python -m parsph run: on every rank of COMM_WORLD; an unexpected exception on any rank aborts the job."""
     from . import config
     from .errors import ConfigError
+    from .io.runfolder import RunFolder
     from .parallel.comm import make_comm
     from .simulation import EXIT_STOPPED, Simulation
     comm = make_comm()
+    folder = None
     try:
         out = Path(args.out)
         restart = None
+        if args.new_timeseries and args.restart is None:
+            raise ConfigError("--new-timeseries goes with --restart (a new run always starts a new time series)")
+        if args.overwrite and args.restart is not None:
+            raise ConfigError("--overwrite deletes the run folder's files and --restart continues them: use one")
         if args.restart is not None:
             from .io.checkpoint import latest_checkpoint
             restart = latest_checkpoint(out / "checkpoints") if args.restart == "LATEST" else Path(args.restart)
+            _refuse_non_checkpoint(restart, comm)
             if args.config is None:
                 if args.discretisation != "paper":
                     raise ConfigError("--discretisation with --restart and no CONFIG: the checkpoint's "
@@ -98,7 +111,11 @@ def _run(args):
                 cfg = _load_config(args.config, args.assign, args.discretisation)
         else:
             cfg = _load_config(args.config, args.assign, args.discretisation)
-        sim = Simulation(cfg, out_dir=out, log=lambda s: print(s, flush=True), comm=comm, restart=restart)
+        # the folder before any work: a busy, foreign or unwritable folder is refused at once
+        mode = "restart" if restart is not None else ("overwrite" if args.overwrite else "new")
+        folder = RunFolder(out, comm, mode)
+        sim = Simulation(cfg, out_dir=folder, log=lambda s: print(s, flush=True), comm=comm, restart=restart,
+                         new_timeseries=args.new_timeseries)
         try:
             summary = sim.run()
         except KeyboardInterrupt:
@@ -115,6 +132,33 @@ def _run(args):
         traceback.print_exc()
         print(f"parsph: rank {comm.rank} failed; aborting all {comm.size} ranks", file=sys.stderr, flush=True)
         comm.abort(1)
+    finally:
+        if folder is not None:
+            folder.release()
+
+
+def _refuse_non_checkpoint(path, comm):
+    """CheckpointError, on every rank, when --restart names a parsph file that is not a checkpoint."""
+    from .errors import CheckpointError
+    problem = None
+    if comm.rank == 0:
+        kind = None
+        try:
+            import h5py
+            with h5py.File(path, "r") as f:
+                kind = str(f.attrs.get("schema", ""))
+        except (OSError, ValueError):
+            pass  # missing or damaged: read_checkpoint says which
+        if path.is_dir():
+            problem = f"--restart {path} is a folder; give a checkpoint file (FOLDER/checkpoints/ckpt_*.h5), or " \
+                      f"--out {path} --restart to use the one named by its checkpoints/LATEST"
+        elif kind in ("parsph.timeseries", "parsph.snapshot"):
+            what = "time series" if kind == "parsph.timeseries" else "particle snapshot"
+            problem = f"--restart {path} is a parsph {what}, not a checkpoint; the checkpoints are in " \
+                      f"<run folder>/checkpoints/ckpt_*.h5 (or give --out FOLDER --restart for the latest)"
+    problem = comm.bcast(problem)
+    if problem:
+        raise CheckpointError(problem)
 
 
 def _checkpoint_config(path, comm):

@@ -31,7 +31,7 @@ import numpy as np
 
 from . import __version__, analysis, config as config_mod
 from .domain import LeesEdwardsBox, SlabDomain
-from .errors import CheckpointError, ConfigError, RuntimeGuardError
+from .errors import CheckpointError, ConfigError, OutputError, RuntimeGuardError
 from .initial import make_initial
 from .kernels import dumbbells, forces, full_pairs, integrate, pairs
 from .kernels.sph import KERNEL_IDS, kernel_norm
@@ -56,9 +56,15 @@ class Simulation:
     initial: optional (gid, x, v, Q, rho) of all particles instead of the lattice start
       (every rank passes the same arrays; each keeps its slab's rows).
     restart: a checkpoint file to continue from (check_compatible says what may differ).
+    out_dir: the run folder (a path; or an io.runfolder.RunFolder already held, as the CLI
+      does before any work); run() holds it for its duration (io/runfolder.py).
+    overwrite: a new run may delete the parsph files of an earlier run in out_dir (else refused).
+    new_timeseries: a restart starts a new timeseries.h5 at the checkpoint step (the old one, if
+      any, is renamed, not deleted) instead of continuing it.
     """
 
-    def __init__(self, cfg: dict, out_dir=None, log=print, comm=None, initial=None, restart=None):
+    def __init__(self, cfg: dict, out_dir=None, log=print, comm=None, initial=None, restart=None,
+                 overwrite=False, new_timeseries=False):
         self.cfg = cfg
         self.d = config_mod.resolve(cfg)
         self.comm = make_comm(comm)
@@ -121,7 +127,13 @@ class Simulation:
                                    conformation=d.conformation)
         self._scratch = {}
         self.step = 0
-        self.out_dir = Path(out_dir) if out_dir else None
+        from .io.runfolder import RunFolder
+        self.folder = out_dir if isinstance(out_dir, RunFolder) else None
+        self.out_dir = (out_dir.path if self.folder else Path(out_dir)) if out_dir else None
+        self.overwrite = overwrite
+        self.new_timeseries = new_timeseries
+        self.restart_path = Path(restart) if restart is not None else None
+        self._timeseries_position = (0, None)  # rows of timeseries.h5 on disk, step of the last (for checkpoints)
         self._started = False
         self._t_wall0 = time.monotonic()
         self.run_id = None
@@ -654,7 +666,10 @@ class Simulation:
                 "lengths": np.asarray(self.d.lengths), "deterministic": self.deterministic,
                 "config": config_mod.to_toml(self.cfg), "run_id": self.run_id or "",
                 "fene_counts": self.comm.allreduce_sum(self.fene_counts.astype(np.float64)),
-                "format_fields": ",".join(self.state.checkpoint_fields)}
+                "format_fields": ",".join(self.state.checkpoint_fields),
+                # the time series on disk when this checkpoint was written: a restart checks it is all there
+                "timeseries_rows": self._timeseries_position[0],
+                "timeseries_last_step": -1 if self._timeseries_position[1] is None else self._timeseries_position[1]}
 
     def write_checkpoint(self, folder):
         """Collective checkpoint into folder (atomic; refused for a state holding NaN or Inf)."""
@@ -708,39 +723,104 @@ class Simulation:
     def run(self):
         """Run to run.t_end with output, checkpoints, progress and the closing summary (collective).
 
-        Returns the summary dict; summary["stopped"] names the reason when the run
-        stopped early for resubmission (signal, STOP file, run.max_wall_hours), after
-        writing a checkpoint.
+        Holds the run folder for its duration (io/runfolder.py: a second run into it is refused,
+        a new run does not overwrite an earlier one unless `overwrite`). Returns the summary
+        dict; summary["stopped"] names the reason when the run stopped early for resubmission
+        (signal, STOP file, run.max_wall_hours), after writing a checkpoint;
+        summary["nothing_to_run"] is True for a restart already at run.t_end.
         """
-        from .io.timeseries import TimeSeriesWriter
+        from .io.runfolder import RunFolder
+        folder = self.folder
+        if folder is None:
+            mode = "restart" if self.restart_attrs is not None else ("overwrite" if self.overwrite else "new")
+            folder = RunFolder(self.out_dir, self.comm, mode)
+        try:
+            return self._run(folder)
+        finally:
+            if self.folder is None:
+                folder.release()
 
+    def _open_timeseries(self, toml_text):
+        """Rank 0: the time-series writer (new, or continued after the checkpoint); the kept rows.
+
+        A restart continues the folder's timeseries.h5 after checking it against the checkpoint
+        (io/timeseries.check_resumable). It starts a new one at the checkpoint step, with a
+        warning, when the folder is not the checkpoint's own and has none, or when asked
+        (new_timeseries; an existing file is renamed, not deleted). Raises before changing a file.
+        """
+        from .io.timeseries import TimeSeriesError, TimeSeriesWriter, check_resumable
+        d, out = self.d, self.out_dir
+        path = out / "timeseries.h5"
+        attrs = {k: (np.asarray(v) if isinstance(v, tuple) else v) for k, v in d.as_dict().items()
+                 if k != "si" and v is not None}
+        flush = self.cfg["output"]["flush_seconds"]
+        root = {"run_id": self.run_id, "n_ranks": self.comm.size}
+        warnings = []
+        if self.restart_attrs is not None:
+            a = self.restart_attrs
+            n_rows = int(a["timeseries_rows"]) if "timeseries_rows" in a else None
+            resume = {"step": self.step, "rows": n_rows, "run_id": self.run_id,
+                      "last_step": int(a.get("timeseries_last_step", -1))}
+            own_folder = self.restart_path is not None and \
+                self.restart_path.resolve().parent.parent == out.resolve()
+            start_new = self.new_timeseries or (not path.exists() and not own_folder)
+            if not start_new:
+                return TimeSeriesWriter(path, self.dim, toml_text, attrs, flush, resume=resume), warnings
+            if path.exists():
+                try:
+                    check_resumable(path, self.dim, self.step, n_rows, resume["last_step"], self.run_id)
+                    why = "it could have been continued"
+                except TimeSeriesError as e:
+                    why = e.reason
+                aside = _unused_name(out / f"timeseries.before_step_{self.step}.h5")
+                path.rename(aside)
+                warnings.append(f"--new-timeseries: {path.name} renamed to {aside.name} ({why})")
+            warnings.append(f"this restart starts a new time series at step {self.step} (t = {self.time:.6g}); "
+                            f"the rows before it are in the time series of the checkpoint's run "
+                            f"{self.run_id}")
+            root["first_step"] = self.step
+        return TimeSeriesWriter(path, self.dim, toml_text, attrs, flush, root_attrs=root), warnings
+
+    def _run(self, folder):
         cfg, d, comm = self.cfg, self.d, self.comm
         out = self.out_dir
         restarted = self.restart_attrs is not None
         if self.run_id is None:
             self.run_id = comm.bcast(uuid.uuid4().hex if self.rank == 0 else None)
+        folder.set_run_id(self.run_id)
+        for w in folder.warnings:
+            self.log(f"parsph: warning: {w}")
+        if restarted and self.step >= d.n_steps:
+            self.log(f"parsph: nothing to run: the checkpoint is at step {self.step} (t = {self.time:.6g}), and "
+                     f"run.t_end = {cfg['run']['t_end']:g} is step {d.n_steps}; raise it to continue, e.g. "
+                     f"--set run.t_end={2 * max(cfg['run']['t_end'], self.time):g}. No file was changed.")
+            return {"stopped": None, "nothing_to_run": True, "steps": self.step}
         toml_text = config_mod.to_toml(cfg)
         ts = None
-        if self.rank == 0:
-            out.mkdir(parents=True, exist_ok=True)
-            (out / "snapshots").mkdir(exist_ok=True)
-            (out / "config.resolved.toml").write_text(toml_text)
         rows = {k: [] for k in ("time", "polymer_stress", "Q2_mean", "shear_rate_sph", "kinetic_energy_peculiar",
                                 "pressure_conservative")}
-        failure = None
+        failure, new_series = None, False
         if self.rank == 0:
             try:
-                attrs = {k: (np.asarray(v) if isinstance(v, tuple) else v) for k, v in d.as_dict().items()
-                         if k != "si" and v is not None}
-                ts = TimeSeriesWriter(out / "timeseries.h5", self.dim, toml_text, attrs, cfg["output"]["flush_seconds"],
-                                      resume_step=self.step if restarted else None,
-                                      root_attrs={"run_id": self.run_id, "n_ranks": comm.size})
+                # the time series first: a refused restart must leave every file as it was
+                ts, warnings = self._open_timeseries(toml_text)
+                new_series = ts.kept is None
+                for w in warnings:
+                    self.log(f"parsph: warning: {w}")
                 if ts.kept is not None:
                     for k in rows:
                         rows[k] = list(ts.kept[k])
+                    self._timeseries_position = (ts.rows_on_disk, ts.last_row_step)
+                    self.log(f"  time series: {ts.rows_on_disk} rows up to step {self.step} kept"
+                             + (" (checked against the checkpoint: complete)" if ts.verified else
+                                " (a checkpoint of an older parsph: the row count could not be checked)"))
+                (out / "snapshots").mkdir(exist_ok=True)
+                (out / "config.resolved.toml").write_text(toml_text)
             except CheckpointError as e:
                 failure = str(e)
-        failure = comm.bcast(failure)
+            except OSError as e:
+                failure = f"cannot write the run folder {out}: {e}"
+        failure, new_series = comm.bcast((failure, new_series))
         if failure:
             raise CheckpointError(failure)
         ckpt_dir = out / "checkpoints"
@@ -773,7 +853,7 @@ class Simulation:
             if self.step in snap_steps or (snap_every and self.step % snap_every == 0):
                 self.write_snapshot(out / "snapshots" / f"snap_{self.step:09d}.h5")
 
-        if not restarted:
+        if not restarted or new_series:
             output()
         prog = cfg["run"]["progress_seconds"]
         t_last = time.monotonic()
@@ -798,7 +878,7 @@ class Simulation:
                 output()
                 wall_due = o["checkpoint_wall_hours"] > 0 and time.monotonic() - t_ckpt >= 3600 * o["checkpoint_wall_hours"]
                 if stopped or (ckpt_every and self.step % ckpt_every == 0) or comm.any(wall_due):
-                    self.write_checkpoint(ckpt_dir)
+                    self._checkpoint_after_flush(ts, ckpt_dir)
                     t_ckpt = time.monotonic()
                 if stopped:
                     break
@@ -810,7 +890,7 @@ class Simulation:
                     self.log(f"  step {self.step}/{n_end}  t = {self.time:.3f}/{n_end * self.dt:.3f}  "
                              f"{rate:.3g} particle-steps/s  {format_duration(left)} left")
             if stopped is None:
-                self.write_checkpoint(ckpt_dir)
+                self._checkpoint_after_flush(ts, ckpt_dir)
         except RuntimeGuardError:
             self._diagnostic_snapshot()
             raise
@@ -850,6 +930,27 @@ class Simulation:
             if noise:
                 self.log(noise)
         return summary
+
+    def _checkpoint_after_flush(self, ts, folder):
+        """Flush the time series, then write the checkpoint (collective): rows before checkpoints.
+
+        A checkpoint records the rows on disk, so a restart can check that none is lost; if
+        the rows cannot be written (a full disk), no checkpoint is written (the previous one
+        and its rows stay consistent) and the run stops with OutputError.
+        """
+        problem = None
+        if ts is not None:
+            problem = ts.flush()
+            self._timeseries_position = (ts.rows_on_disk, ts.last_row_step)
+        problem, self._timeseries_position = self.comm.bcast((problem, self._timeseries_position))
+        if problem:
+            latest = self.out_dir / "checkpoints" / "LATEST"
+            last = latest.read_text().strip() if latest.is_file() else None
+            raise OutputError(f"could not write the time series {self.out_dir / 'timeseries.h5'} before the "
+                              f"checkpoint at step {self.step} ({problem}); no checkpoint written. "
+                              + (f"The last good checkpoint is checkpoints/{last}: free space and continue "
+                                 f"with --restart." if last else "No checkpoint exists yet: free space and rerun."))
+        return self.write_checkpoint(folder)
 
     def _diagnostic_snapshot(self):
         """After a failed guard: write the state (as it is) to snapshots/diagnostic_<step>.h5 (collective)."""
@@ -950,6 +1051,15 @@ class _Stopper:
         gathered = self.comm.gather(reasons)
         text = "; ".join(sorted({r for rs in gathered for r in rs})) if self.comm.rank == 0 else None
         return self.comm.bcast(text)
+
+
+def _unused_name(path):
+    """path, or path with .1, .2, ... before the suffix: a name no file has yet."""
+    k, candidate = 0, path
+    while candidate.exists():
+        k += 1
+        candidate = path.with_name(f"{path.stem}.{k}{path.suffix}")
+    return candidate
 
 
 def format_duration(sec):

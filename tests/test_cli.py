@@ -8,7 +8,7 @@ import pytest
 
 from parsph.errors import RuntimeGuardError
 from parsph.simulation import Simulation
-from util import reduced_config
+from util import launcher_env, reduced_config
 
 SMALL = ["box.lengths=[1.0, 1.0]", "sph.n_particles=256", "sph.cutoff=0.25", "sph.skin=0.05",
          "fluid.input_units=reduced", "fluid.c_s=5.0", "polymer.C2=0.1", "polymer.C4=1.0",
@@ -81,12 +81,6 @@ def test_non_finite_state_stops_the_run():
         sim.check_state()
 
 
-def _launcher_env():
-    """The environment for a child mpiexec: without this (singleton) process's MPI variables."""
-    import os
-    return {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
-
-
 def test_mpirun_two_ranks_then_restart_on_one(tmp_path):
     """mpiexec -n 2 python -m mpi4py -m parsph run ..., then --restart on one rank through the CLI."""
     from pathlib import Path
@@ -97,7 +91,7 @@ def test_mpirun_two_ranks_then_restart_on_one(tmp_path):
     sets = [a for s in SMALL + ["output.checkpoint_every_steps=40", "output.timeseries_every=0.01"]
             for a in ("--set", s)]
     r = subprocess.run([str(mpiexec), "-n", "2", sys.executable, "-m", "mpi4py", "-m", "parsph", "run", "--out",
-                        str(out), *sets], capture_output=True, text=True, timeout=300, env=_launcher_env())
+                        str(out), *sets], capture_output=True, text=True, timeout=300, env=launcher_env())
     assert r.returncode == 0, r.stdout + r.stderr
     assert "2 ranks" in r.stdout and "particle files (snapshots, checkpoints): parallel HDF5" in r.stdout
     first = read_timeseries(out / "timeseries.h5")
@@ -118,7 +112,7 @@ def test_too_many_ranks_is_refused_with_the_largest_that_works(tmp_path):
                                     "fluid.c_s=5.0", "run.t_end=0.1"] for a in ("--set", s)]
     r = subprocess.run([str(mpiexec), "--oversubscribe", "-n", "3", sys.executable, "-m", "mpi4py", "-m", "parsph",
                         "run", "--out", str(tmp_path / "r"), *sets], capture_output=True, text=True, timeout=300,
-                       env=_launcher_env())
+                       env=launcher_env())
     assert r.returncode != 0
     assert "use at most 2 ranks for this box and cutoff" in r.stderr
     assert r.stderr.count("parsph: error:") == 1  # reported once (by rank 0), not once per rank
@@ -143,7 +137,7 @@ def test_exception_on_one_rank_aborts_the_job_instead_of_hanging(tmp_path):
     sets = [a for s in SMALL + ["run.t_end=5"] for a in ("--set", s)]
     t0 = time.monotonic()
     r = subprocess.run([str(mpiexec), "-n", "2", sys.executable, str(script), *sets], capture_output=True, text=True,
-                       timeout=120, env=_launcher_env())
+                       timeout=120, env=launcher_env())
     assert r.returncode != 0
     assert "injected failure on rank 1" in r.stderr and "aborting all 2 ranks" in r.stderr
     assert time.monotonic() - t0 < 60

@@ -126,3 +126,9 @@ def rates_2d_one_pass(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, 
     pairs.pair_pass_2d(rows_in, rows_out, rows_self, nbr_rows, nbr_start[:n_owned], nbr_start[1:n_owned + 1],
                        n_owned, False, rc, cw, kernel_id, mass, visc_a, visc_ab, max_row_length)
     pairs.finish_rates_2d(rows_out, rows_self, rho, mass, n_owned, acc, drhodt, gradv)
+
+
+def launcher_env():
+    """The environment for a child mpiexec: without this (singleton) process's MPI variables."""
+    import os
+    return {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}

@@ -405,8 +405,24 @@ if [ "$MODE" = parallel ]; then
             echo 'fi'
             echo 'export OMPI_MCA_rmaps_base_oversubscribe="${OMPI_MCA_rmaps_base_oversubscribe:-1}"'
             echo 'export MPI4PY_LIBMPI="${MPI4PY_LIBMPI:-libmpi.so.40}"'
+            # SIGTERM (what schedulers send) must reach the ranks as a stop-and-checkpoint: Open MPI's
+            # mpiexec kills the ranks on SIGTERM and exits 1, but forwards SIGUSR1 and returns the
+            # ranks' exit code (3). So the launcher runs in the background and SIGTERM becomes SIGUSR1
+            # (docs/reliability.md); stdin is handed on through fd 3 (a background job's is /dev/null).
+            echo 'exec 3<&0'
+            echo "$MPIEXEC \"\$@\" <&3 3<&- &"
+            echo 'pid=$!'
+            echo 'exec 3<&-'
+            echo "trap 'kill -USR1 \$pid 2>/dev/null' TERM"
+            echo "trap 'kill -INT \$pid 2>/dev/null' INT"
+            echo 'while :; do'
+            echo '    wait $pid; rc=$?'
+            echo '    kill -0 $pid 2>/dev/null || break  # wait returns early when a trapped signal arrives'
+            echo 'done'
+            echo 'exit $rc'
+        else
+            echo "exec $MPIEXEC \"\$@\""
         fi
-        echo "exec $MPIEXEC \"\$@\""
     } > "$tmp"
     chmod 755 "$tmp"
     rm -f "$VENV/bin/mpiexec"

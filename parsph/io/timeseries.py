@@ -4,7 +4,15 @@ The file is opened, extended and closed at every flush, so other programs can
 read it while the run goes on (at most flush_seconds of rows are not yet on
 disk). The writer opens it without HDF5 file locking: with locking, a reader
 that keeps the file open (h5py, HDFView) would make the next append fail.
-A flush that still fails keeps its rows and is retried at the next flush.
+A flush that fails keeps its rows and is retried at the next flush; before a
+checkpoint the run flushes and checks (Simulation.run): the rows up to a
+checkpoint are on disk before the checkpoint exists, and the checkpoint records
+how many there are (`timeseries_rows`) and the step of the last one.
+
+A restart (resume) verifies that the file belongs to the checkpoint's run
+(`run_id`) and holds those rows, then cuts the rows written after the checkpoint
+by the interrupted run, so the continued series has neither duplicated nor
+missing rows. Anything else raises TimeSeriesError before the file is changed.
 """
 import sys
 import time
@@ -13,28 +21,47 @@ import h5py
 import numpy as np
 
 from .. import __version__
+from ..errors import CheckpointError
 from .schema import SCHEMA_VERSION, TIMESERIES, TIMESERIES_INTEGER, timeseries_row_shape
+
+
+class TimeSeriesError(CheckpointError):
+    """timeseries.h5 cannot be continued from a checkpoint (missing, damaged, another run's, rows lost)."""
+
+    def __init__(self, reason):
+        super().__init__(f"{reason}; restart with --new-timeseries to start a new time series at the checkpoint "
+                         f"step (an existing file is kept beside it under another name), or restart into a new --out")
+        self.reason = reason
 
 
 class TimeSeriesWriter:
     """Rank 0's writer of timeseries.h5 (the other ranks contribute through reductions).
 
-    resume_step: continue an existing file after a restart: rows with step >
-    resume_step (written after the checkpoint by the interrupted run) are cut,
-    so the continued series has neither duplicated nor missing rows.
+    resume: a dict (step, rows, last_step, run_id) of the checkpoint to continue from
+    (`rows`/`last_step` None for checkpoints of parsph versions that did not record them);
+    the legacy `resume_step` is the same with only the step. `kept` then holds the rows
+    kept (a dict of arrays, for the closing summary) and `verified` says whether their
+    count was checked against the checkpoint.
     """
 
     def __init__(self, path, dim, config_toml, derived_attrs, flush_seconds=10.0, resume_step=None,
-                 root_attrs=None):
+                 root_attrs=None, resume=None):
         self.path = path
         self.flush_seconds = flush_seconds
         self.rows = []
         self.last_flush = time.monotonic()
         self._warned = False
-        if resume_step is not None:
-            self.kept = self._resume(dim, int(resume_step))
+        self.verified = False
+        self.last_row_step = None
+        if resume is None and resume_step is not None:
+            resume = {"step": int(resume_step)}
+        if resume is not None:
+            self.kept = self._resume(dim, resume)
+            self.rows_on_disk = len(self.kept["step"])
+            self.last_row_step = int(self.kept["step"][-1]) if self.rows_on_disk else None
             return
         self.kept = None
+        self.rows_on_disk = 0
         with _open(path, "w") as f:
             for k, v in (root_attrs or {}).items():
                 f.attrs[k] = v
@@ -54,25 +81,16 @@ class TimeSeriesWriter:
                 ds.attrs["units"] = units
                 ds.attrs["description"] = desc
 
-    def _resume(self, dim, step):
-        """Cut rows after `step`; returns the kept rows as a dict of arrays (for the closing summary)."""
-        from ..errors import CheckpointError
-        try:
-            f = _open(self.path, "a")
-        except (OSError, FileNotFoundError) as e:
-            raise CheckpointError(f"cannot continue {self.path} ({e}): the restart needs the run folder's "
-                                  f"time series; restart with --out pointing to the original run folder")
-        with f:
-            names = [n for n in TIMESERIES if n in f]
-            if sorted(names) != sorted(TIMESERIES) or f["polymer_stress"].shape[1:] != (dim, dim):
-                raise CheckpointError(f"{self.path} does not have this parsph's time-series layout in {dim}D "
-                                      f"(datasets {sorted(f.keys())}): continue in a new run folder")
-            steps = f["step"][()]
-            keep = int(np.searchsorted(steps, step, side="right"))
-            kept = {}
+    def _resume(self, dim, resume):
+        """Check the file against the checkpoint, then cut the rows after it; returns the kept rows."""
+        step, n_rows, last_step = int(resume["step"]), resume.get("rows"), resume.get("last_step")
+        run_id = resume.get("run_id")
+        kept = check_resumable(self.path, dim, step, n_rows, last_step, run_id)
+        keep = len(kept["step"])
+        with _open(self.path, "a") as f:
             for name in TIMESERIES:
                 f[name].resize(keep, axis=0)
-                kept[name] = f[name][()]
+        self.verified = n_rows is not None
         return kept
 
     def append(self, row: dict):
@@ -81,8 +99,9 @@ class TimeSeriesWriter:
             self.flush()
 
     def flush(self, final=False):
+        """Append the buffered rows; None when done, else the error (raised when `final`)."""
         if not self.rows:
-            return
+            return None
         try:
             self._append()
         except OSError as e:
@@ -93,9 +112,12 @@ class TimeSeriesWriter:
                       "retrying at the next flush", file=sys.stderr, flush=True)
                 self._warned = True
             self.last_flush = time.monotonic()
-            return
+            return f"{type(e).__name__}: {e}"
+        self.rows_on_disk += len(self.rows)
+        self.last_row_step = int(self.rows[-1]["step"])
         self.rows = []
         self.last_flush = time.monotonic()
+        return None
 
     def _append(self):
         with _open(self.path, "a") as f:
@@ -105,6 +127,66 @@ class TimeSeriesWriter:
                 ds = f[name]
                 ds.resize(n1, axis=0)
                 ds[n0:n1] = np.asarray([r[name] for r in self.rows])
+            f.flush()
+
+
+def check_resumable(path, dim, step, n_rows=None, last_step=None, run_id=None):
+    """The rows of timeseries.h5 up to checkpoint `step` (dict of arrays); TimeSeriesError if it cannot be continued.
+
+    n_rows, last_step: the rows the checkpoint says were on disk and the step of the last one
+    (None: an older checkpoint; then only the rows with step <= `step` are kept, unverified).
+    run_id: the checkpoint's run; a file of another run is refused. Reads only.
+    """
+    try:
+        f = _open(path, "r")
+    except FileNotFoundError:
+        raise TimeSeriesError(f"{path} does not exist, so the restart cannot continue its time series") \
+            from None
+    except OSError as e:
+        raise TimeSeriesError(f"{path} is not a readable HDF5 file ({e})") from None
+    with f:
+        if f.attrs.get("schema") != "parsph.timeseries":
+            raise TimeSeriesError(f"{path} is not a parsph time series (schema = {f.attrs.get('schema')!r})")
+        names = [n for n in TIMESERIES if n in f]
+        if sorted(names) != sorted(TIMESERIES) or f["polymer_stress"].shape[1:] != (dim, dim):
+            raise TimeSeriesError(f"{path} does not have this parsph's time-series layout in {dim}D "
+                                  f"(datasets {sorted(f.keys())})")
+        owner = f.attrs.get("run_id")
+        if run_id is not None and owner is not None and str(owner) != str(run_id):
+            raise TimeSeriesError(f"{path} belongs to run {owner}, the checkpoint to run {run_id}: the restart "
+                                  f"would mix two runs")
+        try:
+            steps = f["step"][()]
+            lengths = {f[name].shape[0] for name in TIMESERIES}
+        except (OSError, KeyError) as e:
+            raise TimeSeriesError(f"{path} is damaged ({e})") from None
+        if len(lengths) != 1:
+            raise TimeSeriesError(f"{path} is damaged: its datasets have different lengths {sorted(lengths)}")
+        if np.any(np.diff(steps) <= 0):
+            bad = int(np.argmax(np.diff(steps) <= 0)) + 1
+            raise TimeSeriesError(f"{path}: the steps are not increasing at row {bad} (step {int(steps[bad - 1])} "
+                                  f"then {int(steps[bad])}): rows of two runs are mixed in it")
+        if n_rows is None:
+            keep = int(np.searchsorted(steps, step, side="right"))
+        else:
+            keep = int(n_rows)
+            have = int(np.searchsorted(steps, step, side="right"))
+            if have >= keep and keep and int(steps[keep - 1]) != int(last_step):
+                raise TimeSeriesError(f"{path}: row {keep - 1} is step {int(steps[keep - 1])}, but the checkpoint "
+                                      f"says its last row was step {last_step}: the file is not the one the "
+                                      f"checkpoint was written with")
+            if have < keep:
+                after = int(steps[have - 1]) if have else None
+                raise TimeSeriesError(
+                    f"{path} holds {have} rows up to the checkpoint's step {step}, the checkpoint was written "
+                    f"after {keep} (the last at step {last_step}): rows "
+                    + (f"after step {after}" if after is not None else "from the start")
+                    + f" up to step {last_step} are missing ({keep - have} rows)")
+        try:
+            kept = {name: f[name][:keep] for name in TIMESERIES}
+        except OSError as e:
+            raise TimeSeriesError(f"{path} is damaged ({e})") from None
+    return kept
 
 
 def _open(path, mode):
