@@ -655,7 +655,24 @@ class Simulation:
                  "le_offset": self.box.offset(self.step), "config": config_mod.to_toml(self.cfg)}
         if self.run_id:
             attrs["run_id"] = self.run_id
+        self._require_room(path, sum(a.nbytes for a in out.values()))
         return write_snapshot(path, self.comm.mpi, out, attrs, backend=self.cfg["output"]["io_backend"])
+
+    def _require_room(self, path, local_bytes):
+        """OSError(ENOSPC), on every rank, when the disk of `path` has no room for a file of the ranks'
+        local_bytes together (with a margin for HDF5's metadata).
+
+        Checked before HDF5 starts: an HDF5 write that runs out of space mid-file has been seen to leave
+        the library in a state where a later close or garbage collection crashes the process.
+        """
+        from .io.runfolder import free_bytes
+        need = 1.1 * float(self.comm.allreduce_sum(np.array([float(local_bytes)]))[0]) + (1 << 20)
+        free = free_bytes(Path(path).parent) if self.rank == 0 else None
+        free = self.comm.bcast(free)
+        if free is not None and free < need:
+            import errno
+            raise OSError(errno.ENOSPC, f"No space left on device: {Path(path).name} needs about "
+                                        f"{need / 2**20:.1f} MiB, {free / 2**20:.1f} MiB are free")
 
     def checkpoint_attrs(self):
         dom = self.domain
@@ -673,13 +690,14 @@ class Simulation:
 
     def write_checkpoint(self, folder):
         """Collective checkpoint into folder (atomic; refused for a state holding NaN or Inf)."""
-        from .io.checkpoint import write_checkpoint
+        from .io.checkpoint import checkpoint_name, write_checkpoint
         self.start()
         if not self._all_finite():
             raise RuntimeGuardError(f"state at step {self.step} holds NaN or Inf: no checkpoint written "
                                     f"(the last good checkpoint in {folder} is kept)")
         n = self.state.n_owned
         fields = {f: getattr(self.state, f)[:n] for f in self.state.checkpoint_fields}
+        self._require_room(Path(folder) / checkpoint_name(self.step), sum(a.nbytes for a in fields.values()))
         keep = self.cfg["output"]["checkpoint_keep"]
         path, backend = write_checkpoint(folder, self.comm.mpi, fields, self.checkpoint_attrs(), keep=keep,
                                          backend=self.cfg["output"]["io_backend"])
@@ -851,7 +869,10 @@ class Simulation:
                     for k in rows:
                         rows[k].append(row[k])
             if self.step in snap_steps or (snap_every and self.step % snap_every == 0):
-                self.write_snapshot(out / "snapshots" / f"snap_{self.step:09d}.h5")
+                try:
+                    self.write_snapshot(out / "snapshots" / f"snap_{self.step:09d}.h5")
+                except OSError as e:  # collective: every rank raises
+                    raise OutputError(self._cannot_write(f"the snapshot at step {self.step}", e)) from None
 
         if not restarted or new_series:
             output()
@@ -894,10 +915,16 @@ class Simulation:
         except RuntimeGuardError:
             self._diagnostic_snapshot()
             raise
+        except OutputError:
+            # a full disk: no further HDF5 writes (HDF5 has been seen to crash on them after ENOSPC);
+            # the rows after the last checkpoint are computed again by the restart
+            ts = None
+            raise
         finally:
             stopper.restore()
-            if ts is not None:
-                ts.flush(final=True)
+            unwritten = ts.flush() if ts is not None else None
+        if comm.bcast(unwritten):
+            raise OutputError(self._cannot_write(f"the last rows of {out / 'timeseries.h5'}", unwritten))
         wall = time.monotonic() - t_loop0
         rate = (self.step - step_loop0) * d.n_particles / max(wall, 1e-9)
         fene = self.comm.allreduce_sum(self.fene_counts.astype(np.float64))  # [predictor reached Q0, updates]
@@ -944,13 +971,20 @@ class Simulation:
             self._timeseries_position = (ts.rows_on_disk, ts.last_row_step)
         problem, self._timeseries_position = self.comm.bcast((problem, self._timeseries_position))
         if problem:
-            latest = self.out_dir / "checkpoints" / "LATEST"
-            last = latest.read_text().strip() if latest.is_file() else None
-            raise OutputError(f"could not write the time series {self.out_dir / 'timeseries.h5'} before the "
-                              f"checkpoint at step {self.step} ({problem}); no checkpoint written. "
-                              + (f"The last good checkpoint is checkpoints/{last}: free space and continue "
-                                 f"with --restart." if last else "No checkpoint exists yet: free space and rerun."))
-        return self.write_checkpoint(folder)
+            raise OutputError(self._cannot_write(f"the time series before the checkpoint at step {self.step} "
+                                                 f"(so no checkpoint was written)", problem))
+        try:
+            return self.write_checkpoint(folder)
+        except OSError as e:  # collective: every rank raises
+            raise OutputError(self._cannot_write(f"the checkpoint at step {self.step}", e)) from None
+
+    def _cannot_write(self, what, why):
+        """The message of an OutputError: what failed and where the run can continue from."""
+        latest = self.out_dir / "checkpoints" / "LATEST"
+        last = latest.read_text().strip() if latest.is_file() else ""
+        where = (f"the last good checkpoint is checkpoints/{last}: make room and continue with --restart"
+                 if last else "no checkpoint exists yet: make room and run again")
+        return f"could not write {what} in {self.out_dir} ({why}); the run stops here, {where}"
 
     def _diagnostic_snapshot(self):
         """After a failed guard: write the state (as it is) to snapshots/diagnostic_<step>.h5 (collective)."""

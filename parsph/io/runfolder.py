@@ -43,6 +43,18 @@ SNAPSHOT_GLOBS = ("snap_*.h5", "diagnostic_*.h5")
 _UNSUPPORTED = {errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOTSUP, errno.ENOSYS, errno.EINVAL}
 
 
+def free_bytes(folder):
+    """Bytes available to this user on the file system of `folder` (None when it cannot be told)."""
+    folder = Path(folder)
+    while not folder.exists() and folder != folder.parent:  # a folder not made yet: the disk it will be on
+        folder = folder.parent
+    try:
+        st = os.statvfs(folder)
+    except OSError:
+        return None
+    return st.f_bavail * st.f_frsize
+
+
 class RunFolderError(ParsphError):
     """The run folder cannot be used: held by another run, holding another run's files, not writable."""
 
