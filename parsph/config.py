@@ -12,16 +12,30 @@ converted; with "reduced" the reduced constants are given directly.
 """
 from __future__ import annotations
 
+import codecs
 import copy
 import dataclasses
 import difflib
+import itertools
 import math
 import tomllib
+from decimal import ROUND_CEILING, ROUND_FLOOR, ROUND_HALF_EVEN, Decimal
 from pathlib import Path
 
 from .errors import ConfigError
 
 K_BOLTZMANN = 1.380649e-23  # [J/K]
+
+# Sizes far beyond any real run but below what breaks parsph's arithmetic; input above them is refused
+# as a mistake before any work (issue 12), not as a physics limit.
+MAX_PARTICLES = 2 ** 53  # particles, and sample dumbbells in all: counts exact in float64; >= 64 bytes
+#                          each, i.e. > 500 PB, more memory than any machine has
+MAX_STEPS = 10 ** 12 - 1  # checkpoint files are named, and sorted, by a 12-digit step number
+MAX_OUTPUTS = 10 ** 9  # time-series rows, snapshots or checkpoints of a run: the run lists their steps,
+#                        and keeps every time-series row in memory (~0.5 kB each) for its summary
+# integers that become fixed-width machine integers: key -> (lowest, highest, the range as messages say it)
+INT_RANGES = {"run.seed": (0, 2 ** 64 - 1, "[0, 2^64 - 1] (the noise is keyed by an unsigned 64-bit seed)")}
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"  # at byte 0, or at 512, 1024, 2048, ... after a user block
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,9 +53,10 @@ def P(default, kind, units, doc, choices=None):
 
 SCHEMA: dict[str, dict[str, Param]] = {
     "run": {
-        "t_end": P(40.0, float, "lambda_H", "simulated time to reach (paper units)"),
+        "t_end": P(40.0, float, "lambda_H", "simulated time to reach (paper units); at most 10^12 - 1 steps"),
         "dt": P(0.0, float, "lambda_H", "time step; 0 = automatic (0.25 rc/(c_s + max|v|), see sph.cfl)"),
-        "seed": P(20031015, int, "1", "seed of the counter-based noise (keyed by seed, step, particle id)"),
+        "seed": P(20031015, int, "1", "seed of the counter-based noise (keyed by seed, step, particle id); "
+                  "an integer in [0, 2^64 - 1]"),
         "progress_seconds": P(15.0, float, "s", "wall-clock interval between progress lines; 0 = quiet"),
         "deterministic": P(False, bool, "-",
                            "sum every particle's pair terms in particle-id order (full lists, gather kernels): "
@@ -55,7 +70,8 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "lengths": P([], list, "L0", "box edge lengths (x: flow, y: gradient, z: vorticity); [] = the unit box L0^dim"),
     },
     "sph": {
-        "n_particles": P(2500, int, "1", "number of fluid particles M (placed on a square/cubic lattice)"),
+        "n_particles": P(2500, int, "1", "number of fluid particles M (placed on a square/cubic lattice); "
+                         "at most 2^53 (~9e15, more than any machine's memory holds)"),
         "kernel": P("lucy", str, "-", "smoothing kernel: 'lucy' (Eq. 58, the paper) or 'wendland_c2' (free of the pairing instability)",
                     ("lucy", "wendland_c2")),
         "cutoff": P(0.08, float, "L0", "kernel cutoff rc (support radius of the kernel)"),
@@ -204,14 +220,18 @@ def _coerce(section, key, value):
     if p.kind is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where} = {value!r}: expected a number [{p.units}] ({p.doc})")
-        value = float(value)
-        if not math.isfinite(value):
+        if not _is_finite_number(value):  # TOML has nan and inf; an integer may be too large for a float
             raise ConfigError(f"{where} = {value!r}: must be finite")
+        value = float(value)
     elif p.kind is int:
         if isinstance(value, float) and value.is_integer():
             value = int(value)
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where} = {value!r}: expected an integer ({p.doc})")
+        if where in INT_RANGES:
+            lo, hi, text = INT_RANGES[where]
+            if not lo <= value <= hi:
+                raise ConfigError(f"{where} = {value}: must be an integer in {text}")
     elif p.kind is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"{where} = {value!r}: expected true or false ({p.doc})")
@@ -221,10 +241,21 @@ def _coerce(section, key, value):
     elif p.kind is list:
         if not isinstance(value, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
             raise ConfigError(f"{where} = {value!r}: expected a list of numbers [{p.units}]")
+        bad = [v for v in value if not _is_finite_number(v)]
+        if bad:
+            raise ConfigError(f"{where} = {value!r}: {bad[0]!r} is not a finite number; give finite numbers "
+                              f"[{p.units}]")
         value = [float(v) for v in value]
     if p.choices is not None and value not in p.choices:
         raise ConfigError(f"{where} = {value!r}: must be one of {', '.join(map(repr, p.choices))}")
     return value
+
+
+def _is_finite_number(v) -> bool:
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an integer beyond the float range
+        return False
 
 
 def merge(base: dict, updates: dict, origin: str = "configuration") -> dict:
@@ -277,22 +308,64 @@ def load(path=None, assignments=None, text=None, validate=True) -> dict:
     cfg = defaults()
     if path is not None:
         path = Path(path)
-        if not path.is_file():
-            raise ConfigError(f"configuration file {path} not found")
-        try:
-            data = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as e:
-            raise ConfigError(f"{path}: not valid TOML: {e}") from None
-        cfg = merge(cfg, data, str(path))
+        cfg = merge(cfg, _parse_toml(_read_config(path), str(path)), str(path))
     if text is not None:
-        data = tomllib.loads(text)
-        cfg = merge(cfg, data, "configuration text")
+        cfg = merge(cfg, _parse_toml(text, "configuration text"), "configuration text")
     if assignments:
         upd = parse_set(assignments)
         cfg = merge(cfg, upd, "--set")
     if validate:
         cfg["box"]["lengths"] = list(resolve(cfg).lengths)  # validates; the stored config names the box
     return cfg
+
+
+def _parse_toml(text, origin):
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{origin}: not valid TOML: {e}") from None
+
+
+def _read_config(path: Path) -> str:
+    """The text of a CONFIG file; ConfigError saying what the path is when it is not a TOML text file."""
+    if path.is_dir():
+        raise ConfigError(f"configuration file {path} is a directory, not a TOML file (did you mean --out {path}?)")
+    if not path.exists():
+        raise ConfigError(f"configuration file {path} not found")
+    if not path.is_file():
+        raise ConfigError(f"configuration file {path} is not a regular file: CONFIG must be a TOML text file")
+    try:
+        with path.open("rb") as f:
+            head = f.read(1 << 16)  # judged before reading the rest: a checkpoint may be gigabytes
+            what = _binary_kind(head)
+            if what:
+                raise ConfigError(f"{path} {what}")
+            raw = head + f.read()
+    except OSError as e:
+        raise ConfigError(f"configuration file {path} cannot be read: {e.strerror or e}") from None
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path} {_not_text(raw, e.start)}") from None
+
+
+def _not_text(data, where):
+    return f"is not a UTF-8 text file (byte {where} is {data[where:where + 1]!r}); CONFIG must be a TOML text file"
+
+
+def _binary_kind(head: bytes):
+    """What the first bytes of a file say it is instead of UTF-8 text (the rest of a message), or None."""
+    if any(head[k:k + 8] == HDF5_SIGNATURE for k in (0, *(512 << i for i in range(8)))):
+        return ("looks like an HDF5 file (a checkpoint or time series?); CONFIG must be a TOML text file; "
+                "to continue from a checkpoint use --restart FILE")
+    nul = head.find(b"\0")
+    if nul >= 0:  # TOML allows no control characters: NUL marks binary data (or UTF-16)
+        return _not_text(head, nul)
+    try:
+        codecs.getincrementaldecoder("utf-8")().decode(head, final=False)  # a character split at the end is fine
+    except UnicodeDecodeError as e:
+        return _not_text(head, e.start)
+    return None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -360,8 +433,171 @@ def lattice_shape(n, lengths):
     return None
 
 
+def _neighbours(n, volume, rc, dim):
+    """Mean number of other particles within rc of a particle at the number density n / volume."""
+    ball = math.pi * rc ** 2 if dim == 2 else 4.0 / 3.0 * math.pi * rc ** 3
+    return n / volume * ball - 1.0
+
+
+def _particle_problems(n, lengths, rc, skin, min_neighbours):
+    """Names of the rules that the particle count, cutoff (> 0) and skin (>= 0) break, in the order they
+    are reported: the one home of these rules, for the checks and for testing suggestions."""
+    half = 0.5 * min(lengths)
+    found = [name for name, bad in (("cutoff", rc >= half), ("skin", rc + skin >= half)) if bad]
+    if not 2 <= n <= MAX_PARTICLES:
+        return found + ["count"]
+    if lattice_shape(n, lengths) is None:
+        found.append("lattice")
+    if _neighbours(n, math.prod(lengths), rc, len(lengths)) < min_neighbours:
+        found.append("neighbours")
+    return found
+
+
+def _short(x, up, ok, digits=2):
+    """A short decimal next to x > 0 (rounded to nearest, else up or down) with `digits` or more significant
+    digits that ok() accepts, or None: a value to suggest."""
+    if not (math.isfinite(x) and x > 0):
+        return None
+    d = Decimal(x)
+    for k in [k for k in (2, 3, 4, 6, 9, 17) if k >= digits]:
+        quantum = Decimal(1).scaleb(d.adjusted() - k + 1)
+        for rounding in (ROUND_HALF_EVEN, ROUND_CEILING if up else ROUND_FLOOR):
+            v = float(d.quantize(quantum, rounding=rounding))
+            if v > 0 and ok(v):
+                return v
+    return None
+
+
+def _fmt(v):
+    """A suggested number as the user would type it: short, and exact."""
+    return f"{v:g}" if float(f"{v:g}") == v else repr(v)
+
+
+def _nearest_lattice(n, lengths, accept, target):
+    """(count, shape) of the lattice (lattice_shape) nearest to n that accept(count) passes, searched from
+    the shapes about `target` particles; None if none is found."""
+    a = (math.prod(lengths) / target) ** (1.0 / len(lengths))  # the lattice spacing of `target` particles
+    for width in (2, 4, 8, 16):
+        axes = [range(max(1, math.floor(L / a) - width), math.ceil(L / a) + width + 1) for L in lengths]
+        found = {}
+        for m in {math.prod(s) for s in itertools.product(*axes)}:
+            shape = lattice_shape(m, lengths) if 2 <= m <= MAX_PARTICLES else None
+            if shape is not None and accept(m):
+                found[m] = shape
+        if found:
+            m = min(found, key=lambda m: (abs(m - n), -m))
+            return m, found[m]
+    return None
+
+
+def _check_particles(n, lengths, rc, skin, min_neighbours):
+    """ConfigError for the first of _particle_problems, with suggestions that pass all of them."""
+    problems = _particle_problems(n, lengths, rc, skin, min_neighbours)
+    if not problems:
+        return
+    dim, volume, half = len(lengths), math.prod(lengths), 0.5 * min(lengths)
+
+    def passes(m=n, c=rc, s=skin, ignore=()):
+        return not set(_particle_problems(m, lengths, c, s, min_neighbours)) - set(ignore)
+
+    def lattice(c=rc, any_count=False):
+        """(M, 'M (a AxB lattice)'): the count nearest to n that passes every rule with cutoff c (any_count:
+        the nearest lattice), or None."""
+        if any_count:
+            found = _nearest_lattice(n, lengths, lambda m: True, max(n, 2))
+        else:
+            # neighbours + 1 grow as n ball/volume: start the search at the count that gives min_neighbours
+            need = (min_neighbours + 1) / (_neighbours(1, volume, c, dim) + 1.0)
+            if need > MAX_PARTICLES:
+                return None
+            found = _nearest_lattice(n, lengths, lambda m: passes(m, c), max(n, need, 2))
+        return found and (found[0], f"{found[0]} (a {'x'.join(map(str, found[1]))} lattice)")
+
+    def cutoff_for(m):
+        """The smallest short cutoff that gives m particles min_neighbours neighbours (and passes), or None."""
+        ball = (min_neighbours + 1) * volume / m
+        exact = math.sqrt(ball / math.pi) if dim == 2 else (3.0 * ball / (4.0 * math.pi)) ** (1.0 / 3.0)
+        return _short(exact, True, lambda c: passes(m, c), digits=3)
+
+    def largest_cutoff(s=skin):  # the largest short cutoff below half - skin, with the particles to go with it
+        c = _short(0.99 * (half - s), False, lambda c: passes(c=c, s=s, ignore=("count", "lattice", "neighbours")))
+        if c is None or passes(c=c, s=s, ignore=("count", "lattice")):
+            return c and f"sph.cutoff = {_fmt(c)}"
+        more = lattice(c)
+        return more and f"sph.cutoff = {_fmt(c)} and sph.n_particles = {more[1]}"
+
+    first = problems[0]
+    alternatives = []
+    if first == "cutoff":
+        text = f"sph.cutoff = {rc} is not smaller than half the smallest box length ({half})"
+        alternatives = [largest_cutoff(), "a larger box"]
+    elif first == "skin":
+        text = f"sph.cutoff + sph.skin = {rc + skin} must be below half the smallest box length ({half})"
+        s = _short(0.99 * (half - rc), False, lambda s: passes(s=s, ignore=("count", "lattice", "neighbours")))
+        alternatives = [s and f"sph.skin <= {_fmt(s)}", largest_cutoff()]
+    elif first == "count" and n > MAX_PARTICLES:
+        text = (f"sph.n_particles = {n}: more particles than any machine can hold (each needs >= 64 bytes); "
+                f"at most 2^53 = {MAX_PARTICLES}")
+    elif first in ("count", "lattice"):
+        text = (f"sph.n_particles = {n}: need at least 2 particles" if first == "count" else
+                f"sph.n_particles = {n} does not fill a lattice in a box {list(lengths)}")
+        nearest = lattice(any_count=True)  # the lattice nearest to n: often fine as it is
+        if nearest and passes(nearest[0]):
+            alternatives = [f"n_particles = {nearest[1]}"]
+        else:
+            c = nearest and cutoff_for(nearest[0])
+            more = lattice()
+            alternatives = [c and f"n_particles = {nearest[1]} and sph.cutoff >= {_fmt(c)}",
+                            more and f"n_particles = {more[1]}"]
+    else:  # neighbours
+        nb = _neighbours(n, volume, rc, dim)
+        text = (f"about {max(nb, 0.0):.1f} neighbours per particle (sph.cutoff = {rc}, {n} particles): need at "
+                f"least {min_neighbours}")
+        c = cutoff_for(n)
+        more = lattice()
+        alternatives = [c and f"sph.cutoff >= {_fmt(c)}", more and f"sph.n_particles = {more[1]}"]
+        if c is None:
+            text += f" (no cutoff below half the box minus the skin, {half - skin:.4g}, gives them)"
+    alternatives = [a for a in alternatives if a]
+    if not alternatives and first != "count":
+        alternatives = ["a lower sph.min_neighbours"]
+    raise ConfigError(text + ("; use " + ", or ".join(alternatives) if alternatives else ""))
+
+
 def resolve(cfg: dict) -> Derived:
     """Validate cfg and derive the reduced constants; raises ConfigError saying what to change."""
+    try:
+        return _resolve(cfg)
+    except (OverflowError, ZeroDivisionError) as e:
+        # the checks in _resolve name the inputs of every such case found; this catches any they miss
+        raise ConfigError(f"the configuration leads to a number out of the floating-point range ({e}): check "
+                          "its values for one off by many orders of magnitude") from None
+
+
+def _in_range(name, formula, inputs, positive=True, strict=True):
+    """formula(): a derived constant; ConfigError naming its inputs when it leaves the floating-point range
+    (overflow, or underflow to 0 where it must be positive); strict=False: return it anyway."""
+    try:
+        value = formula()
+    except (OverflowError, ZeroDivisionError):
+        value = math.inf
+    if strict and not (math.isfinite(value) and (value > 0 if positive else value >= 0)):
+        raise ConfigError(f"{name} = {value:.4g}, from {inputs}, is out of the floating-point range: check them "
+                          "for a value off by many orders of magnitude")
+    return value
+
+
+# the inputs that each reduced constant comes from, by fluid.input_units
+SOURCES = {
+    "si": {"eta": "fluid.eta_s, fluid.rho0, fluid.L0, polymer.lambda_H",
+           "c_s": "fluid.c_p, fluid.T0, fluid.L0, polymer.lambda_H",
+           "C2": "fluid.T0, fluid.eta_s, polymer.bead_radius, polymer.lambda_H, fluid.L0",
+           "C4": "polymer.N_d, fluid.eta_s, polymer.bead_radius, polymer.lambda_H, fluid.rho0, fluid.L0"},
+    "reduced": {"eta": "fluid.eta", "c_s": "fluid.c_s", "C2": "polymer.C2", "C4": "polymer.C4"},
+}
+
+
+def _resolve(cfg: dict) -> Derived:
     run, box, sph, fl, po, le, out = (cfg[s] for s in ("run", "box", "sph", "fluid", "polymer", "lees_edwards", "output"))
     dim = box["dim"]
     lengths = tuple(box["lengths"]) or (1.0,) * dim
@@ -370,16 +606,8 @@ def resolve(cfg: dict) -> Derived:
     if any(L <= 0 for L in lengths):
         raise ConfigError(f"box.lengths = {list(lengths)}: lengths must be positive")
     volume = math.prod(lengths)
-    n = sph["n_particles"]
-    if n < 2:
-        raise ConfigError(f"sph.n_particles = {n}: need at least 2 particles")
-    shape = lattice_shape(n, lengths)
-    if shape is None:
-        a = (volume / n) ** (1.0 / dim)
-        guess = tuple(max(1, round(L / a)) for L in lengths)
-        raise ConfigError(f"sph.n_particles = {n} does not fill a {'x'.join(map(str, guess))}-like lattice "
-                          f"in a box {list(lengths)}; use n_particles = {math.prod(guess)}")
-    spacing = tuple(L / k for L, k in zip(lengths, shape))
+    if not 0.0 < volume < math.inf:
+        raise ConfigError(f"box.lengths = {list(lengths)}: the volume {volume:g} is out of the floating-point range")
     rc = sph["cutoff"]
     skin = sph["skin"]
     if rc <= 0:
@@ -389,21 +617,15 @@ def resolve(cfg: dict) -> Derived:
     if not 0.0 <= sph["shifting"] <= 0.05:
         raise ConfigError(f"sph.shifting = {sph['shifting']}: use 0 (off) or a small coefficient up to 0.05 "
                           "(0.003 was tested)")
-    if rc >= 0.5 * min(lengths):
-        raise ConfigError(f"sph.cutoff = {rc} is not smaller than half the smallest box length "
-                          f"({0.5 * min(lengths)}): use a smaller cutoff or a larger box")
-    if rc + skin >= 0.5 * min(lengths):
-        raise ConfigError(f"sph.cutoff + sph.skin = {rc + skin} must be below half the smallest box length "
-                          f"({0.5 * min(lengths)}): reduce sph.skin")
-    number_density = n / volume
-    ball = math.pi * rc ** 2 if dim == 2 else 4.0 / 3.0 * math.pi * rc ** 3
-    neighbours = number_density * ball - 1.0
-    if neighbours < sph["min_neighbours"]:
-        need = (sph["min_neighbours"] + 1) / number_density
-        rc_need = math.sqrt(need / math.pi) if dim == 2 else (need * 3 / (4 * math.pi)) ** (1 / 3)
-        raise ConfigError(f"about {neighbours:.1f} neighbours per particle (sph.cutoff = {rc}, "
-                          f"{n} particles): need at least {sph['min_neighbours']}; use sph.cutoff >= {rc_need:.4g} "
-                          f"or more particles")
+    if sph["cfl"] <= 0:
+        raise ConfigError(f"sph.cfl = {sph['cfl']}: the Courant number must be positive (e.g. 0.25)")
+    n = sph["n_particles"]
+    # cutoff and skin against the box, the particle count, its lattice and the neighbours, suggesting
+    # values that pass all of these
+    _check_particles(n, lengths, rc, skin, sph["min_neighbours"])
+    shape = lattice_shape(n, lengths)
+    spacing = tuple(L / k for L, k in zip(lengths, shape))
+    neighbours = _neighbours(n, volume, rc, dim)
 
     base = defaults()
     other = (REDUCED_FLUID, REDUCED_POLYMER) if fl["input_units"] == "si" else (SI_FLUID, SI_POLYMER)
@@ -429,11 +651,12 @@ def resolve(cfg: dict) -> Derived:
         v0 = L0 / lam
         zeta = 6.0 * math.pi * eta_s * a_bead
         H = zeta / (4.0 * lam)
-        n0 = N_d / L0 ** 3
-        eta = eta_s / (rho0_si * L0 * v0)
-        c_s = math.sqrt(c_p * T0) / v0
-        C2 = math.sqrt(K_BOLTZMANN * T0 / (H * L0 ** 2))
-        C4 = n0 * H * L0 ** 2 / (rho0_si * v0 ** 2)
+        src = SOURCES["si"]
+        n0 = _in_range("n0 = N_d/L0^3", lambda: N_d / L0 ** 3, "polymer.N_d, fluid.L0", positive=False)
+        eta = _in_range("the reduced eta", lambda: eta_s / (rho0_si * L0 * v0), src["eta"])
+        c_s = _in_range("the reduced c_s", lambda: math.sqrt(c_p * T0) / v0, src["c_s"])
+        C2 = _in_range("C2", lambda: math.sqrt(K_BOLTZMANN * T0 / (H * L0 ** 2)), src["C2"])
+        C4 = _in_range("C4", lambda: n0 * H * L0 ** 2 / (rho0_si * v0 ** 2), src["C4"], positive=False)
         si = dict(v0=v0, zeta=zeta, H=H, n0=n0, eta_p_si=n0 * K_BOLTZMANN * T0 * lam,
                   psi_1_si=2 * n0 * K_BOLTZMANN * T0 * lam ** 2, c_s_si=math.sqrt(c_p * T0))
     else:
@@ -446,6 +669,7 @@ def resolve(cfg: dict) -> Derived:
             raise ConfigError(f"polymer.C2 = {C2}: must be positive")
         if C4 < 0:
             raise ConfigError(f"polymer.C4 = {C4}: must be >= 0")
+        src = SOURCES["reduced"]
     if fl["input_units"] == "si":
         zeta_b = fl["bulk_viscosity"] / (fl["rho0"] * fl["L0"] * si["v0"])
     else:
@@ -461,8 +685,11 @@ def resolve(cfg: dict) -> Derived:
     else:
         visc_a = 5.0 * eta / 3.0
         visc_ab = 5.0 * eta / 3.0
-    C3 = C4 * C2 ** 2
-    C5 = c_s ** 2
+    # a huge viscosity would give dt_viscous = 0
+    _in_range("the friction a + a b", lambda: visc_a + visc_ab, f"{src['eta']}, fluid.bulk_viscosity", positive=False)
+    C3 = _in_range("C3 = C4 C2^2", lambda: C4 * C2 ** 2, ", ".join(dict.fromkeys(
+        f"{src['C2']}, {src['C4']}".split(", "))), positive=False)
+    C5 = _in_range("C5 = c_s^2", lambda: c_s ** 2, src["c_s"])
     protocol = shear_protocol(cfg)
     gdot = protocol.shear_rate
     max_rate = protocol.max_shear_rate()
@@ -470,6 +697,9 @@ def resolve(cfg: dict) -> Derived:
     K = po["dumbbells_per_particle"]
     if K < 1:
         raise ConfigError(f"polymer.dumbbells_per_particle = {K}: use at least 1 (1 = the model of Sec. VI)")
+    if n * K > MAX_PARTICLES:
+        raise ConfigError(f"polymer.dumbbells_per_particle = {K} with {n} particles is {n * K:.3g} sample "
+                          f"dumbbells, more than any machine can hold: at most 2^53 = {MAX_PARTICLES} in all")
     if po["spring"] == "fene" and po["fene_b"] <= 0:
         raise ConfigError(f"polymer.fene_b = {po['fene_b']}: the FENE extensibility b must be positive (e.g. 50)")
     Q0sq = po["fene_b"] * C2 ** 2 if po["spring"] == "fene" else math.inf
@@ -499,8 +729,11 @@ def resolve(cfg: dict) -> Derived:
     # --- energy equation
     non_iso = en["model"] == "non_isothermal"
     if fl["input_units"] == "si":
-        c_v = en["c_v"] * fl["T0"] / si["v0"] ** 2
-        kappa = en["conductivity"] * fl["T0"] * po["lambda_H"] / (fl["rho0"] * fl["L0"] ** 2 * si["v0"] ** 2)
+        c_v = _in_range("the reduced c_v", lambda: en["c_v"] * fl["T0"] / si["v0"] ** 2,
+                        "energy.c_v, fluid.T0, fluid.L0, polymer.lambda_H", strict=non_iso)
+        kappa = _in_range("the reduced conductivity", lambda: en["conductivity"] * fl["T0"] * po["lambda_H"] / (
+            fl["rho0"] * fl["L0"] ** 2 * si["v0"] ** 2),
+            "energy.conductivity, fluid.T0, fluid.rho0, fluid.L0, polymer.lambda_H", positive=False, strict=non_iso)
         si.update(c_v_reduced=c_v, conductivity_reduced=kappa)
     else:
         c_v, kappa = en["c_v_reduced"], en["conductivity_reduced"]
@@ -554,12 +787,57 @@ def resolve(cfg: dict) -> Derived:
                           f"use run.dt <= {0.1 / max(max_rate, 1.0):.4g}")
     if run["t_end"] <= 0:
         raise ConfigError(f"run.t_end = {run['t_end']}: must be positive")
-    n_steps = int(round(run["t_end"] / dt))
+    t_end = run["t_end"]
+    steps = t_end / dt if dt > 0 else math.inf
+    if not steps <= MAX_STEPS:
+        limits = {"acoustic": dt_acoustic, "viscous": dt_viscous, "relaxation": dt_relax, "heat": dt_heat,
+                  "diffusion": dt_diffusion, "conformation diffusion": 0.5 * dt_conformation}
+        longest = _short(MAX_STEPS * dt, False, lambda t: t / dt <= MAX_STEPS)
+        fixes = [f"run.t_end <= {_fmt(longest)}"] if longest else []
+        if run["dt"] > 0:
+            which = "run.dt"
+        else:
+            which = f"the automatic dt (its {min(limits, key=limits.get)} limit)"
+            fixes.append("check the inputs that make dt this small")
+        raise ConfigError(f"run.t_end = {t_end:g} is {steps:.3g} steps of {which} = {dt:.4g}: at most {MAX_STEPS} "
+                          f"steps (checkpoint files carry a 12-digit step); use {', or '.join(fixes)}")
+    n_steps = int(round(steps))
+    for key in ("timeseries_every", "snapshot_every", "steady_after", "flush_seconds"):
+        if out[key] < 0:
+            raise ConfigError(f"output.{key} = {out[key]}: must be >= 0 [{SCHEMA['output'][key].units}]")
+    if run["progress_seconds"] < 0:
+        raise ConfigError(f"run.progress_seconds = {run['progress_seconds']}: must be >= 0 (0 = quiet)")
+    times = [("output.timeseries_every", out["timeseries_every"]), ("output.snapshot_every", out["snapshot_every"])]
+    for key, t in times + [("output.snapshot_times", t) for t in out["snapshot_times"]]:
+        if t < 0:
+            raise ConfigError(f"{key} = {out['snapshot_times']}: snapshot times must be >= 0 [lambda_H]")
+        if not t / dt <= MAX_STEPS:  # its step number would not fit a run (or, beyond, not even a float)
+            raise ConfigError(f"{key}: {t:g} is {t / dt:.3g} steps of dt = {dt:.4g}, beyond the longest run "
+                              f"({MAX_STEPS} steps): use at most run.t_end = {t_end:g}")
     ts_every = max(1, int(round(out["timeseries_every"] / dt)))
-    if out["timeseries_every"] < 0 or out["snapshot_every"] < 0:
-        raise ConfigError("output intervals must be >= 0")
+    # the run lists every output step, and keeps every time-series row, in memory: bound their number
+    snap_every = int(round(out["snapshot_every"] / dt))  # as Simulation.run counts them (0 = none)
+    ckpt_every = out["checkpoint_every_steps"]
+    for key, every, what in (("output.timeseries_every", ts_every, "time-series rows"),
+                             ("output.snapshot_every", snap_every, "snapshots"),
+                             ("output.checkpoint_every_steps", ckpt_every, "checkpoints")):
+        if every > 0 and n_steps // every > MAX_OUTPUTS:
+            least = -(-n_steps // MAX_OUTPUTS)  # in steps
+            if key != "output.checkpoint_every_steps":  # a time that rounds to at least `least` steps
+                least = _short(least * dt, True, lambda v: round(v / dt) >= least)
+            raise ConfigError(f"{key} = {out[key.split('.')[1]]:g} gives {n_steps // every:.3g} {what} in "
+                              f"run.t_end = {t_end:g}: at most {MAX_OUTPUTS:.0e} (the run lists them in memory); "
+                              f"use {key} >= {_fmt(least)}")
     if out["block_time"] <= 0:
         raise ConfigError(f"output.block_time = {out['block_time']}: must be positive")
+    # the summary makes an array of the block edges over the rows' span (their range plus one interval):
+    # a tiny block_time would exhaust memory at the end of the run
+    span = t_end + min(ts_every * dt, t_end)
+    if span / out["block_time"] > MAX_OUTPUTS:
+        least = _short(span / MAX_OUTPUTS, True, lambda v: span / v <= MAX_OUTPUTS)
+        raise ConfigError(f"output.block_time = {out['block_time']:g} gives up to {span / out['block_time']:.3g} "
+                          f"blocks in run.t_end = {t_end:g}: at most {MAX_OUTPUTS:.0e}; use output.block_time >= "
+                          f"{_fmt(least)}")
     if out["checkpoint_every_steps"] < 0 or out["checkpoint_wall_hours"] < 0 or run["max_wall_hours"] < 0:
         raise ConfigError("output.checkpoint_every_steps, output.checkpoint_wall_hours and run.max_wall_hours "
                           "must be >= 0 (0 = off)")
