@@ -212,12 +212,9 @@ class Job:
         self.keep_old = keep_old         # a restart continues the folder's run
 
     def clean(self):
-        """Remove the output of a previous run in this folder (it would mix with the new one)."""
-        old = [self.folder / f for f in RUN_FILES if (self.folder / f).exists()]
-        old += sorted((self.folder / "snapshots").glob("snap_*.h5")) if (self.folder / "snapshots").is_dir() else []
-        for p in old:
-            p.unlink()
-        self.replaced = any(p.name != "run.log" for p in old)
+        """Note whether a previous run is replaced; parsph deletes its files itself (--overwrite), under
+        the folder's lock, so that a sweep never deletes the files of a run that still holds the folder."""
+        self.replaced = any((self.folder / f).exists() for f in RUN_FILES if f != "run.log")
 
     def start(self, env):
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -444,6 +441,8 @@ def plan(args):
         cmd = launch_prefix(args.np_) + ([config_path] if config_path else []) + ["--out", str(folder)]
         if args.restart is not None:
             cmd += ["--restart"] + ([str(Path(args.restart).resolve())] if args.restart != "LATEST" else [])
+        else:
+            cmd += ["--overwrite"]  # "without --restart a previous run in DIR/gdot_<rate> is replaced"
         for s in per_job[r] + list(args.sets):
             cmd += ["--set", s]
         jobs.append(Job(r, cmd, folder, label=f"gdot {rate_label(r)}", keep_old=args.restart is not None))
