@@ -4,6 +4,13 @@ Every rank of a communicator holds some particles (rows, possibly none). A parti
 has one root dataset per field, of shape (N, ...), N the total over the ranks, in rank-block
 order: rank r's rows occupy [rank_offsets[r], rank_offsets[r+1]) (DESIGN-NOTES 8.8).
 
+Checksums: the group /digests holds, for every field, a dataset of the same name, shape
+(n_ranks, 16) uint8: row r is the blake2b digest (digest_size=16; group attribute
+algorithm = "blake2b-128") of the C-contiguous bytes of writer rank r's rows of that field,
+in the dtype stored in the file. The reader hashes the rows it gets back and compares, so
+flipped bytes in the raw data are refused at load instead of surfacing as bad physics
+later. Files without /digests (older parsph) are read unverified.
+
 Both functions are collective: every rank of `comm` must call them, also a rank with zero
 rows, and every rank returns or raises together (no rank is left waiting in MPI).
 
@@ -19,6 +26,7 @@ Write backends:
   ranks never open the file.
 - "serial": one rank, plain h5py (the gather backend without messages).
 """
+import hashlib
 import os
 
 import h5py
@@ -31,6 +39,15 @@ BACKENDS = ("auto", "mpio", "gather", "serial")
 RESERVED_ATTRS = ("ordering", "rank_offsets", "n_ranks", "io_backend", "complete")
 _MAX_MPI_BYTES = (1 << 31) - 1  # MPI counts and HDF5/MPI-IO calls are limited to 2 GiB
 _TAG = 0x5053  # tag of the gather backend's messages (all received before returning)
+DIGESTS = "digests"  # the group of the checksums; not a particle field, so not a field name
+DIGEST_ALGORITHM = "blake2b-128"
+DIGEST_SIZE = 16
+_HASH_PIECE_BYTES = 1 << 26  # verification reads rows it does not hold in pieces of this size
+
+
+class BrokenFileError(CheckpointError):
+    """The file is missing or broken (unreadable, incomplete, inconsistent, failing its
+    checksums), as opposed to a request it cannot serve: an earlier file may do instead."""
 
 
 def h5py_has_mpi() -> bool:
@@ -47,7 +64,9 @@ def write_particle_file(path, comm, fields, attrs, dataset_attrs=None, backend="
     `attrs` become root attributes, `dataset_attrs` (name -> dict) attributes of the
     datasets; both are taken from rank 0. Added root attributes: ordering="rank_blocks",
     rank_offsets (int64, P+1: exclusive prefix sum of the row counts), n_ranks,
-    io_backend, and, written last, complete=True.
+    io_backend, and, written last, complete=True. Added group: /digests, the checksum of
+    every rank's rows of every field (module docstring), written before `complete`; a
+    field may therefore not be called "digests".
 
     Guarantees:
     - the file is written to `path + ".tmp"` and renamed to `path` (os.replace, by rank 0,
@@ -79,11 +98,18 @@ def write_particle_file(path, comm, fields, attrs, dataset_attrs=None, backend="
     unknown = sorted(set(dataset_attrs) - set(names))
     if unknown:
         raise ValueError(f"dataset_attrs names {unknown}, which are not in fields {names}")
+    if DIGESTS in names:
+        raise ValueError(f"a field must not be called {DIGESTS!r}: write_particle_file keeps the "
+                         "checksums under that name")
 
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    blocks = comm.gather({name: _digest([arrays[name]]) for name in names}, root=0)
+    digests = None if blocks is None else {  # rank 0: name -> (P, 16), row r = rank r's rows
+        name: np.frombuffer(b"".join(block[name] for block in blocks), np.uint8).reshape(-1, DIGEST_SIZE)
+        for name in names}
     layout = _Layout(comm.Get_rank(), names, arrays, offsets, dataset_attrs, max_chunk_bytes,
                      {**attrs, "ordering": "rank_blocks", "rank_offsets": offsets,
-                      "n_ranks": comm.Get_size(), "io_backend": backend})
+                      "n_ranks": comm.Get_size(), "io_backend": backend}, digests)
     failure = None
     try:
         if backend == "mpio":
@@ -122,27 +148,50 @@ def read_particle_file(path, comm, names=None, block="even", optional=()) -> tup
     - "all": every rank reads every row.
     `optional`: further datasets read when the file has them (a model's extra fields).
 
+    Every dataset read is verified against the file's checksums (/digests): writer block b
+    (rows [rank_offsets[b], rank_offsets[b+1])) is hashed by rank b % P, from the rows that
+    rank has read when they contain the block, else read once more from the file; so "own"
+    and "all" cost no extra read and "even" one read of the file in total.
+
     Returns (fields, attrs): name -> numpy array of this rank's rows, and the root attributes.
     Raises CheckpointError on every rank, with a message naming the file, when on any rank
     the file is missing, is not readable HDF5 (truncated, corrupted), was not completely
-    written (`complete` missing or false), lacks a requested dataset or has datasets whose
-    length disagrees with rank_offsets[-1].
+    written (`complete` missing or false), lacks a requested dataset, has datasets whose
+    length disagrees with rank_offsets[-1], or rows that do not match their checksum (all
+    these as the subclass BrokenFileError), or when block="own" does not fit the file.
     """
     if block not in ("even", "own", "all"):
         raise ValueError(f"block must be 'even', 'own' or 'all', got {block!r}")
-    path = str(path)
-    fields, attrs, problem = {}, {}, None
-    try:
-        fields, attrs = _read_block(path, comm.Get_rank(), comm.Get_size(), names, block, optional)
-    except CheckpointError as exc:
-        problem = str(exc)
-    except Exception as exc:  # anything else must not leave the other ranks waiting
-        problem = f"particle file {path} could not be read: {type(exc).__name__}: {exc}"
-    problems = comm.allgather(problem)
-    first = next((p for p in problems if p), None)
-    if first is not None:
-        raise CheckpointError(problem or f"on rank {problems.index(first)}: {first}")
+    fields, attrs, _ = _collectively(comm, str(path), names, block, optional)
     return fields, attrs
+
+
+def verify_particle_file(path, comm) -> bool:
+    """Check every dataset of a particle file against its checksums, keeping no rows; collective.
+
+    Returns True when verified, False when the file has no checksums (written by a parsph
+    before they existed; nothing to check). Raises CheckpointError on every rank as
+    read_particle_file does.
+    """
+    return _collectively(comm, str(path), None, None, ())[2]
+
+
+def _collectively(comm, path, names, block, optional):
+    """_read_block on every rank; every rank returns, or raises together: BrokenFileError
+    when that is the cause on any rank, else CheckpointError (the same class everywhere)."""
+    result, problem, broken = ({}, {}, False), None, False
+    try:
+        result = _read_block(path, comm.Get_rank(), comm.Get_size(), names, block, optional)
+    except CheckpointError as exc:
+        problem, broken = str(exc), isinstance(exc, BrokenFileError)
+    except Exception as exc:  # anything else must not leave the other ranks waiting
+        problem, broken = f"particle file {path} could not be read: {type(exc).__name__}: {exc}", True
+    problems = comm.allgather((problem, broken))
+    first = next((r for r, (p, _) in enumerate(problems) if p), None)
+    if first is not None:
+        error = BrokenFileError if any(b for _, b in problems) else CheckpointError
+        raise error(problem or f"on rank {first}: {problems[first][0]}")
+    return result
 
 
 # ----------------------------------------------------------------------------------------
@@ -152,7 +201,8 @@ def read_particle_file(path, comm, names=None, block="even", optional=()) -> tup
 class _Layout:
     """What every backend needs: the fields in file order, the rank blocks, the attributes."""
 
-    def __init__(self, rank, names, arrays, offsets, dataset_attrs, max_chunk_bytes, root_attrs):
+    def __init__(self, rank, names, arrays, offsets, dataset_attrs, max_chunk_bytes, root_attrs,
+                 digests):
         self.rank = rank
         self.names = names
         self.arrays = arrays
@@ -161,6 +211,7 @@ class _Layout:
         self.dataset_attrs = dataset_attrs
         self.max_chunk_bytes = max_chunk_bytes
         self.root_attrs = root_attrs
+        self.digests = digests  # rank 0: name -> (P, 16) uint8; None on the other ranks
 
     def rows_per_piece(self, name):
         """Rows of `name` per message / write call: as many as fit in max_chunk_bytes, >= 1."""
@@ -169,13 +220,18 @@ class _Layout:
         return max(1, self.max_chunk_bytes // max(row_bytes, 1))
 
     def create_datasets(self, f):
-        """Create every dataset with its global shape and attributes (collective under mpio)."""
+        """Create every dataset with its global shape and attributes, and the checksum
+        datasets (collective under mpio)."""
         n_total = int(self.offsets[-1])
         for name in self.names:
             array = self.arrays[name]
             dset = f.create_dataset(name, shape=(n_total,) + array.shape[1:], dtype=array.dtype)
             for key, value in self.dataset_attrs.get(name, {}).items():
                 dset.attrs[key] = value
+        group = f.create_group(DIGESTS)
+        group.attrs["algorithm"] = DIGEST_ALGORITHM
+        for name in self.names:
+            group.create_dataset(name, shape=(len(self.counts), DIGEST_SIZE), dtype=np.uint8)
 
     def write_root_attrs(self, f):
         """Root attributes, `complete = True` last of all."""
@@ -183,6 +239,18 @@ class _Layout:
             f.attrs[key] = value
         f.flush()
         f.attrs["complete"] = True
+
+
+def _digest(pieces):
+    """The 16-byte blake2b digest of the C-contiguous bytes of the row arrays `pieces`, in order.
+
+    The writer hashes its arrays, whose dtype is the one the dataset is created with, and
+    the reader what h5py returns, in that same dtype: the same bytes when the file is intact.
+    """
+    hasher = hashlib.blake2b(digest_size=DIGEST_SIZE)
+    for rows in pieces:
+        hasher.update(np.ascontiguousarray(rows).reshape(-1).view(np.uint8))
+    return hasher.digest()
 
 
 def _row_pieces(n_rows, rows_per_piece):
@@ -264,16 +332,23 @@ def _write_mpio(tmp, comm, layout):
             mine = _row_pieces(len(array), rows_per_piece)
             for call in range(n_calls):
                 a, b = mine[call] if call < len(mine) else (0, 0)
-                piece = array[a:b]
-                file_space, memory_space = dset.id.get_space(), h5s.create_simple(piece.shape)
-                if piece.size:
-                    corner = (start + a,) + (0,) * (array.ndim - 1)
-                    file_space.select_hyperslab(corner, piece.shape)
-                else:  # this rank takes part in the collective call with nothing to write
-                    file_space.select_none()
-                    memory_space.select_none()
-                dset.id.write(memory_space, file_space, piece, dxpl=xfer)
+                _write_collective(dset, array[a:b], start + a, xfer)
+        nothing = np.empty((0, DIGEST_SIZE), np.uint8)
+        for name in layout.names:  # rank 0 writes every rank's checksums, the others nothing
+            _write_collective(f[DIGESTS][name], nothing if layout.digests is None
+                              else layout.digests[name], 0, xfer)
         layout.write_root_attrs(f)
+
+
+def _write_collective(dset, piece, row, xfer):
+    """One collective H5Dwrite of `piece` at rows [row, row + len(piece)) of `dset`."""
+    file_space, memory_space = dset.id.get_space(), h5s.create_simple(piece.shape)
+    if piece.size:
+        file_space.select_hyperslab((row,) + (0,) * (piece.ndim - 1), piece.shape)
+    else:  # this rank takes part in the collective call with nothing to write
+        file_space.select_none()
+        memory_space.select_none()
+    dset.id.write(memory_space, file_space, piece, dxpl=xfer)
 
 
 def _write_by_rank0(tmp, comm, layout):
@@ -313,6 +388,8 @@ def _write_by_rank0(tmp, comm, layout):
                         failure = exc
     try:
         if failure is None:
+            for name in layout.names:
+                f[DIGESTS][name][...] = layout.digests[name]
             layout.write_root_attrs(f)
     except Exception as exc:
         failure = exc
@@ -348,24 +425,28 @@ def _publish(tmp, path):
 
 
 def _read_block(path, rank, size, names, block, optional=()):
-    """One rank's part of read_particle_file: checks and reads, raising CheckpointError."""
+    """One rank's part of read_particle_file: checks, reads and verifies, raising CheckpointError
+    (BrokenFileError for a missing or broken file).
+
+    block=None reads no rows (verify_particle_file). Returns (fields, attrs, verified).
+    """
     if not os.path.exists(path):
-        raise CheckpointError(f"particle file {path} does not exist; check the path "
+        raise BrokenFileError(f"particle file {path} does not exist; check the path "
                               "(or pick another snapshot/checkpoint)")
     try:
         f = h5py.File(path, "r")
     except OSError as exc:
-        raise CheckpointError(f"particle file {path} is not a readable HDF5 file (truncated or "
+        raise BrokenFileError(f"particle file {path} is not a readable HDF5 file (truncated or "
                               f"corrupted: {exc}); use an earlier file") from exc
     with f:
         attrs = dict(f.attrs)
         if not attrs.get("complete", False):
-            raise CheckpointError(f"particle file {path} was not completely written (its "
+            raise BrokenFileError(f"particle file {path} was not completely written (its "
                                   "'complete' attribute is missing or false, the writer was "
                                   "interrupted); use an earlier file")
         offsets = np.asarray(attrs.get("rank_offsets", []), dtype=np.int64)
         if offsets.ndim != 1 or len(offsets) < 2 or offsets[0] != 0 or np.any(np.diff(offsets) < 0):
-            raise CheckpointError(f"particle file {path} has no valid 'rank_offsets' attribute "
+            raise BrokenFileError(f"particle file {path} has no valid 'rank_offsets' attribute "
                                   f"(got {offsets.tolist()}); it is not a parsph particle file")
         n_total = int(offsets[-1])
         if names is None:
@@ -373,12 +454,12 @@ def _read_block(path, rank, size, names, block, optional=()):
         names = list(names) + [k for k in optional if k not in names and isinstance(f.get(k), h5py.Dataset)]
         for name in names:
             if not isinstance(f.get(name), h5py.Dataset):
-                raise CheckpointError(f"particle file {path} has no dataset {name!r} (it has "
+                raise BrokenFileError(f"particle file {path} has no dataset {name!r} (it has "
                                       f"{sorted(f.keys())}); it was written for another purpose "
                                       "or by another version")
             shape = f[name].shape
             if not shape or shape[0] != n_total:
-                raise CheckpointError(f"particle file {path}: dataset {name!r} has shape {shape} "
+                raise BrokenFileError(f"particle file {path}: dataset {name!r} has shape {shape} "
                                       f"but rank_offsets says {n_total} rows; the file is damaged")
         if block == "own":
             if int(attrs.get("n_ranks", -1)) != size or len(offsets) != size + 1:
@@ -388,7 +469,43 @@ def _read_block(path, rank, size, names, block, optional=()):
             lo, hi = int(offsets[rank]), int(offsets[rank + 1])
         elif block == "even":
             lo, hi = rank * n_total // size, (rank + 1) * n_total // size
-        else:
+        elif block == "all":
             lo, hi = 0, n_total
+        else:
+            lo, hi = 0, 0
         fields = {name: f[name][lo:hi] for name in names}
-    return fields, attrs
+        verified = _verify(f, path, names, offsets, rank, size, lo, fields)
+    return fields, attrs, verified
+
+
+def _verify(f, path, names, offsets, rank, size, lo, fields):
+    """Compare writer blocks rank, rank + size, ... of the datasets `names` with /digests.
+
+    False when the file has no /digests (nothing to compare), True when they match;
+    CheckpointError naming the dataset and the rows otherwise. A block inside the rows
+    this rank has read ([lo, lo + len(fields[name]))) is hashed from them, else from the file.
+    """
+    group = f.get(DIGESTS)
+    if not isinstance(group, h5py.Group):
+        return False
+    n_blocks = len(offsets) - 1
+    for name in names:
+        stored = group.get(name)
+        if not isinstance(stored, h5py.Dataset) or stored.shape != (n_blocks, DIGEST_SIZE):
+            raise BrokenFileError(f"particle file {path} is corrupted: the checksums of dataset "
+                                  f"{name!r} are missing or not of shape ({n_blocks}, {DIGEST_SIZE}); "
+                                  "use an earlier file")
+        stored, dset, mine = stored[()], f[name], fields[name]
+        for b in range(rank, n_blocks, size):
+            a, z = int(offsets[b]), int(offsets[b + 1])
+            if lo <= a and z <= lo + len(mine):
+                digest = _digest([mine[a - lo:z - lo]])
+            else:  # read in bounded pieces: the block may be much more than this rank's share
+                row_bytes = dset.dtype.itemsize * int(np.prod(dset.shape[1:], dtype=np.int64))
+                step = max(1, _HASH_PIECE_BYTES // max(1, row_bytes))
+                digest = _digest(dset[c:min(c + step, z)] for c in range(a, z, step))
+            if digest != stored[b].tobytes():
+                raise BrokenFileError(f"particle file {path} is corrupted: dataset {name!r} rows "
+                                      f"[{a}, {z}) (written by rank {b}) do not match their "
+                                      "checksum; use an earlier file")
+    return True

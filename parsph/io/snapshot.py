@@ -2,7 +2,9 @@
 
 Written collectively by all ranks (io/particles.py); the caller hands every
 rank the particles of a contiguous id range, in id order, so the file is sorted
-by id whatever the number of ranks.
+by id whatever the number of ranks. Like every particle file a snapshot carries
+the group /digests, a blake2b-128 checksum per field and writer rank (io/particles.py),
+which read_snapshot verifies.
 """
 import numpy as np
 
@@ -26,7 +28,11 @@ def write_snapshot(path, comm, fields, attrs, backend="auto"):
 
 
 def read_snapshot(path, comm=None):
-    """All rows of a snapshot, sorted by id, plus 'attrs' (serial read when comm is None)."""
+    """All rows of a snapshot, sorted by id, plus 'attrs' (serial read when comm is None).
+
+    CheckpointError, naming the file, when it is broken or its rows do not match their
+    checksums (each rank verifies its share of the writer blocks; snapshots of older
+    parsph without checksums are read unverified)."""
     if comm is None:
         from mpi4py import MPI
         comm = MPI.COMM_SELF
