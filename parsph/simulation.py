@@ -706,9 +706,8 @@ class Simulation:
     def _load_checkpoint(self, path):
         """State, step and domain bookkeeping from a checkpoint (collective; CheckpointError if unusable)."""
         from .io.checkpoint import read_checkpoint
-        from .io.particles import read_particle_file
         # attributes first (every rank), to refuse a mismatch before reading the particles
-        _, attrs = read_particle_file(path, self.comm.mpi, names=[], block="even")
+        _, attrs = read_checkpoint(path, self.comm.mpi, block="even", names=[])
         check_compatible(path, attrs, self.cfg, self.d)
         same_layout = int(attrs["n_ranks"]) == self.comm.size
         fields, attrs = read_checkpoint(path, self.comm.mpi, block="own" if same_layout else "even")

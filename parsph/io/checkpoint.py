@@ -54,12 +54,23 @@ def write_checkpoint(folder, comm, fields, attrs, keep=2, backend="auto"):
         tmp = folder / (LATEST + ".tmp")
         tmp.write_text(path.name + "\n")
         os.replace(tmp, folder / LATEST)
-        old = sorted(folder.glob("ckpt_*.h5"))
-        for p in old[:-keep]:
+        # rotation: only this run's checkpoints (a file of another run, or one that cannot be read, stays)
+        ours = [p for p in sorted(folder.glob("ckpt_*.h5")) if run_id_of(p) == str(attrs.get("run_id", ""))]
+        for p in ours[:-keep]:
             if p != path:
                 p.unlink(missing_ok=True)
     comm.Barrier()
     return path, used
+
+
+def run_id_of(path):
+    """The run_id attribute of a parsph file, or None when it cannot be read."""
+    import h5py
+    try:
+        with h5py.File(path, "r") as f:
+            return str(f.attrs.get("run_id", ""))
+    except (OSError, ValueError):
+        return None
 
 
 def latest_checkpoint(folder):
@@ -70,7 +81,13 @@ def latest_checkpoint(folder):
         found = sorted(folder.glob("ckpt_*.h5"))
         hint = f" (found {found[-1].name}: pass it with --restart FILE)" if found else ""
         raise CheckpointError(f"no checkpoint to restart from: {pointer} does not exist{hint}")
-    path = folder / pointer.read_text().strip()
+    name = pointer.read_text(errors="replace").strip()
+    if not name:
+        found = sorted(folder.glob("ckpt_*.h5"))
+        hint = (f"the newest checkpoint there is {found[-1].name}: pass it with --restart {found[-1]}" if found
+                else "there is no checkpoint in that folder")
+        raise CheckpointError(f"{pointer} is empty (it should name the newest checkpoint): {hint}")
+    path = folder / name
     if not path.is_file():
         raise CheckpointError(f"{pointer} names {path.name}, which does not exist: pass a checkpoint with "
                               f"--restart FILE")
