@@ -213,14 +213,20 @@ def test_a_restart_refuses_a_time_series_with_missing_rows(finished_run):
     assert data["step"][0] == 36 and attrs["first_step"] == 36 and data["step"][-1] == 53
 
 
-def test_a_restart_without_the_time_series(finished_run, tmp_path):
+@pytest.mark.parametrize("damage", ["missing", "truncated"])
+def test_a_restart_without_a_usable_time_series(finished_run, tmp_path, damage):
     """Same folder: refused, no file changed. New folder: a new series at the checkpoint step."""
     out = finished_run
-    (out / "timeseries.h5").unlink()
+    ts = out / "timeseries.h5"
+    if damage == "missing":
+        ts.unlink()
+    else:
+        ts.write_bytes(ts.read_bytes()[:2000])
     before = folder_bytes(out)
     r = parsph("run", "--out", out, "--restart", *sets("run.t_end=0.6"))
-    assert r.returncode == 2 and "does not exist" in r.stderr and "--new-timeseries" in r.stderr, r.stderr
-    assert folder_bytes(out) == before and not (out / "timeseries.h5").exists()
+    says = "does not exist" if damage == "missing" else "is not a readable HDF5 file"
+    assert r.returncode == 2 and says in r.stderr and "--new-timeseries" in r.stderr, r.stderr
+    assert folder_bytes(out) == before and ts.exists() == (damage == "truncated")
     new = tmp_path / "continued"
     r = parsph("run", "--out", new, "--restart", out / "checkpoints" / "ckpt_000000000036.h5", *sets("run.t_end=0.6"))
     assert r.returncode == 0, r.stdout + r.stderr
