@@ -466,7 +466,7 @@ def describe_cross(cc):
 
 def git(*args, cwd=ROOT):
     r = subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True)
-    return r.stdout.strip() if r.returncode == 0 else None
+    return r.stdout.rstrip() if r.returncode == 0 else None  # rstrip: porcelain lines start with a space
 
 
 def export_commit(rev):
