@@ -36,10 +36,23 @@ def _parser():
     c.add_argument("--discretisation", choices=DISCRETISATIONS, default="paper", help=disc_help)
     sub.add_parser("defaults", help="print a commented configuration with every key and its default")
     sub.add_parser("info", help="versions, MPI library, h5py MPI-IO, numba threading layer")
+    for name, text in EXPERIMENTS.items():  # listed for --help; main() hands their arguments on
+        sub.add_parser(name, help=text + f" (python -m parsph {name} --help)")
     return p
 
 
+# experiments on top of single runs: their own command lines (parsph/experiments/)
+EXPERIMENTS = {"sweep": "shear-rate sweep with its table and figures (what ./run shear runs)",
+               "analyze": "the table and figures of a sweep folder or run folder, again",
+               "startup": "start-up of shear against theory, from replicas",
+               "stability": "growth rates of lattice-scale modes of the sheared SPH lattice (linearised model)"}
+
+
 def main(argv=None):
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] in EXPERIMENTS:
+        import importlib
+        return importlib.import_module(f".experiments.{argv[0]}", __package__).main(argv[1:])
     args = _parser().parse_args(argv)
     from . import config
     from .errors import ParsphError

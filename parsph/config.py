@@ -905,7 +905,7 @@ DISCRETISATIONS = ("paper", "smooth")
 # README, Status); all its keys and values are in discretisation_assignments
 SMOOTH_CONFORMATION_ONLY = ("sph.subtract_mean_stress", "sph.kernel", "polymer.conformation_diffusivity")
 # D_c of the smooth preset [L0^2/lambda_H]: the sheared Wendland lattice is linearly stable at gdot = 10
-# from D_c ~ 1e-3 (tools/lattice_stability.py; 1e-4 is not), Schmidt number eta_s/(rho0 D_c) = 10
+# from D_c ~ 1e-3 (python -m parsph stability; 1e-4 is not), Schmidt number eta_s/(rho0 D_c) = 10
 SMOOTH_CONFORMATION_DIFFUSIVITY = 1e-3
 
 

@@ -25,7 +25,7 @@ FULL_MODEL = ("energy.model=non_isothermal", "energy.c_v_reduced=50.0", "energy.
               "polymer.dumbbells_per_particle=3", "lees_edwards.protocol=oscillatory",
               "lees_edwards.strain_amplitude=0.8", "lees_edwards.angular_frequency=3.0",
               "body_force.kind=reverse_poiseuille", "body_force.magnitude=2.0")
-# the solvent of ./run shear (tools/sweep.py --discretisation smooth) with the noisy sample dumbbells
+# the solvent of ./run shear (python -m parsph sweep --discretisation smooth) with the noisy sample dumbbells
 # (the conformation tensor's restart is tested in test_conformation.py)
 SMOOTH = ("fluid.pressure_offset=100.0", "sph.density=summation", "sph.subtract_mean_stress=true", "run.seed=3")
 MODELS = {"paper": (), "full": FULL_MODEL, "smooth": SMOOTH}

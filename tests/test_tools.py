@@ -1,8 +1,7 @@
-"""Fast tests of tools/analyze_sweep.py, tools/sweep.py (input checks, plan) and tools/startup.py
+"""Fast tests of parsph.experiments: analyze, sweep (input checks, plan), startup, stability
 (analysis), on synthetic run folders written with h5py in the parsph output schema."""
 import importlib
 import json
-import math
 import subprocess
 import sys
 from pathlib import Path
@@ -13,8 +12,6 @@ import pytest
 
 from parsph import config as pconfig
 
-ROOT = Path(__file__).resolve().parent.parent
-TOOLS = ROOT / "tools"
 
 C2 = 4.6876e-3
 C4 = 188.5
@@ -22,15 +19,13 @@ C3 = C4 * C2 ** 2
 
 
 def load_tool(name):
-    """Import tools/<name>.py (the tools import each other the same way, with tools/ on sys.path)."""
-    if str(TOOLS) not in sys.path:
-        sys.path.insert(0, str(TOOLS))
-    return importlib.import_module(name)
+    """The experiment module parsph.experiments.<name>."""
+    return importlib.import_module(f"parsph.experiments.{name}")
 
 
 @pytest.fixture(scope="module")
 def asw():
-    return load_tool("analyze_sweep")
+    return load_tool("analyze")
 
 
 def write_run(folder, gdot, *, t_end=20.0, t_stop=None, every=0.02, noise=0.02, eta_factor=1.0, seed=0,
@@ -188,7 +183,7 @@ def test_missing_partial_and_single_run(tmp_path, asw):
 
 
 def run_tool(args, tmp_path):
-    return subprocess.run([sys.executable, str(TOOLS / "sweep.py"), *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "parsph", "sweep", *args], capture_output=True, text=True,
                           cwd=tmp_path, timeout=60)
 
 
@@ -349,12 +344,12 @@ def _paper_case(sets):
 
 
 def test_lattice_stability_reproduces_the_measured_growth_and_the_cure():
-    """tools/lattice_stability.py at gdot = 10, the paper's parameters: with the Lucy kernel and no
+    """python -m parsph stability at gdot = 10, the paper's parameters: with the Lucy kernel and no
     conformation diffusion its largest mode grows at 1.42/lambda_H (full run, peculiar kinetic energy
     e^2.82: amplitude 1.41); with the smooth preset (Wendland C2, D_c = 1e-3) the modes that grow
     without it decay. T = 12 for the rate (T = 6 still holds the transient: 1.80), 6 for the signs;
     the coarser RK4 step of courant 1.2 (within 1 % of a converged step for this mode) for speed."""
-    ls = load_tool("lattice_stability")
+    ls = load_tool("stability")
     q = 2 * np.pi * np.array([[0.25, 0.375], [0.125, 0.75]])
     lucy = ls.LatticeModel(_paper_case(["sph.kernel=lucy", "polymer.conformation_diffusivity=0"]), 10.0)
     rates = ls.growth_rates(lucy, q[:1], 12.0, ls.stable_dt(lucy, 1.2))
@@ -370,7 +365,7 @@ def test_lattice_stability_reproduces_the_measured_growth_and_the_cure():
 
 def test_lattice_stability_command_line(capsys):
     """The command runs end to end (a tiny grid and time) and refuses a model it does not linearise."""
-    ls = load_tool("lattice_stability")
+    ls = load_tool("stability")
     assert ls.main(["--rate", "10", "--grid", "2", "--t-end", "0.2"]) == 0
     out = capsys.readouterr().out
     assert "wendland_c2" in out and "largest growth rate:" in out and "note: T = 0.2 is short" in out

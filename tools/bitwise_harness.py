@@ -422,7 +422,7 @@ def compare_case(ref_path, new_path, tol):
     if differing_ts:
         row, _, k = min(differing_ts)
         at = f"step {int(steps[row])}" if steps is not None and row < len(steps) else f"row {row}"
-        first_ts = f"{k} ({at})"
+        first_ts = f"{k} ({at}, rel {_fmt_rel(_row_difference(rt[k], nt[k], row))})"
     return dict(bitwise=bitwise, within=within, fields=fields, ts=ts, missing=missing, extra=extra,
                 first_ts=first_ts)
 
@@ -436,6 +436,21 @@ def cross_check(folder, a, b):
     ts_diff = {k: _compare_arrays(ta[k], tb[k])[1] for k in ta if k in tb and not _compare_arrays(ta[k], tb[k])[0]}
     return {"what": f"{a} == {b}", "state_equal": not state_diff, "state_differing": state_diff,
             "timeseries_equal": not ts_diff, "timeseries_differing": ts_diff}
+
+
+def _row_difference(ref, new, row):
+    """max|a - b| over row `row` / max|a| over the whole dataset: the size of a difference where it starts
+    (round-off ~1e-16 there, then amplified by the chaotic dynamics, points to a changed summation order)."""
+    ref, new = np.asarray(ref, float), np.asarray(new, float)
+    if ref.shape != new.shape:
+        return math.inf
+    a, b = ref[row], new[row]
+    if not np.array_equal(np.isnan(a), np.isnan(b)):
+        return math.inf
+    ok = ~np.isnan(a)
+    diff = float(np.max(np.abs(a[ok] - b[ok]), initial=0.0)) if np.ndim(a) else float(abs(a - b) if ok else 0.0)
+    scale = float(np.nanmax(np.abs(ref))) if np.any(~np.isnan(ref)) else 0.0
+    return 0.0 if diff == 0.0 else (diff / scale if scale > 0 else math.inf)
 
 
 def _max_abs(a, b):

@@ -1,10 +1,10 @@
 #!/usr/bin/env python
 """Steady-shear statistics of a parsph shear-rate sweep: table, acceptance check, Figs. 2-7.
 
-usage: python tools/analyze_sweep.py DIR [--steady-after T] [--block-time T] [--no-figures]
+usage: python -m parsph analyze DIR [--steady-after T] [--block-time T] [--no-figures]
 
 DIR is a sweep folder (one run folder DIR/gdot_<rate>/ per shear rate, as written by
-tools/sweep.py) or a single run folder (DIR/timeseries.h5). For every run the steady
+python -m parsph sweep, ./run shear) or a single run folder (DIR/timeseries.h5). For every run the steady
 averages use t >= steady_after with block-average standard errors (blocks of
 block_time; parsph.analysis.steady_summary); both default to the run's stored
 configuration (output.steady_after, output.block_time).
@@ -35,11 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
-
-from parsph import analysis  # noqa: E402
+from .. import analysis
 
 # name -> (relative tolerance, minimum shear rate for the check)
 ACCEPTANCE = {"eta_p": (0.02, 0.0), "Q2_ratio": (0.02, 0.0), "psi_1": (0.04, 1.0)}
@@ -668,7 +664,7 @@ def main(argv=None):
         pass
     res = analyse(d, a.steady_after, a.block_time, figures=not a.no_figures)
     if not res["runs"]:
-        print(f"analyze_sweep: no run folders (gdot_*/ or timeseries.h5) in {d}", file=sys.stderr)
+        print(f"parsph analyze: no run folders (gdot_*/ or timeseries.h5) in {d}", file=sys.stderr)
         return 1
     print_result(res, d)
     if res["n_analysed"] == 0:

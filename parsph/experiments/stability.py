@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Linear stability of the sheared SPH lattice: Bloch-mode growth rates of parsph's 2D model.
 
-usage: python tools/lattice_stability.py [CONFIG] [--discretisation paper|smooth] [--set KEY=VALUE ...]
+usage: python -m parsph stability [CONFIG] [--discretisation paper|smooth] [--set KEY=VALUE ...]
                                          [--rate GDOT] [--grid N] [--t-end T] [--dt DT] [--passive]
 
 Under steady shear the square lattice moves affinely, x_n(t) = A(t) n a with A = [[1, gdot t], [0, 1]],
@@ -35,14 +35,11 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from parsph import config  # noqa: E402
-from parsph.errors import ConfigError  # noqa: E402
+from .. import config
+from ..errors import ConfigError
 from parsph.kernels.sph import KERNEL_IDS, f_prefactor, kernel_f, kernel_norm, kernel_w  # noqa: E402
 
 # below this the exponent is the algebraic growth of the neutral modes (displacements that change
@@ -56,9 +53,9 @@ class LatticeModel:
     def __init__(self, cfg: dict, shear_rate: float, passive: bool = False):
         d = config.resolve(cfg)
         if d.dim != 2:
-            raise ConfigError("tools/lattice_stability.py handles box.dim = 2")
+            raise ConfigError("python -m parsph stability handles box.dim = 2")
         if abs(d.spacing[0] - d.spacing[1]) > 1e-12 * d.spacing[0]:
-            raise ConfigError("tools/lattice_stability.py needs a square lattice (equal spacings in x and y)")
+            raise ConfigError("python -m parsph stability needs a square lattice (equal spacings in x and y)")
         if cfg["sph"]["density"] != "summation" or not cfg["sph"]["subtract_mean_stress"]:
             raise ConfigError("the analysis linearises summation density with the mean stress taken out: "
                               "set sph.density = 'summation' and sph.subtract_mean_stress = true "
@@ -226,11 +223,11 @@ def main(argv=None):
         if args.grid < 2 or args.t_end <= 0:
             raise ConfigError("use --grid >= 2 and --t-end > 0")
     except ConfigError as e:
-        print(f"lattice_stability: error: {e}", file=sys.stderr)
+        print(f"parsph stability: error: {e}", file=sys.stderr)
         return 2
     dt = args.dt or stable_dt(model)
     qs = q_grid(args.grid)
-    print(f"lattice_stability: gdot = {rate:g}, {cfg['sph']['kernel']}, rc/a = {model.rc / model.a:g}, "
+    print(f"parsph stability: gdot = {rate:g}, {cfg['sph']['kernel']}, rc/a = {model.rc / model.a:g}, "
           f"c_s^2 = {model.cs2:.5g}, friction a = {model.visc_a:.4g}, ab = {model.visc_ab:.4g}, "
           f"polymer {'on (C4 = %.4g, D_c = %.3g)' % (model.C4, model.D_c) if model.polymer else 'off'}; "
           f"{len(qs)} q, T = {args.t_end:g}, dt = {dt:.3g}", flush=True)

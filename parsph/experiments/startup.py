@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Start-up of shear with replicas: VALIDATION.md V3 (Hookean dumbbells, Figs. 6-7 of the paper).
 
-usage: python tools/startup.py [CONFIG] [--replicas 16] [--rate 1.0] [--t-end 5] [--jobs J]
+usage: python -m parsph startup [CONFIG] [--replicas 16] [--rate 1.0] [--t-end 5] [--jobs J]
                                [--out DIR] [--set KEY=VALUE ...] [--seed-base 1]
                                [--chi2-spacing 1.0] [--analyze-only] [--dry-run]
 
@@ -39,21 +39,14 @@ from pathlib import Path
 
 import numpy as np
 
-TOOLS = Path(__file__).resolve().parent
-REPO = TOOLS.parent
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
-
-
-import sweep  # noqa: E402  (tools/ is sys.path[0] of a tool script)
+from . import sweep
 FORBIDDEN = {"lees_edwards.shear_rate": "--rate", "run.t_end": "--t-end", "run.seed": "--seed-base"}
 
 
 # ----------------------------------------------------------------------------- analysis
 def read_replicas(directory):
     """Replica folders DIR/rep_* -> (t, {name: array (R, n)}, info, notes)."""
-    from parsph.analysis import startup_theory  # noqa: F401  (import check)
-    import analyze_sweep as asw
+    from . import analyze as asw
     d = Path(directory)
     notes = []
     series, params, cfgs, names = [], [], [], []
@@ -287,7 +280,7 @@ def _jsonable(o):
 
 # ----------------------------------------------------------------------------- main
 def build_parser():
-    p = argparse.ArgumentParser(prog="tools/startup.py", description=__doc__.split("\n\n")[0],
+    p = argparse.ArgumentParser(prog="python -m parsph startup", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="\n\n".join(__doc__.split("\n\n")[2:]))
     p.add_argument("config", nargs="?", help="TOML configuration (default: the paper's case)")

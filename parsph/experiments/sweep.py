@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Shear-rate sweep of parsph: the steady-shear experiment of Ellero et al. (2003), Figs. 2-7.
 
-usage: python tools/sweep.py [CONFIG] [--rates R1,R2,...] [--np N] [--jobs J] [--out DIR]
+usage: python -m parsph sweep [CONFIG] [--rates R1,R2,...] [--np N] [--jobs J] [--out DIR]
                              [--discretisation smooth|paper] [--set KEY=VALUE ...] [--restart [FILE]]
                              [--status-seconds S] [--dry-run]
 
@@ -31,7 +31,7 @@ c_s^2 rho): the particle noise of that discretisation keeps it far from theory (
 
 The rates and the configuration (for every rate) are checked before anything starts.
 Every ~30 s one status line shows each running rate's last progress line; a failed run
-is reported with the last lines of its log. At the end tools/analyze_sweep.py analyses
+is reported with the last lines of its log. At the end parsph.experiments.analyze analyses
 DIR (table.txt, table.json, fig*.png) and its table is printed.
 
 Exit status: 0 when every run succeeded, 1 when a run failed, 2 on bad input, 3 when a
@@ -50,11 +50,10 @@ import sys
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
-TOOLS = Path(__file__).resolve().parent
+REPO = Path(__file__).resolve().parents[2]  # the checkout: its .venv launches the runs
 DEFAULT_RATES = (0.1, 0.156, 0.4, 1.0, 2.5, 5.0, 10.0)
 FIG7_SNAPSHOTS = "output.snapshot_times=[0.1,0.3,0.6,1.0,2.0,4.0]"
-MPIEXEC = REPO / ".venv" / "bin" / "mpiexec"
+MPIEXEC = Path(sys.executable).parent / "mpiexec"  # the venv's launcher (tools/setup.sh)
 # files the solver writes into a run folder (removed before a run replaces an old one)
 RUN_FILES = ("timeseries.h5", "summary.json", "config.resolved.toml", "run.log")
 
@@ -90,10 +89,8 @@ def rate_label(r):
 
 
 def import_parsph_config():
-    if str(REPO) not in sys.path:
-        sys.path.insert(0, str(REPO))
-    from parsph import config
-    from parsph.errors import ConfigError
+    from .. import config
+    from ..errors import ConfigError
     return config, ConfigError
 
 
@@ -148,10 +145,8 @@ def child_env():
 
 # ----------------------------------------------------------------------------- running jobs
 def _fmt_time(sec):
-    """parsph's duration format (imported here: parsph is importable only once REPO is on sys.path)."""
-    if str(REPO) not in sys.path:
-        sys.path.insert(0, str(REPO))
-    from parsph.simulation import format_duration
+    """parsph's duration format."""
+    from ..simulation import format_duration
     return format_duration(sec)
 
 
@@ -352,7 +347,7 @@ def report_failure(j, log, n=15):
 
 # ----------------------------------------------------------------------------- main
 def build_parser():
-    p = argparse.ArgumentParser(prog="tools/sweep.py", description=__doc__.split("\n\n")[0],
+    p = argparse.ArgumentParser(prog="python -m parsph sweep", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="\n\n".join(__doc__.split("\n\n")[2:]))
     p.add_argument("config", nargs="?", help="TOML configuration (default: the paper's case)")
@@ -486,12 +481,12 @@ def main(argv=None):
     print()
     if any((j.folder / "timeseries.h5").is_file() for j in jobs):
         try:
-            import analyze_sweep  # tools/ is sys.path[0] of every tool script
+            from . import analyze as analyze_sweep
             analyze_sweep.print_result(analyze_sweep.analyse(out), out)
         except Exception as e:  # the runs' outcome matters more than a plotting problem
             import traceback
             traceback.print_exc()
-            print(f"sweep: the analysis failed ({type(e).__name__}: {e}); rerun python tools/analyze_sweep.py {out}")
+            print(f"sweep: the analysis failed ({type(e).__name__}: {e}); rerun python -m parsph analyze {out}")
             if not failed and not interrupted:
                 return 1
     else:
