@@ -38,7 +38,7 @@ def test_record_compare_and_a_changed_bit(tmp_path, capsys):
     np.savez(ref / "paper.npz", **arrays)
     assert bh.main(["compare", str(ref), "--case", "paper"]) == 1
     out = capsys.readouterr().out
-    assert "NO" in out and "x 1.11e-16" in out and "Q2_mean (step 50)" in out and "DIFFERENCES FOUND" in out
+    assert "NO" in out and "x 1.11e-16" in out and "Q2_mean (step 50, rel " in out and "DIFFERENCES FOUND" in out
     assert bh.main(["compare", str(ref), "--case", "paper", "--tolerance", "1e-12"]) == 0
     out = capsys.readouterr().out
     assert "no (within 1e-12)" in out and "needed --tolerance 1e-12 (not bitwise equal): paper" in out

@@ -32,6 +32,13 @@ numba compiles it once, then caches it there): record the reference from a commi
 being edited, e.g. `record DIR --commit HEAD`; with --source FOLDER, the parsph/ in FOLDER (another
 checkout, a git worktree of a branch). The harness itself is always this file.
 
+Note on --tolerance: the sheared noisy runs are chaotic. A change of summation order (1 ulp at step 0)
+grows to ~1e-10..1e-7 in the end state after 200-250 steps (measured: a 1-ulp change of the friction
+coefficient gives x 3e-10, v 4e-9 in `paper`, 2e-9 in `paper_3d`, 4e-13 in `full`), so an end-state
+tolerance of 1e-12 accepts only differences that are round-off at the end. The column "first differing
+time series" gives the step where the time series first differs and the size of the difference there
+(rel ~1e-16 at step 0 or 10: a round-off-level change, amplified later; rel >> 1e-12: a real change).
+
 Note on the relative differences: fields that are pure round-off in a case (acc, drhodt and the momentum
 of smooth_gdot10, whose lattice stays affine) have max|a| ~ 1e-11 and relative differences of order 1
 for any change at all; the details lines below the table give max|a - b| and max|a| for every field.
