@@ -87,7 +87,8 @@ def method_dict_keys(relative: str, cls: str, method: str) -> list:
                     for sub in ast.walk(item):
                         if isinstance(sub, ast.Return) and isinstance(sub.value, ast.Dict):
                             return [ast.literal_eval(k) for k in sub.value.keys]
-    raise KeyError(f"parsph/{relative}: {cls}.{method} returns no dict literal")
+    raise KeyError(f"parsph/{relative}: {cls}.{method} returns no dict literal: parsph/reference.py reads its "
+                   "keys from there for the generated docs; point it to where they are now")
 
 
 def module_constant(relative: str, name: str):
@@ -97,7 +98,21 @@ def module_constant(relative: str, name: str):
             [node.target] if isinstance(node, ast.AnnAssign) else [])
         if any(isinstance(t, ast.Name) and t.id == name for t in targets):
             return ast.literal_eval(node.value)
-    raise KeyError(f"parsph/{relative} defines no constant {name}")
+    raise KeyError(f"parsph/{relative} defines no constant {name}: parsph/reference.py reads it from there "
+                   "for the generated docs; point it to where the constant is now")
+
+
+def toml_value(v) -> str:
+    """A value in TOML syntax, as `python -m parsph defaults` writes it."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
 
 
 def _number(v):
@@ -137,8 +152,8 @@ def configuration_markdown() -> str:
         for key, p in keys.items():
             meaning = _cell(p.doc)
             if p.choices is not None:
-                meaning += " (one of " + ", ".join(_code(config._toml_value(c)) for c in p.choices) + ")"
-            rows.append([_code(key), _code(config._toml_value(p.default)), _cell(p.units), meaning])
+                meaning += " (one of " + ", ".join(_code(toml_value(c)) for c in p.choices) + ")"
+            rows.append([_code(key), _code(toml_value(p.default)), _cell(p.units), meaning])
         out += _table(["key", "default", "units", "meaning"], rows)
         out.append("")
     out += _inputs_section()
@@ -290,9 +305,10 @@ def output_markdown() -> str:
         "",
         "## Snapshots",
         "",
-        "`DIR/snapshots/snap_<step>.h5`, written at `output.snapshot_every` and at each of `output.snapshot_times` (the step in 9 digits); `snapshots/diagnostic_<step>.h5` has the same layout and is written when a run-time "
-        "guard stops the run. Rows are sorted by particle id, whatever the number of ranks. Every dataset "
-        "carries `units` and `description`.",
+        "`DIR/snapshots/snap_<step>.h5`, written at `output.snapshot_every` and at each of "
+        "`output.snapshot_times` (the step in 9 digits); `snapshots/diagnostic_<step>.h5` has the same "
+        "layout and is written when a run-time guard stops the run. Rows are sorted by particle id, "
+        "whatever the number of ranks. Every dataset carries `units` and `description`.",
         "",
     ]
     rows = [[_code(name), _snapshot_shape(desc), _cell(units), _cell(desc), "always"]
@@ -316,7 +332,8 @@ def output_markdown() -> str:
         "",
         "## Checkpoints",
         "",
-        f"`DIR/checkpoints/ckpt_<step>.h5` (the step in 12 digits), checkpoint format version {version}. The layout, as `parsph/io/checkpoint.py` documents it:",
+        f"`DIR/checkpoints/ckpt_<step>.h5` (the step in 12 digits), checkpoint format version {version}. "
+        "The layout, as `parsph/io/checkpoint.py` documents it:",
         "",
         "```text",
         module_docstring("io/checkpoint.py"),
@@ -332,8 +349,8 @@ def output_markdown() -> str:
         "",
         "## Summary",
         "",
-        "`DIR/summary.json`, written when a run reaches `run.t_end`: the steady-state statistics printed at the end (block "
-        "averages over t >= `output.steady_after` in blocks of `output.block_time`, with their standard "
+        "`DIR/summary.json`, written when a run reaches `run.t_end`: the steady-state statistics printed at "
+        "the end (block averages over t >= `output.steady_after` in blocks of `output.block_time`, with their standard "
         "errors and the Hookean theory), the solvent's particle noise (`u_rms`, the rms velocity relative to "
         "the imposed profile, and `lattice_stress_yx`, the shear stress carried by the particle arrangement: "
         "conservative virial minus polymer stress), and run facts (steps, wall time, particle-steps/s, "
