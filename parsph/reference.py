@@ -115,6 +115,21 @@ def toml_value(v) -> str:
     return str(v)
 
 
+def config_name(name: str):
+    """A name of the configuration code: from parsph.config, or from the module of the package
+    parsph/config/ that defines it (schema, units, presets, ...)."""
+    if hasattr(config, name):
+        return getattr(config, name)
+    import importlib
+    import pkgutil
+    for info in pkgutil.iter_modules(getattr(config, "__path__", [])):
+        module = importlib.import_module(f"{config.__name__}.{info.name}")
+        if hasattr(module, name):
+            return getattr(module, name)
+    raise AttributeError(f"parsph.config defines no {name}: parsph/reference.py reads it for "
+                         "docs/configuration.md; point it to where it is now")
+
+
 def _number(v):
     """A preset value as a user would type it: floats short."""
     return f"{v:.6g}" if isinstance(v, float) else v
@@ -165,9 +180,9 @@ def configuration_markdown() -> str:
 
 def _inputs_section() -> list:
     groups = {
-        "si": ("fluid", config.SI_FLUID, "polymer", config.SI_POLYMER, "energy", config.SI_ENERGY),
-        "reduced": ("fluid", config.REDUCED_FLUID, "polymer", config.REDUCED_POLYMER, "energy",
-                    config.REDUCED_ENERGY),
+        "si": ("fluid", config_name("SI_FLUID"), "polymer", config_name("SI_POLYMER"), "energy", config_name("SI_ENERGY")),
+        "reduced": ("fluid", config_name("REDUCED_FLUID"), "polymer", config_name("REDUCED_POLYMER"), "energy",
+                    config_name("REDUCED_ENERGY")),
     }
     out = ["## SI or reduced inputs", "",
            "`fluid.input_units` chooses which group of keys is read; giving a key of the other group is an "
@@ -179,8 +194,9 @@ def _inputs_section() -> list:
         rows.append([_code(f'"{mode}"'), ", ".join(_code(k) for k in keys)])
     out += _table(["fluid.input_units", "keys read"], rows)
     out += ["", "Where each reduced constant comes from:", ""]
-    rows = [[_code(name), ", ".join(_code(k) for k in config.SOURCES["si"][name].split(", ")),
-             _code(config.SOURCES["reduced"][name])] for name in config.SOURCES["si"]]
+    sources = config_name("SOURCES")
+    rows = [[_code(name), ", ".join(_code(k) for k in sources["si"][name].split(", ")),
+             _code(sources["reduced"][name])] for name in sources["si"]]
     out += _table(["constant", "from (si)", "from (reduced)"], rows)
     out.append("")
     return out
