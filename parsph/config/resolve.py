@@ -1,0 +1,331 @@
+"""From a loaded configuration to the numbers the solver uses: resolve(cfg) -> Derived.
+
+One small resolver per concern, called in the order in which their checks are reported: the box,
+the particles (config/lattice.py), the solvent and polymer constants (config/units.py), the
+viscosity, the polymer model, the energy equation, the time step (config/timestep.py) and the
+run length and output cadence. Each raises ConfigError saying what to change.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from ..errors import ConfigError
+from . import units
+from .lattice import _check_particles, _fmt, _neighbours, _short, lattice_shape
+from .schema import MAX_OUTPUTS, MAX_PARTICLES, MAX_STEPS, SCHEMA, SPRING_IDS
+from .timestep import automatic_limits, describe_limits, refused_limits
+
+
+@dataclasses.dataclass(frozen=True)
+class Derived:
+    """Resolved numbers the solver uses (reduced units)."""
+    dim: int
+    lengths: tuple
+    volume: float
+    n_particles: int
+    lattice: tuple
+    spacing: tuple
+    mass: float
+    rho0: float
+    cutoff: float
+    skin: float
+    neighbours: float
+    eta: float
+    bulk_viscosity: float
+    visc_a: float
+    visc_ab: float
+    c_s: float
+    C1: float
+    C2: float
+    C3: float
+    pressure_offset: float
+    C4: float
+    C5: float
+    eta_p: float
+    psi_1: float
+    Q2_eq: float
+    shear_rate: float
+    dumbbells_per_particle: int
+    conformation: bool
+    conformation_diffusivity: float
+    spring_id: int
+    fene_b: float
+    Q0sq: float
+    non_isothermal: bool
+    ideal_pressure: bool
+    c_v: float
+    conductivity: float
+    initial_temperature: float
+    diffusion: bool
+    diffusivity: float
+    particle_number_density: bool
+    max_shear_rate: float
+    dt: float
+    dt_limit: float
+    n_steps: int
+    timeseries_every: int
+    si: dict
+
+    def as_dict(self):
+        return dataclasses.asdict(self)
+
+
+def resolve(cfg: dict) -> Derived:
+    """Validate cfg and derive the reduced constants; raises ConfigError saying what to change."""
+    try:
+        return _resolve(cfg)
+    except (OverflowError, ZeroDivisionError) as e:
+        # the checks below name the inputs of every such case found; this catches any they miss
+        raise ConfigError(f"the configuration leads to a number out of the floating-point range ({e}): check "
+                          "its values for one off by many orders of magnitude") from None
+
+
+def _resolve(cfg: dict) -> Derived:
+    box = _box(cfg)
+    particles = _particles(cfg, box["lengths"], box["volume"], box["dim"])
+    units.check_input_units(cfg)
+    eta, c_s, C2, C4, si, src = units.solvent_and_polymer_constants(cfg)
+    viscosity = _viscosity(cfg, box["dim"], eta, units.bulk_viscosity(cfg, si), src)
+    C3 = units.in_range("C3 = C4 C2^2", lambda: C4 * C2 ** 2, ", ".join(dict.fromkeys(
+        f"{src['C2']}, {src['C4']}".split(", "))), positive=False)
+    C5 = units.in_range("C5 = c_s^2", lambda: c_s ** 2, src["c_s"])
+    protocol = shear_protocol(cfg)
+    polymer = _polymer(cfg, particles["n_particles"], C2)
+    energy = _energy(cfg, si)
+    step = _time_step(cfg, box, particles["cutoff"], c_s, C5, viscosity, polymer, energy, protocol.max_shear_rate())
+    run = _run_length(cfg, step)
+    d = box["dim"]
+    return Derived(**box, **particles, mass=1.0 * box["volume"] / particles["n_particles"], rho0=1.0, eta=eta,
+                   **viscosity, c_s=c_s, C1=5.0 * eta / 3.0, C2=C2, C3=C3,
+                   pressure_offset=cfg["fluid"]["pressure_offset"], C4=C4, C5=C5, eta_p=C3, psi_1=2.0 * C3,
+                   Q2_eq=d * C2 ** 2, shear_rate=protocol.shear_rate, **polymer, **energy,
+                   max_shear_rate=protocol.max_shear_rate(), dt=step["dt"], dt_limit=step["dt_limit"], **run, si=si)
+
+
+def _box(cfg):
+    dim = cfg["box"]["dim"]
+    lengths = tuple(cfg["box"]["lengths"]) or (1.0,) * dim
+    if len(lengths) != dim:
+        raise ConfigError(f"box.lengths has {len(lengths)} entries but box.dim = {dim}: give {dim} lengths")
+    if any(L <= 0 for L in lengths):
+        raise ConfigError(f"box.lengths = {list(lengths)}: lengths must be positive")
+    volume = math.prod(lengths)
+    if not 0.0 < volume < math.inf:
+        raise ConfigError(f"box.lengths = {list(lengths)}: the volume {volume:g} is out of the floating-point range")
+    return {"dim": dim, "lengths": lengths, "volume": volume}
+
+
+def _particles(cfg, lengths, volume, dim):
+    sph = cfg["sph"]
+    rc, skin = sph["cutoff"], sph["skin"]
+    if rc <= 0:
+        raise ConfigError(f"sph.cutoff = {rc}: must be positive")
+    if skin < 0:
+        raise ConfigError(f"sph.skin = {skin}: must be >= 0")
+    if not 0.0 <= sph["shifting"] <= 0.05:
+        raise ConfigError(f"sph.shifting = {sph['shifting']}: use 0 (off) or a small coefficient up to 0.05 "
+                          "(0.003 was tested)")
+    if sph["cfl"] <= 0:
+        raise ConfigError(f"sph.cfl = {sph['cfl']}: the Courant number must be positive (e.g. 0.25)")
+    n = sph["n_particles"]
+    # cutoff and skin against the box, the particle count, its lattice and the neighbours, suggesting
+    # values that pass all of these
+    _check_particles(n, lengths, rc, skin, sph["min_neighbours"])
+    shape = lattice_shape(n, lengths)
+    return {"n_particles": n, "lattice": shape, "spacing": tuple(L / k for L, k in zip(lengths, shape)),
+            "cutoff": rc, "skin": skin, "neighbours": _neighbours(n, volume, rc, dim)}
+
+
+def _viscosity(cfg, dim, eta, zeta_b, src):
+    """Friction coefficients a and a b of Eq. 56 (exact in D dimensions, or the paper's 5 eta/3)."""
+    fl = cfg["fluid"]
+    if zeta_b < 0:
+        raise ConfigError(f"fluid.bulk_viscosity = {fl['bulk_viscosity']}: must be >= 0")
+    if fl["viscous_coefficients"] == "dimension":
+        visc_a = (dim + 2) * eta / dim - zeta_b
+        visc_ab = (dim + 2) * (zeta_b + (dim - 2) * eta / dim)
+        if visc_a < 0:
+            raise ConfigError(f"fluid.bulk_viscosity too large: the friction coefficient a = (D+2) eta/D - zeta_b "
+                              f"= {visc_a:.3g} < 0")
+    else:
+        visc_a = 5.0 * eta / 3.0
+        visc_ab = 5.0 * eta / 3.0
+    # a huge viscosity would give dt_viscous = 0
+    units.in_range("the friction a + a b", lambda: visc_a + visc_ab, f"{src['eta']}, fluid.bulk_viscosity",
+                   positive=False)
+    return {"bulk_viscosity": zeta_b, "visc_a": visc_a, "visc_ab": visc_ab}
+
+
+def _polymer(cfg, n, C2):
+    """Dumbbells: samples or conformation tensor, spring law, conformation and number diffusion."""
+    po, en, sph = cfg["polymer"], cfg["energy"], cfg["sph"]
+    K = po["dumbbells_per_particle"]
+    if K < 1:
+        raise ConfigError(f"polymer.dumbbells_per_particle = {K}: use at least 1 (1 = the model of Sec. VI)")
+    if n * K > MAX_PARTICLES:
+        raise ConfigError(f"polymer.dumbbells_per_particle = {K} with {n} particles is {n * K:.3g} sample "
+                          f"dumbbells, more than any machine can hold: at most 2^53 = {MAX_PARTICLES} in all")
+    if po["spring"] == "fene" and po["fene_b"] <= 0:
+        raise ConfigError(f"polymer.fene_b = {po['fene_b']}: the FENE extensibility b must be positive (e.g. 50)")
+    conformation = po["representation"] == "conformation"
+    if conformation:
+        other = [f"{k} = {v!r}" for k, v, ok in (
+            ("polymer.spring", po["spring"], po["spring"] == "hookean"),
+            ("energy.model", en["model"], en["model"] == "isothermal"),
+            ("polymer.diffusion", po["diffusion"], not po["diffusion"])) if not ok]
+        if other:
+            raise ConfigError(f"polymer.representation = 'conformation' is the Hookean isothermal model without "
+                              f"diffusion (its closed moment equation); {', '.join(other)} needs "
+                              f"representation = 'samples'")
+    conf_diffusivity = po["conformation_diffusivity"]
+    if conf_diffusivity < 0:
+        raise ConfigError(f"polymer.conformation_diffusivity = {conf_diffusivity}: must be >= 0 (0 = off)")
+    if conf_diffusivity > 0 and not conformation:
+        raise ConfigError(f"polymer.conformation_diffusivity = {conf_diffusivity} acts on the conformation tensor: "
+                          "set polymer.representation = 'conformation', or the diffusivity to 0")
+    if sph["subtract_mean_stress"] and (en["model"] != "isothermal" or po["diffusion"]):
+        raise ConfigError("sph.subtract_mean_stress = true is implemented for the isothermal model without "
+                          "diffusion (the energy equation needs the work of the whole stress): set it to false, "
+                          "or energy.model = 'isothermal' and polymer.diffusion = false")
+    if po["diffusivity"] < 0:
+        raise ConfigError(f"polymer.diffusivity = {po['diffusivity']}: must be >= 0 (0 = Eq. 54, C2^2/4)")
+    diffusivity = (po["diffusivity"] if po["diffusivity"] > 0 else 0.25 * C2 ** 2) if po["diffusion"] else 0.0
+    return {"dumbbells_per_particle": K, "conformation": conformation, "conformation_diffusivity": conf_diffusivity,
+            "spring_id": SPRING_IDS[po["spring"]], "fene_b": po["fene_b"],
+            "Q0sq": po["fene_b"] * C2 ** 2 if po["spring"] == "fene" else math.inf,
+            "diffusion": po["diffusion"], "diffusivity": diffusivity}
+
+
+def _energy(cfg, si):
+    """The energy equation (non-isothermal model) and its solvent pressure law."""
+    en, fl = cfg["energy"], cfg["fluid"]
+    non_iso = en["model"] == "non_isothermal"
+    c_v, kappa = units.energy_constants(cfg, si, strict=non_iso)
+    if non_iso:
+        if c_v <= 0:
+            raise ConfigError(f"energy.c_v = {c_v}: the specific heat must be positive")
+        if kappa < 0:
+            raise ConfigError(f"energy.conductivity = {kappa}: must be >= 0")
+        if en["initial_temperature"] <= 0:
+            raise ConfigError(f"energy.initial_temperature = {en['initial_temperature']}: must be positive [T0]")
+    ideal = non_iso and en["pressure"] == "ideal"
+    if ideal and fl["pressure_offset"] != 0:
+        # T = E/(m c_v) and the entropy assume P = rho R T: an offset would put P0 dV into E
+        raise ConfigError(f"fluid.pressure_offset = {fl['pressure_offset']} with energy.pressure = 'ideal': the ideal "
+                          "solvent has P = rho R T; set the offset to 0, or use energy.pressure = 'isothermal'")
+    return {"non_isothermal": non_iso, "ideal_pressure": ideal, "c_v": c_v, "conductivity": kappa if non_iso else 0.0,
+            "initial_temperature": en["initial_temperature"] if non_iso else 1.0,
+            "particle_number_density": non_iso or cfg["polymer"]["diffusion"]}
+
+
+def _time_step(cfg, box, rc, c_s, C5, viscosity, polymer, energy, max_rate):
+    """dt (given or automatic) checked against the table of config/timestep.py."""
+    run, sph, en = cfg["run"], cfg["sph"], cfg["energy"]
+    ideal = energy["ideal_pressure"]
+    # adiabatic sound speed of the ideal solvent: c^2 = (1 + R/c_v) R T, R T0 = c_s^2
+    c_sound = c_s * math.sqrt((1.0 + C5 / energy["c_v"]) * max(1.0, en["initial_temperature"])) if ideal else c_s
+    automatic = automatic_limits(rc, c_sound, max_rate * box["lengths"][1] / 2.0, sph["cfl"],
+                                 viscosity["visc_a"] + viscosity["visc_ab"], energy["c_v"], energy["conductivity"],
+                                 polymer["diffusivity"], polymer["conformation_diffusivity"],
+                                 acoustic_factor=0.6 if ideal and sph["density"] == "summation" else 1.0)
+    refused = refused_limits(automatic)
+    dt_limit = min(refused.values())
+    dt = run["dt"] if run["dt"] > 0 else min(automatic.values())
+    if run["dt"] < 0:
+        raise ConfigError(f"run.dt = {run['dt']}: must be positive (or 0 for automatic)")
+    if dt > dt_limit:
+        raise ConfigError(f"run.dt = {dt:.4g} exceeds the stability limit {dt_limit:.4g} "
+                          f"({describe_limits(refused)}; docs/configuration.md, time step): "
+                          f"use run.dt <= {dt_limit:.4g} or run.dt = 0 for automatic")
+    if cfg["polymer"]["spring"] == "fene" and dt * max(max_rate, 1.0) > 0.1:
+        # the semi-implicit FENE step stays bounded but loses the stretched state when dt gdot ~ 0.2
+        # (measured at Wi = 20, b = 50: unstable at dt = 0.02, converged at dt = 0.01)
+        raise ConfigError(f"run.dt = {dt:.4g} is too large for FENE springs at shear rate {max_rate:g}: "
+                          f"use run.dt <= {0.1 / max(max_rate, 1.0):.4g}")
+    return {"dt": dt, "dt_limit": dt_limit, "automatic": automatic}
+
+
+def _run_length(cfg, step):
+    """n_steps and the output cadence, bounded so that the run's lists of output steps stay small."""
+    run = cfg["run"]
+    dt = step["dt"]
+    if run["t_end"] <= 0:
+        raise ConfigError(f"run.t_end = {run['t_end']}: must be positive")
+    t_end = run["t_end"]
+    steps = t_end / dt if dt > 0 else math.inf
+    if not steps <= MAX_STEPS:
+        limits = step["automatic"]
+        longest = _short(MAX_STEPS * dt, False, lambda t: t / dt <= MAX_STEPS)
+        fixes = [f"run.t_end <= {_fmt(longest)}"] if longest else []
+        if run["dt"] > 0:
+            which = "run.dt"
+        else:
+            which = f"the automatic dt (its {min(limits, key=limits.get)} limit)"
+            fixes.append("check the inputs that make dt this small")
+        raise ConfigError(f"run.t_end = {t_end:g} is {steps:.3g} steps of {which} = {dt:.4g}: at most {MAX_STEPS} "
+                          f"steps (checkpoint files carry a 12-digit step); use {', or '.join(fixes)}")
+    n_steps = int(round(steps))
+    ts_every = _output_cadence(cfg, dt, t_end, n_steps)
+    return {"n_steps": n_steps, "timeseries_every": ts_every}
+
+
+def _output_cadence(cfg, dt, t_end, n_steps):
+    """The time-series interval in steps, after checking every output key."""
+    run, out = cfg["run"], cfg["output"]
+    for key in ("timeseries_every", "snapshot_every", "steady_after", "flush_seconds"):
+        if out[key] < 0:
+            raise ConfigError(f"output.{key} = {out[key]}: must be >= 0 [{SCHEMA['output'][key].units}]")
+    if run["progress_seconds"] < 0:
+        raise ConfigError(f"run.progress_seconds = {run['progress_seconds']}: must be >= 0 (0 = quiet)")
+    times = [("output.timeseries_every", out["timeseries_every"]), ("output.snapshot_every", out["snapshot_every"])]
+    for key, t in times + [("output.snapshot_times", t) for t in out["snapshot_times"]]:
+        if t < 0:
+            raise ConfigError(f"{key} = {out['snapshot_times']}: snapshot times must be >= 0 [lambda_H]")
+        if not t / dt <= MAX_STEPS:  # its step number would not fit a run (or, beyond, not even a float)
+            raise ConfigError(f"{key}: {t:g} is {t / dt:.3g} steps of dt = {dt:.4g}, beyond the longest run "
+                              f"({MAX_STEPS} steps): use at most run.t_end = {t_end:g}")
+    ts_every = max(1, int(round(out["timeseries_every"] / dt)))
+    # the run lists every output step, and keeps every time-series row, in memory: bound their number
+    snap_every = int(round(out["snapshot_every"] / dt))  # as Simulation.run counts them (0 = none)
+    ckpt_every = out["checkpoint_every_steps"]
+    for key, every, what in (("output.timeseries_every", ts_every, "time-series rows"),
+                             ("output.snapshot_every", snap_every, "snapshots"),
+                             ("output.checkpoint_every_steps", ckpt_every, "checkpoints")):
+        if every > 0 and n_steps // every > MAX_OUTPUTS:
+            least = -(-n_steps // MAX_OUTPUTS)  # in steps
+            if key != "output.checkpoint_every_steps":  # a time that rounds to at least `least` steps
+                least = _short(least * dt, True, lambda v: round(v / dt) >= least)
+            raise ConfigError(f"{key} = {out[key.split('.')[1]]:g} gives {n_steps // every:.3g} {what} in "
+                              f"run.t_end = {t_end:g}: at most {MAX_OUTPUTS:.0e} (the run lists them in memory); "
+                              f"use {key} >= {_fmt(least)}")
+    if out["block_time"] <= 0:
+        raise ConfigError(f"output.block_time = {out['block_time']}: must be positive")
+    # the summary makes an array of the block edges over the rows' span (their range plus one interval):
+    # a tiny block_time would exhaust memory at the end of the run
+    span = t_end + min(ts_every * dt, t_end)
+    if span / out["block_time"] > MAX_OUTPUTS:
+        least = _short(span / MAX_OUTPUTS, True, lambda v: span / v <= MAX_OUTPUTS)
+        raise ConfigError(f"output.block_time = {out['block_time']:g} gives up to {span / out['block_time']:.3g} "
+                          f"blocks in run.t_end = {t_end:g}: at most {MAX_OUTPUTS:.0e}; use output.block_time >= "
+                          f"{_fmt(least)}")
+    if out["checkpoint_every_steps"] < 0 or out["checkpoint_wall_hours"] < 0 or run["max_wall_hours"] < 0:
+        raise ConfigError("output.checkpoint_every_steps, output.checkpoint_wall_hours and run.max_wall_hours "
+                          "must be >= 0 (0 = off)")
+    if out["checkpoint_keep"] < 1:
+        raise ConfigError(f"output.checkpoint_keep = {out['checkpoint_keep']}: keep at least 1 checkpoint")
+    return ts_every
+
+
+def shear_protocol(cfg: dict):
+    """The imposed shear history of cfg['lees_edwards'] (protocols.ShearProtocol); ConfigError if invalid."""
+    from ..protocols import ShearProtocol
+    le = cfg["lees_edwards"]
+    try:
+        # oscillatory and step strain are set by strain_amplitude (and frequency/time); shear_rate is unused
+        rate = 0.0 if le["protocol"] in ("oscillatory", "step") else le["shear_rate"]
+        return ShearProtocol(le["protocol"], rate, stop_time=le["stop_time"],
+                             strain_amplitude=le["strain_amplitude"], angular_frequency=le["angular_frequency"],
+                             step_time=le["step_time"])
+    except ValueError as e:
+        raise ConfigError(f"lees_edwards: {e}") from None
