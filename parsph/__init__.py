@@ -5,13 +5,15 @@
     sim = parsph.Simulation(cfg, out_dir="out")
     summary = sim.run()
 """
-__version__ = "0.1.0"
+from .version import __version__
 
 
-def load_config(path=None, assignments=None):
-    """Defaults <- TOML file <- 'section.key=VALUE' assignments, validated (see parsph.config)."""
-    from .config import load
-    return load(path, assignments)
+def load_config(path=None, assignments=None, discretisation="smooth"):
+    """Defaults <- TOML file <- 'section.key=VALUE' assignments, validated, with the preset of
+    `discretisation` under them: "smooth" (default, the validated discretisation) or "paper" (Eqs. 56-60
+    exactly as printed); see docs/physics.md. parsph.config.load applies no preset."""
+    from .config import load_discretised
+    return load_discretised(path, assignments or (), discretisation)
 
 
 def __getattr__(name):

@@ -11,15 +11,16 @@ def _parser():
                                 description="Viscoelastic SPH fluid particles (Ellero, Espanol & Flekkoy 2003)")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run one simulation into a run folder")
-    r.add_argument("config", nargs="?", help="TOML configuration (default: the paper's case)")
+    r.add_argument("config", nargs="?", help="TOML configuration (default: the paper's case, Sec. VII B)")
     r.add_argument("--out", default="out", help="run folder (default: out)")
     r.add_argument("--set", dest="assign", action="append", default=[], metavar="KEY=VALUE",
                    help="override a configuration key, e.g. --set lees_edwards.shear_rate=2")
-    disc_help = ("paper (default): Eqs. 56-60 as printed; smooth: the paper's parameters with the conformation "
-                 "tensor, no background pressure, summation density and the mean stress taken out (what "
-                 "./run shear uses; README, Status); sets only keys that CONFIG leaves at their defaults and "
-                 "--set does not name")
-    r.add_argument("--discretisation", choices=DISCRETISATIONS, default="paper", help=disc_help)
+    disc_help = ("smooth (default): the paper's parameters with the conformation tensor, no background pressure, "
+                 "summation density, the mean stress taken out, the Wendland kernel and a small conformation "
+                 "diffusion: the discretisation that reproduces the paper's results (docs/physics.md); paper: "
+                 "Eqs. 56-60 exactly as printed. Sets only keys that CONFIG leaves at their defaults and --set "
+                 "does not name")
+    r.add_argument("--discretisation", choices=DISCRETISATIONS, default=None, help=disc_help)
     r.add_argument("--restart", nargs="?", const="LATEST", default=None, metavar="FILE",
                    help="continue from a checkpoint (default: the one named by OUT/checkpoints/LATEST); "
                         "without CONFIG the checkpoint's configuration is used, --set may change run.t_end "
@@ -33,7 +34,7 @@ def _parser():
     c = sub.add_parser("check", help="validate a configuration and print the derived constants")
     c.add_argument("config", nargs="?")
     c.add_argument("--set", dest="assign", action="append", default=[], metavar="KEY=VALUE")
-    c.add_argument("--discretisation", choices=DISCRETISATIONS, default="paper", help=disc_help)
+    c.add_argument("--discretisation", choices=DISCRETISATIONS, default=None, help=disc_help)
     sub.add_parser("defaults", help="print a commented configuration with every key and its default")
     sub.add_parser("info", help="versions, MPI library, h5py MPI-IO, numba threading layer")
     for name, text in EXPERIMENTS.items():  # listed for --help; main() hands their arguments on
@@ -81,10 +82,13 @@ def main(argv=None):
     return 0
 
 
+DEFAULT_DISCRETISATION = "smooth"
+
+
 def _load_config(path, assign, discretisation):
-    """The configuration of CONFIG and --set, with the preset of --discretisation under them."""
+    """The configuration of CONFIG and --set, with the preset of --discretisation (default: smooth) under them."""
     from . import config
-    return config.load_discretised(path, assign, discretisation)
+    return config.load_discretised(path, assign, discretisation or DEFAULT_DISCRETISATION)
 
 
 def _rank():
@@ -116,7 +120,7 @@ def _run(args):
             restart = latest_checkpoint(out / "checkpoints") if args.restart == "LATEST" else Path(args.restart)
             _refuse_non_checkpoint(restart, comm)
             if args.config is None:
-                if args.discretisation != "paper":
+                if args.discretisation is not None:
                     raise ConfigError("--discretisation with --restart and no CONFIG: the checkpoint's "
                                       "configuration already fixes the discretisation; drop the option")
                 cfg = config.load(text=_checkpoint_config(restart, comm), assignments=args.assign)
@@ -197,7 +201,7 @@ def _info():
 
     import numba
     import numpy
-    from . import __version__
+    from .version import __version__
     print(f"parsph {__version__}, Python {platform.python_version()}, numpy {numpy.__version__}, numba {numba.__version__}")
     try:
         import h5py

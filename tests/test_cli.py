@@ -45,10 +45,11 @@ def test_defaults_and_check():
 
 
 def test_discretisation_preset_for_single_runs(tmp_path):
-    """--discretisation smooth sets the solvent keys of ./run shear; the resolved file records them; a key
-    named with --set stays the user's; the paper's model is the default."""
-    r = parsph("check")
+    """--discretisation smooth (the default, as for ./run shear) sets the solvent keys; the resolved file
+    records them; a key named with --set stays the user's; --discretisation paper is the model as printed."""
+    r = parsph("check", "--discretisation", "paper")
     assert "continuity density" in r.stdout and "mean stress" not in r.stdout
+    assert parsph("check").stdout == parsph("check", "--discretisation", "smooth").stdout
     r = parsph("check", "--discretisation", "smooth")
     assert r.returncode == 0, r.stderr
     assert "summation density" in r.stdout and "background pressure c_s^2 rho0 - offset = 0 " in r.stdout

@@ -27,7 +27,7 @@ import os
 import re
 from pathlib import Path
 
-from .. import __version__
+from ..version import __version__
 from ..errors import CheckpointError
 from .particles import BrokenFileError, read_particle_file, verify_particle_file, write_particle_file
 

@@ -8,7 +8,7 @@ which read_snapshot verifies.
 """
 import numpy as np
 
-from .. import __version__
+from ..version import __version__
 from .particles import read_particle_file, write_particle_file
 from .schema import SCHEMA_VERSION, SNAPSHOT, SNAPSHOT_OPTIONAL
 

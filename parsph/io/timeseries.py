@@ -20,7 +20,7 @@ import time
 import h5py
 import numpy as np
 
-from .. import __version__
+from ..version import __version__
 from ..errors import CheckpointError
 from .schema import SCHEMA_VERSION, TIMESERIES, TIMESERIES_INTEGER, timeseries_row_shape
 
