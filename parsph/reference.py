@@ -207,8 +207,9 @@ def _presets_section() -> list:
     out = ["## Discretisation presets", "",
            "`python -m parsph run --discretisation NAME` and `python -m parsph check --discretisation NAME` "
            "apply a preset under CONFIG and `--set`: each of its keys is set only where CONFIG leaves the key "
-           "at its default and `--set` does not name it. `./run shear` uses `smooth` by default, "
-           "`python -m parsph run` uses `paper`. Why each key: "
+           "at its default and `--set` does not name it. Every entry point (`./run shear`, `python -m parsph run` "
+           "and `check`, `parsph.load_config`) uses `smooth` unless told `--discretisation paper`; "
+           "`parsph.config.load` applies no preset. Why each key: "
            "[physics.md](physics.md#the-smooth-discretisation).", ""]
     rows = []
     for name in config.DISCRETISATIONS:
