@@ -249,10 +249,11 @@ def _restart_section() -> list:
 
 
 def _check_section() -> list:
-    cfg = config.load()
+    cfg = config.load_discretised(None, (), "smooth")
     d = config.resolve(cfg)
     return ["## Derived constants of the default configuration", "",
-            "What `python -m parsph check` prints for the defaults (the paper's case, Sec. VII B):", "",
+            "What `python -m parsph check` prints for the defaults (the paper's case, Sec. VII B, in the "
+            "default smooth discretisation):", "",
             "```", config.describe(d), config.describe_solvent(cfg, d), "```", ""]
 
 
