@@ -1,0 +1,166 @@
+"""The conformation tensor c_i = <Q Q> of a particle's dumbbells: its update and its stress, per
+constitutive law (polymer.representation = 'conformation'; the laws are described in
+parsph/models/constitutive.py, which owns their parameters, equilibria and steady-shear theory).
+
+Law ids (the kernel dispatch: a new law adds its id and one branch in each function below):
+  0  OLDROYD_B  dc/dt = G^T c + c G - (c - s 1)                       tau = c
+  1  FENE_P     dc/dt = G^T c + c G - (f c - s 1), f = 1/(1 - tr c/P)  tau = f c     (P = Q0^2 = b C2^2)
+  2  GIESEKUS   dc/dt = G^T c + c G - (d + (P/s) d d), d = c - s 1     tau = c       (P = alpha)
+with s = C2^2 theta, lambda_H = 1, G = gradv, (a, b) = d_a v_b; tau is what the momentum equation
+reads per dumbbell (the stress up to -H n, as for the sample dumbbells).
+
+Units: conf (n_rows, D, D) [L0^2]; gradv [1/lambda_H]; theta = T/T0 [1]; dt [lambda_H]; C2 [L0].
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+from .integrate import ou_coefficients
+
+OLDROYD_B = 0
+FENE_P = 1
+GIESEKUS = 2
+# the smallest 1 - tr c/Q0^2 FENE-P evaluates: the advection half-step may overshoot Q0^2 at a large
+# dt gdot; the relaxation with the huge f this gives pulls c back inside at once
+FENE_P_FLOOR = 1e-9
+
+
+@njit(cache=True, error_model="numpy")
+def update_conformation(conf, gradv, theta, n, dt, C2, law, parameter):
+    """Advance c_i of rows [0, n) by one step, the velocity gradient held fixed (Strang splitting):
+        c <- M^T c M;  c <- relax(c, dt);  c <- M^T c M,   M = 1 + (dt/2) G + (dt/2)^2/2 G^2.
+    Oldroyd-B: relax is exact (c <- e^{-dt} c + s (1 - e^{-dt}) 1), so the scheme is the exact second
+    moment of the Hookean sample update (kernels/dumbbells.py), its K -> infinity limit. Giesekus: the
+    exact solution d <- e^{-dt} d (1 + k (1 - e^{-dt}) d)^{-1}, k = alpha/s (d and d d commute). FENE-P:
+    the linear step with the Peterlin factor f at the midpoint (second order).
+    """
+    dim = conf.shape[1]
+    h = 0.5 * dt
+    hh = 0.5 * h * h
+    decay, root = ou_coefficients(dt, 0.5, 1.0)
+    d2 = decay * decay
+    M = np.empty((dim, dim))
+    c = np.empty((dim, dim))
+    t = np.empty((dim, dim))
+    for i in range(n):
+        for a in range(dim):
+            for b in range(dim):
+                gg = 0.0
+                for e in range(dim):
+                    gg += gradv[i, a, e] * gradv[i, e, b]
+                M[a, b] = (1.0 if a == b else 0.0) + h * gradv[i, a, b] + hh * gg
+                c[a, b] = conf[i, a, b]
+        sig = (C2 * math.sqrt(theta[i])) * root
+        s2 = sig * sig
+        for half in range(2):
+            for a in range(dim):  # t = c M
+                for b in range(dim):
+                    acc = 0.0
+                    for e in range(dim):
+                        acc += c[a, e] * M[e, b]
+                    t[a, b] = acc
+            for a in range(dim):  # c = M^T t
+                for b in range(dim):
+                    acc = 0.0
+                    for e in range(dim):
+                        acc += M[e, a] * t[e, b]
+                    c[a, b] = acc
+            if half == 0:
+                if law == OLDROYD_B:
+                    for a in range(dim):
+                        for b in range(dim):
+                            c[a, b] = d2 * c[a, b] + (s2 if a == b else 0.0)
+                elif law == FENE_P:
+                    _relax_fene_p(c, dt, C2 * C2 * theta[i], parameter)
+                elif law == GIESEKUS:
+                    _relax_giesekus(c, t, dt, C2 * C2 * theta[i], parameter)
+                else:
+                    raise ValueError("update_conformation: unknown constitutive law")
+        for a in range(dim):
+            for b in range(dim):
+                conf[i, a, b] = c[a, b]
+
+
+@njit(cache=True, inline="always")
+def peterlin(c, Q0sq):
+    """FENE-P's f = 1/(1 - tr c/Q0^2) (with the floor FENE_P_FLOOR on the denominator)."""
+    tr = 0.0
+    for a in range(c.shape[0]):
+        tr += c[a, a]
+    return 1.0 / max(1.0 - tr / Q0sq, FENE_P_FLOOR)
+
+
+@njit(cache=True, inline="always")
+def _relax_linear(c, c0, f, dt, s):
+    """c <- e^{-f dt} c0 + (s/f)(1 - e^{-f dt}) 1: dc/dt = -f c + s 1 with f fixed, exactly."""
+    e = math.exp(-f * dt)
+    for a in range(c.shape[0]):
+        for b in range(c.shape[0]):
+            c[a, b] = e * c0[a, b] + ((s / f) * (1.0 - e) if a == b else 0.0)
+
+
+@njit(cache=True)
+def _relax_fene_p(c, dt, s, Q0sq):
+    """dc/dt = -f(c) c + s 1 over dt: the exact linear step with f taken at the predicted midpoint."""
+    c0 = c.copy()
+    _relax_linear(c, c0, peterlin(c0, Q0sq), 0.5 * dt, s)  # predictor: c at dt/2
+    _relax_linear(c, c0, peterlin(c, Q0sq), dt, s)         # the step with f at the midpoint
+
+
+@njit(cache=True)
+def _relax_giesekus(c, work, dt, s, alpha):
+    """d <- e^{-dt} d A^{-1}, A = 1 + (alpha/s)(1 - e^{-dt}) d, d = c - s 1 (work: D x D scratch)."""
+    dim = c.shape[0]
+    e = math.exp(-dt)
+    k = alpha / s * (1.0 - e)
+    for a in range(dim):
+        for b in range(dim):
+            c[a, b] -= s if a == b else 0.0            # c holds d
+            work[a, b] = (1.0 if a == b else 0.0) + k * c[a, b]
+    inv = _inverse(work)
+    for a in range(dim):  # work = e d A^{-1}
+        for b in range(dim):
+            acc = 0.0
+            for m in range(dim):
+                acc += c[a, m] * inv[m, b]
+            work[a, b] = e * acc
+    for a in range(dim):  # symmetric in exact arithmetic (d and A commute): keep it so
+        for b in range(dim):
+            c[a, b] = 0.5 * (work[a, b] + work[b, a]) + (s if a == b else 0.0)
+
+
+@njit(cache=True)
+def _inverse(A):
+    """Inverse of a 2 x 2 or 3 x 3 matrix (cofactors)."""
+    dim = A.shape[0]
+    out = np.empty((dim, dim))
+    if dim == 2:
+        det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+        out[0, 0] = A[1, 1] / det
+        out[0, 1] = -A[0, 1] / det
+        out[1, 0] = -A[1, 0] / det
+        out[1, 1] = A[0, 0] / det
+        return out
+    for a in range(3):
+        for b in range(3):
+            # cofactor of (b, a): the adjugate's (a, b)
+            r0, r1 = (b + 1) % 3, (b + 2) % 3
+            c0, c1 = (a + 1) % 3, (a + 2) % 3
+            out[a, b] = A[r0, c0] * A[r1, c1] - A[r0, c1] * A[r1, c0]
+    det = A[0, 0] * out[0, 0] + A[0, 1] * out[1, 0] + A[0, 2] * out[2, 0]
+    for a in range(3):
+        for b in range(3):
+            out[a, b] /= det
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def conformation_stress(conf, n, law, parameter, aux):
+    """aux[i, :D*D] = tau_i of rows [0, n): c (Oldroyd-B, Giesekus) or f(c) c (FENE-P)."""
+    dim = conf.shape[1]
+    for i in range(n):
+        f = peterlin(conf[i], parameter) if law == FENE_P else 1.0
+        for a in range(dim):
+            for b in range(dim):
+                aux[i, a * dim + b] = f * conf[i, a, b] if law == FENE_P else conf[i, a, b]
