@@ -33,7 +33,7 @@ def block_mean(t, y, t_min, block_time):
 
 
 def hookean_theory(dim, shear_rate, C2, C4):
-    """Steady-shear Hookean dumbbells (PHYSICS.md sec. 5), pressure-tensor sign."""
+    """Steady-shear Hookean dumbbells (docs/physics.md#hookean-reference-results), pressure-tensor sign."""
     C3 = C4 * C2 ** 2
     g = shear_rate
     q2_ratio = 1.0 + g * g if dim == 2 else 1.0 + 2.0 * g * g / 3.0
@@ -42,7 +42,7 @@ def hookean_theory(dim, shear_rate, C2, C4):
 
 
 def startup_theory(t, dim, shear_rate, C2):
-    """Start-up from equilibrium at t = 0 (VALIDATION.md V3): A_xy(t), A_xx(t), <Q^2>/<Q^2>_eq."""
+    """Start-up from equilibrium at t = 0 (docs/validation.md#start-up-of-shear): A_xy(t), A_xx(t), <Q^2>/<Q^2>_eq."""
     t = np.asarray(t, dtype=float)
     g = shear_rate
     Axy = g * C2 ** 2 * (1.0 - np.exp(-t))
@@ -111,7 +111,8 @@ def noise_summary(ts, d, t_min, block_time):
     shear part of the conservative pair virial minus the polymer stress, i.e.
     the stress that the particle arrangement itself carries (zero for an ideal
     Newtonian solvent). When it exceeds the polymer stress, the polymer
-    statistics are dominated by discretisation noise (see README, Status).
+    statistics are dominated by discretisation noise (see docs/validation.md#the-papers-shear-experiment,
+    the paper's own discretisation).
     """
     t = np.asarray(ts["time"])
     out = {}
@@ -138,5 +139,5 @@ def format_noise(s):
              f"(eta_s gdot = {s['viscous_stress_scale']:.3g}, eta_p gdot = {s['polymer_stress_scale']:.3g})"]
     if s["polymer_stress_scale"] > 0 and abs(s["lattice_stress_yx"]) > s["polymer_stress_scale"]:
         lines.append("WARNING: the particle arrangement carries more shear stress than the polymers: the dumbbell "
-                     "statistics are dominated by SPH discretisation noise (lower c_s, see README 'Status')")
+                     "statistics are dominated by SPH discretisation noise (lower c_s, see docs/validation.md#the-papers-shear-experiment)")
     return "\n".join(lines)

@@ -1,11 +1,11 @@
-"""Slab decomposition with periodic and Lees-Edwards boundaries as ghost images (PHYSICS.md sec. 6).
+"""Slab decomposition with periodic and Lees-Edwards boundaries as ghost images (docs/physics.md#lees-edwards-boundaries-and-protocols).
 
 Flow along x, gradient along y. The image above the box (y + Ly) is shifted
 by +offset in x and moves with +gdot Ly; offset = (gdot Ly t) mod Lx is
 computed from the integer step, never accumulated. Pair kernels then see
 plain Euclidean neighbours.
 
-Rank r of P owns the slab bounds[r] <= y < bounds[r+1] (DESIGN-NOTES 8.6).
+Rank r of P owns the slab bounds[r] <= y < bounds[r+1] (docs/architecture.md#slabs-domainslabdomain).
 At every neighbour-list rebuild:
   1. wrap: owned rows leaving the box through y = 0 or Ly get the LE remap
      (x -/+ offset, v_x -/+ gdot Ly), x and z are plainly periodic;

@@ -1,4 +1,5 @@
-"""Imposed homogeneous shear as a function of time: v_x = gdot(t) y (PHYSICS.md sec. 5-6).
+"""Imposed homogeneous shear as a function of time: v_x = gdot(t) y (docs/physics.md#lees-edwards-boundaries-and-protocols,
+docs/physics.md#hookean-reference-results).
 
 Pure Python (no numba, no MPI). Units are the paper's: time in lambda_H,
 lengths in L0, shear rate in 1/lambda_H (i.e. Wi), strain dimensionless.

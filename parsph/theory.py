@@ -1,11 +1,12 @@
 """Reference solutions for the time-dependent protocols and the body-force flows (numpy only).
 
-Units are the paper's (PHYSICS.md sec. 2): time lambda_H, length L0, C2 [L0]
+Units are the paper's (docs/physics.md#units-and-notation): time lambda_H, length L0, C2 [L0]
 (equilibrium std of one component of Q), C3 = C4 C2^2 (polymer viscosity eta_p
 in units rho0 v0 L0), shear rate in 1/lambda_H (= Wi).
 
 Hookean dumbbells in homogeneous shear v_x = gdot(t) y. The second moment
-A = <Q Q> obeys (PHYSICS.md sec. 5, lambda_H = 1)
+A = <Q Q> obeys (lambda_H = 1; docs/physics.md#the-conformation-tensor,
+docs/physics.md#hookean-reference-results)
 
     dA/dt = kappa A + A kappa^T - (A - C2^2 1),   kappa = gdot(t) e_x e_y^T,
 
@@ -261,7 +262,7 @@ def newtonian_body_force_profile(kind, magnitude, nu, Ly, y, R=1.0, t=None, n_mo
     """Newtonian velocity u_x(y) [L0/lambda_H] driven by the body force of kernels/forces.py.
 
     du/dt = nu R u'' + f(y) (nu = eta/rho [L0^2/lambda_H]; R the SPH factor of the
-    Laplacian, VALIDATION.md: a float scales every mode alike, a callable R(k) is
+    Laplacian, docs/validation.md#conventions: a float scales every mode alike, a callable R(k) is
     applied mode by mode). t=None: the steady state; t >= 0: start-up from rest.
     - "sinusoidal", f = g sin(k y), k = 2 pi/Ly:
         u = g sin(k y)/(nu k^2 R) [1 - e^{-nu k^2 R t}].

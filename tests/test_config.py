@@ -1,4 +1,4 @@
-"""Configuration: defaults, derived constants, and errors that say what to change (VALIDATION.md test 12)."""
+"""Configuration: defaults, derived constants, and errors that say what to change (docs/configuration.md#configuration-reference)."""
 import tomllib
 
 import pytest
@@ -9,7 +9,7 @@ from parsph.errors import ConfigError
 
 def test_paper_constants_from_si_inputs():
     d = config.resolve(config.load())
-    # PHYSICS.md section 2: C2^2 = 2.1974e-5, C3 = 4.142e-3, C4 = 188.50, C5 = 1386, c_s = 37.23, eta* = 0.01
+    # docs/physics.md#constants: C2^2 = 2.1974e-5, C3 = 4.142e-3, C4 = 188.50, C5 = 1386, c_s = 37.23, eta* = 0.01
     assert d.C2 ** 2 == pytest.approx(2.1974e-5, rel=2e-4)
     assert d.C3 == pytest.approx(4.142e-3, rel=2e-4)
     assert d.C4 == pytest.approx(188.50, rel=2e-4)
@@ -18,7 +18,7 @@ def test_paper_constants_from_si_inputs():
     assert d.eta == pytest.approx(0.01, rel=1e-12)
     assert d.Q2_eq == pytest.approx(4.395e-5, rel=1e-3)
     assert 45 < d.neighbours < 55
-    # 2D dimension-correct friction: a = 2 eta, b = 0 (PHYSICS.md section 4)
+    # 2D dimension-correct friction: a = 2 eta, b = 0 (docs/physics.md#friction-in-d-dimensions)
     assert d.visc_a == pytest.approx(0.02) and d.visc_ab == 0.0
 
 

@@ -1,9 +1,10 @@
 """polymer.conformation_diffusivity (not in the paper): D_c lap(c) added to the conformation equation.
 
 A numerical stress diffusion that damps the lattice-scale polymer mode of the sheared SPH lattice
-(README, Status; parsph/experiments/stability.py). These tests check the SPH Laplacian it uses (Brookshaw's
-form), that the explicit step decays a conformation wave at the rate the Laplacian predicts, that a
-uniform conformation (homogeneous shear) does not feel it, and its configuration rules.
+(docs/physics.md#the-smooth-discretisation, item 6; parsph/experiments/stability.py). These tests
+check the SPH Laplacian it uses (Brookshaw's form), that the explicit step decays a conformation
+wave at the rate the Laplacian predicts, that a uniform conformation (homogeneous shear) does not
+feel it, and its configuration rules.
 """
 import numpy as np
 import pytest

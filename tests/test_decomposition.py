@@ -1,4 +1,5 @@
-"""Slab decomposition: the same physics on 1, 2 and 3 ranks (VALIDATION.md tests 3, 6, 8).
+"""Slab decomposition: the same physics on 1, 2 and 3 ranks (docs/validation.md#parallel-runs-and-restarts;
+the pair sets on 2 and 3 slabs: docs/validation.md#kernels-neighbours-and-boundaries).
 
 Run in the 2-rank stage (-m mpi) and the 3-rank stage (-m mpi3, uneven slabs of a box
 whose height is not a multiple of the rank count). The one-rank references run on

@@ -1,4 +1,4 @@
-"""The Q integrator alone under prescribed homogeneous kinematics (VALIDATION.md V6, V1).
+"""The Q integrator alone under prescribed homogeneous kinematics (docs/validation.md#dumbbells).
 
 No SPH: every dumbbell sees the same constant velocity gradient, so the
 steady second moment solves kappa A + A kappa^T - A + C2^2 1 = 0 exactly.

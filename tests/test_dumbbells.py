@@ -8,8 +8,9 @@ are independent by construction (distinct (gid, alpha) keys):
   groups' time averages are independent, SE = std(group means, ddof=1)/sqrt(G);
 * variances and their ratios: SE from the sample fourth moment (delta method);
 * the one distribution test (2D FENE draws) uses the Kolmogorov-Smirnov 1 % value.
-References: /work/shared/VALIDATION.md V1 (equilibrium), V6 (kinematics), V8 (FENE
-zero-shear limits), V13/P9 (1/K variance).
+References, by the labels used below: V1 (equilibrium) docs/validation.md#dumbbells and
+docs/validation.md#fene-springs; V6 (kinematics) docs/validation.md#dumbbells; V8 (FENE
+zero-shear limits) docs/validation.md#fene-springs; V13/P9 (1/K variance) docs/validation.md#dumbbells.
 """
 from fractions import Fraction
 

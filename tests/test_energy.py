@@ -1,13 +1,17 @@
 """Energy equation of the non-isothermal model (energy.model = non_isothermal; paper Eq. 43,
-PHYSICS.md 3; VALIDATION.md V11, test 7 and the conservation invariants C1, C4).
+docs/physics.md#energy-equation; the cases of docs/validation.md#energy-equation. Labels used
+below: V11 viscous heating and heat conduction; the invariants C1 (momentum) and C4 (sum E_i
+under conduction alone; not the polymer constant C4); P7 the energy balance, exact in continuous
+time (docs/physics.md#energy-equation)).
 
 The set-ups and measurements are the functions of tools/validate_energy.py (run at these
 small sizes here; the tool runs the longer versions and prints a table). Reduced units
 (rho0 = T0 = 1), 2D unless stated: every extensive quantity (E_i, kinetic energy, entropy,
-V = L_x L_y) is per unit depth L0. Viscous coefficients: the D-correct a, b of PHYSICS.md 4
-(eta_eff = eta). C4 = 0 (no polymer) except in the polymer heating test. Every run is
-deterministic (fixed seeds; the Q noise is keyed by (seed, step, gid)), so the numbers in
-the docstrings are reproducible; the tolerances are derived below, not fitted to them.
+V = L_x L_y) is per unit depth L0. Viscous coefficients: the D-correct a, b of
+docs/physics.md#friction-in-d-dimensions (eta_eff = eta). C4 = 0 (no polymer) except in the
+polymer heating test. Every run is deterministic (fixed seeds; the Q noise is keyed by
+(seed, step, gid)), so the numbers in the docstrings are reproducible; the tolerances are
+derived below, not fitted to them.
 
 Measured on this machine (tools/validate_energy.py --quick):
   drift        order 2.51; |dE_tot|/dissipated 5.5e-4, 9.2e-5, 1.7e-5 at dt 2e-3, 1e-3, 5e-4
@@ -76,7 +80,7 @@ def test_conduction_alone_conserves_energy_and_decays_at_the_kernel_rate():
 
     (a) sum E_i is conserved to round-off: the conduction term is pairwise antisymmetric (C4).
         Round-off: each E_i (~ m c_v) takes two rounded kicks per step, random, so
-        |d sum E|/sum E ~ eps sqrt(2 n_steps/N) ~ 3e-16; the limit 1e-13 (VALIDATION C4)
+        |d sum E|/sum E ~ eps sqrt(2 n_steps/N) ~ 3e-16; the limit 1e-13 (invariant C4)
         is a worst-case linear accumulation n_steps eps/2 = 1.1e-13.
     (b) the Fourier amplitude of theta decays at rate lambda:
         vs the continuum kernel, lambda = kappa k^2 R(k)/(rho c_v), within 2 % (V11; R(k) from
@@ -102,13 +106,13 @@ def test_newtonian_viscous_heating_in_steady_shear():
     """Steady Lees-Edwards shear gdot = 1, C4 = 0, eta = 0.01, c_v = 1000 (theta rises by 3e-5),
     T-independent pressure c_s^2 rho (the offset needs it), smooth solvent (fluid.pressure_offset = c_s^2 and summation density: with
     the background pressure c_s^2 the lattice is a plastic solid whose arrangement stress heats
-    at 12 eta gdot^2, README 'Status'); 900 particles, linear profile from t = 0.
+    at 12 eta gdot^2, docs/validation.md#the-papers-shear-experiment); 900 particles, linear profile from t = 0.
 
     sum_i dE_i/dt = V eta gdot^2 (V = 1): the slope of the internal_energy series over
     t = 1 .. 3 (the first strain unit is left out; two whole strain periods of the sheared
     lattice, which repeats at every unit strain), within 3 %: the allowance for the kernel
-    second-moment (M-tensor) bias of a sheared lattice (0.2-0.7 % on lattices, VALIDATION
-    'Kernel and particle factors'). It catches the paper's 2D coefficients (25/24: +4.2 %)
+    second-moment (M-tensor) bias of a sheared lattice (0.2-0.7 % on lattices,
+    docs/validation.md#conventions). It catches the paper's 2D coefficients (25/24: +4.2 %)
     and a missing or doubled heating term.
 
     LE energy balance, exact per step: d(U + K_pec) = -V gdot P_xy,total dt (the pair virials of
@@ -189,7 +193,7 @@ def test_entropy_never_decreases_without_shear():
 
 def test_momentum_conserved_in_the_non_isothermal_model():
     """Total momentum sum m v of the same run (periodic, no LE) changes by at most 1e-13 of
-    sum m|v| (VALIDATION C1), pair forces being antisymmetric.
+    sum m|v| (invariant C1), pair forces being antisymmetric.
 
     Round-off: the acceleration of a particle is a sum of pair terms of size m F 2P/rho^2 r with
     P ~ c_s^2 = 100, sum_j |a_ij| ~ 2 c_s^2 (4/rc) = 6e3; rounding it leaves eps 6e3 per particle,

@@ -86,7 +86,7 @@ def test_allreduce_and_collective_hdf5(comm, shared_tmp_path):
     comm.Barrier()
 
     # Every rank checks, and all agree before asserting: a rank that raised alone would
-    # leave the others waiting in the next collective (INSTALL-NOTES gotcha 9).
+    # leave the others waiting in the next collective (docs/install.md#hangs-under-mpi).
     other = (rank + 1) % size
     olo, ohi = int(offsets[other]), int(offsets[other + 1])
     with h5py.File(path, "r", driver="mpio", comm=comm) as f:

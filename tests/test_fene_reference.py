@@ -1,5 +1,7 @@
 """Tests of tools/fene_bd.py, the independent Brownian-dynamics (BD) reference for FENE
-dumbbells in prescribed homogeneous steady shear (shared/VALIDATION.md V1, V7, V8), and of
+dumbbells in prescribed homogeneous steady shear (docs/validation.md#fene-springs; below, V1 labels
+the equilibrium <Q^2>, V8 the zero-shear limits, V2 the Hookean steady shear of
+docs/physics.md#hookean-reference-results), and of
 its stored output tests/data/fene_bd_reference.json (b = 50; D = 2, 3; Wi = 0, 0.1, 1, 10).
 
 The script is imported by path (importlib), so these tests run the same code that made the

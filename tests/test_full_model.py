@@ -1,17 +1,22 @@
 """The full model in complete SPH runs: diffusion, many dumbbells, protocols, body forces, 3D, FENE.
 
-VALIDATION.md V1, V2, V3, V10, V12, V13, P1, P4, P5, P9 (shared/VALIDATION.md), in small
-reduced-unit boxes with fixed seeds. The whole file runs in well under 90 s on two cores
+The cases, by the labels used below: V1 (FENE at rest) docs/validation.md#fene-springs; V2 (the
+steady-shear pass rule) docs/validation.md#the-papers-shear-experiment; V3 (start-up, protocols) and
+V10 (Newtonian body-force flows) docs/validation.md#protocols-and-body-forces; V12, P3-P5
+(dumbbell-number diffusion: the corrected Eq. 53, the factor 2 of the diffusivity, the spring term)
+docs/validation.md#dumbbell-number-diffusion and docs/physics.md#dumbbell-number-diffusion; V13, P9
+(K dumbbells per particle) docs/validation.md#dumbbells; P1 (Eq. 69 in 3D) docs/physics.md#eq-69-in-3d.
+Small reduced-unit boxes with fixed seeds. The whole file runs in well under 90 s on two cores
 (numba cache warm; see the final report of tools/validate_full_model.py for the long runs).
 
 Solvent. Unless a test says otherwise the dumbbells are passive (polymer.stress_feedback
 = false: advected by the SPH flow, no force on it) and the solvent is the "smooth" one of
-README 'Status': no background pressure (fluid.pressure_offset = c_s^2 rho0, so
-P = c_s^2 (rho - rho0)) and summation density. On the initial square lattice the
+docs/physics.md#the-smooth-discretisation (items 2-3): no background pressure
+(fluid.pressure_offset = c_s^2 rho0, so P = c_s^2 (rho - rho0)) and summation density. On the initial square lattice the
 affinely sheared lattice is again a Bravais lattice (also across the Lees-Edwards images),
 so every particle has the same density and the flow stays affine: the SPH velocity
-gradient differs from the imposed one only by the lattice factor M_yy of VALIDATION.md
-'Kernel and particle factors' (measured below: |gdot_sph/gdot - 1| <= 0.15 % in 2D with ~50
+gradient differs from the imposed one only by the lattice factor M_yy of
+docs/validation.md#conventions (measured below: |gdot_sph/gdot - 1| <= 0.15 % in 2D with ~50
 neighbours, 0.45 % in 3D with ~80). The eta of each test keeps dt below 0.6 of the automatic
 viscous bound 0.125 rc^2/(a + ab) (config.py), which lies above the measured stability limit
 of the kick-predict scheme, ~0.1 rc^2/(a + ab) on these lattices. With the
@@ -162,7 +167,7 @@ def test_diffusion_mode_decay_ideal_chemical_potential():
 
     N_i(0) = 1 + 0.05 cos(2 pi x_i), T uniform, v = 0 (no shear, passive dumbbells, no
     background pressure: the lattice stays at rest to round-off, asserted). Deterministic:
-    (a) sum_i N_i constant to 1e-12 relative (antisymmetric pair flux, C2 of VALIDATION.md);
+    (a) sum_i N_i constant to 1e-12 relative (antisymmetric pair flux, docs/validation.md#dumbbell-number-diffusion);
     (b) the Fourier amplitude of n = N rho decays as exp(-D k^2 R(k) t), R(k) the continuum
     kernel factor (0.984 here): the measured rate at t = 1 and 2 decay times within 3 %
     (measured +0.21 %: the lattice-sum error of the kernel's second moment, plus the

@@ -1,4 +1,4 @@
-"""Kernels know nothing of MPI or files; mpi4py only in the MPI layer (DESIGN-NOTES 8.2)."""
+"""Kernels know nothing of MPI or files; mpi4py only in the MPI layer (docs/architecture.md#layers)."""
 import ast
 from pathlib import Path
 

@@ -1,4 +1,4 @@
-"""Lucy kernel: normalisation and derivative identities in 2D and 3D (VALIDATION.md test 1)."""
+"""Lucy kernel: normalisation and derivative identities in 2D and 3D (docs/validation.md#kernels-neighbours-and-boundaries)."""
 import math
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""Lees-Edwards crossing algebra (VALIDATION.md test 4)."""
+"""Lees-Edwards crossing algebra (docs/validation.md#kernels-neighbours-and-boundaries)."""
 import numpy as np
 import pytest
 

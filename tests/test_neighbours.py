@@ -1,4 +1,4 @@
-"""Cell lists + ghost images give exactly the brute-force Lees-Edwards pair set (VALIDATION.md test 3)."""
+"""Cell lists + ghost images give exactly the brute-force Lees-Edwards pair set (docs/validation.md#kernels-neighbours-and-boundaries)."""
 import itertools
 
 import numpy as np

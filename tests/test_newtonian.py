@@ -1,4 +1,4 @@
-"""Shear-wave decay measures the solvent viscosity (VALIDATION.md V10), 2D and 3D.
+"""Shear-wave decay measures the solvent viscosity (docs/validation.md#solvent), 2D and 3D.
 
 A particle lattice under a background pressure P0 has a transverse rigidity
 (about 1.5 % of P0 here): the wave then oscillates instead of decaying. The
@@ -49,7 +49,7 @@ def test_shear_wave_gives_input_viscosity(dim, n_side, neighbours):
 
 
 def test_paper_coefficients_in_2d_give_25_over_24():
-    """Eq. 56's 5 eta/3 [v + e(e.v)] in 2D is a shear viscosity of 25/24 eta (PHYSICS.md sec. 4)."""
+    """Eq. 56's 5 eta/3 [v + e(e.v)] in 2D is a shear viscosity of 25/24 eta (docs/physics.md#friction-in-d-dimensions)."""
     eta_meas, eta = measured_viscosity(2, 40, "paper")
     assert eta_meas == pytest.approx(25 / 24 * eta, rel=0.02)
 
@@ -78,7 +78,7 @@ def test_sound_wave_speed():
 
 @pytest.mark.parametrize("dim,n_side,neighbours", [(2, 30, 50), (3, 14, 110)])
 def test_couette_friction_stress_is_eta_gdot(dim, n_side, neighbours):
-    """LE Couette, solvent only: the friction pair virial gives P_xy = -eta gdot (V10), D-correct coefficients."""
+    """LE Couette, solvent only: the friction pair virial gives P_xy = -eta gdot (docs/validation.md#solvent), D-correct coefficients."""
     eta, gdot = 0.05, 1.0
     cfg = reduced_config(n_side=n_side, dim=dim, neighbours=neighbours, C4=0.0, eta=eta, c_s=3.0,
                          shear_rate=gdot, t_end=1.0)

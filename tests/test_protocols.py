@@ -1,4 +1,5 @@
-"""Shear protocols, body forces and their reference solutions (VALIDATION.md V3, V10, test 4)."""
+"""Shear protocols, body forces and their reference solutions (docs/validation.md#protocols-and-body-forces;
+the Lees-Edwards offset from the step count: docs/validation.md#kernels-neighbours-and-boundaries)."""
 import math
 import pickle
 

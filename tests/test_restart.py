@@ -1,4 +1,5 @@
-"""Checkpoints and restarts (VALIDATION.md tests 9-11, 13) on one rank and across rank counts.
+"""Checkpoints and restarts on one rank and across rank counts (docs/validation.md#parallel-runs-and-restarts,
+docs/reliability.md#checkpoints; the run-time guards: docs/physics.md#time-integration).
 
 Tests taking the `ranks` fixture run on one rank (COMM_SELF, 1-rank stage) and on all
 ranks of the MPI stages. Shear, dumbbell noise and feedback are on throughout.

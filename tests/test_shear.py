@@ -1,9 +1,10 @@
-"""Short steady Lees-Edwards shear of Hookean dumbbells against theory (VALIDATION.md V2).
+"""Short steady Lees-Edwards shear of Hookean dumbbells against theory (docs/validation.md#dumbbells).
 
 A small reduced-unit system (900 particles, ~50 neighbours, Mach ~0.15 at the
 box edge) in which the SPH particle noise is small, so the comparison
 tests the coupled machinery (Lees-Edwards images, SPH gradient, Q integrator,
-polymer stress) rather than the noise. Tolerances follow V2's pass rule:
+polymer stress) rather than the noise. Tolerances follow the pass rule of
+docs/validation.md#the-papers-shear-experiment:
 3 block-average standard errors (blocks of 5 lambda_H, fixed seed) plus the
 2 % (4 % for Psi_1) allowance for the SPH gradient bias.
 """
@@ -36,13 +37,13 @@ def test_steady_shear_material_functions(shear_rate, c_s):
         se = s[key + "_se"] / th[key]
         assert 0 < se < 0.05, f"{key}: implausible SE {se}"
         assert rel <= 3 * se + allowance, f"{key} = {s[key]:.5g} +- {s[key + '_se']:.2g}, theory {th[key]:.5g}"
-    # A_yy stays at C2^2 under shear (V2 internal identity)
+    # A_yy stays at C2^2 under shear (docs/physics.md#hookean-reference-results)
     Ayy = analysis.block_mean(ts["time"], (sim.d.C3 - ts["polymer_stress"][:, 1, 1]) / sim.d.C3, 5.0, 5.0)
     assert abs(Ayy[0] - 1.0) <= 3 * Ayy[1] + 0.01
 
 
 def test_steady_shear_3d_q2_ratio():
-    """3D: <Q^2>/<Q^2>_eq = 1 + (2/3) gdot^2 (VALIDATION.md P1), A_zz = A_yy = C2^2."""
+    """3D: <Q^2>/<Q^2>_eq = 1 + (2/3) gdot^2 (docs/physics.md#eq-69-in-3d), A_zz = A_yy = C2^2."""
     shear_rate = 1.0
     cfg = reduced_config(n_side=12, dim=3, neighbours=50, shear_rate=shear_rate, c_s=5.0, eta=0.02, C2=0.1, C4=1.0,
                          t_end=30.0, seed=8)

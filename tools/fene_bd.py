@@ -1,7 +1,8 @@
 #!/usr/bin/env python
 """Brownian-dynamics reference for FENE dumbbells in prescribed homogeneous steady shear.
 
-An independent check of parsph's FENE implementation (shared/VALIDATION.md V1, V7, V8):
+An independent check of parsph's FENE implementation (docs/validation.md#fene-springs; below, V1
+labels the equilibrium, V7 the FENE-P closed form, V8 the zero-shear limits):
 no SPH, and nothing here imports parsph.
 
 usage: python tools/fene_bd.py [--dim 2,3] [--b 50] [--wi 0,0.1,1,10] [--n-dumbbells 100000]
@@ -664,7 +665,7 @@ def main(argv=None):
     total = time.perf_counter() - t0
     result = dict(
         description="Brownian-dynamics reference for FENE dumbbells in homogeneous steady shear "
-                    "(tools/fene_bd.py; shared/VALIDATION.md V8). Values dt -> 0 extrapolated "
+                    "(tools/fene_bd.py; docs/validation.md#fene-springs). Values dt -> 0 extrapolated "
                     "(least squares a + c dt^2), control variate Hookean copy.",
         units="eta_p in C3 lambda_H (eta_p/C3), Psi_1 in C3 lambda_H^2, Q2 = <Q^2> in C2^2; "
               "Wi = lambda_H gdot; SE = standard error (1 sigma) over independent dumbbells",

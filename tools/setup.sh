@@ -18,7 +18,7 @@
 #   H5PY_VERSION, MPI4PY_VERSION    versions to install (defaults below).
 #   CI=true                         MPI-IO is required: the set-up fails without it.
 #
-# Facts behind each step: shared/INSTALL-NOTES.md (gotcha numbers are cited below).
+# Why each step is done the way it is: docs/install.md (its sections are cited below).
 set -Eeuo pipefail
 
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)
@@ -156,7 +156,7 @@ if [ "$MODE" = parallel ]; then
     SYS_PKGS+=("libhdf5-$FLAVOR-dev" pkg-config)
     if [ "$FLAVOR" = openmpi ]; then SYS_PKGS+=(openmpi-bin libopenmpi-dev); else SYS_PKGS+=(mpich libmpich-dev); fi
     command -v gcc >/dev/null 2>&1 || SYS_PKGS+=(gcc libc6-dev)
-    # Debian's python3 needs its headers for the source builds (INSTALL-NOTES 10).
+    # Debian's python3 needs its headers for the source builds (docs/install.md#the-steps).
     if ! "$PY" -c 'import os, sys, sysconfig
 sys.exit(not os.path.exists(os.path.join(sysconfig.get_paths()["include"], "Python.h")))'; then
         case $PY in /usr/*) SYS_PKGS+=(python3-dev) ;;
@@ -186,7 +186,7 @@ else
 fi
 if [ "$MODE" = parallel ]; then
     # Name every tool by flavour: plain mpicc/mpiexec/hdf5.pc are Debian alternatives
-    # that may point at the other MPI (INSTALL-NOTES 1).
+    # that may point at the other MPI (docs/install.md#modes-and-mpi-flavours).
     MPICC=/usr/bin/mpicc.$FLAVOR
     MPIEXEC=/usr/bin/mpiexec.$FLAVOR
     [ -x "$MPICC" ] || die "$MPICC is missing"
@@ -235,7 +235,8 @@ fi
 step "python packages (numpy numba pytest pytest-mpi pytest-timeout matplotlib)" \
      "check that PyPI is reachable: $VPY -m pip download --no-deps -d /tmp/x pytest"
 
-# Never upgrade: a resolver must not touch a built mpi4py/h5py (INSTALL-NOTES 4).
+# Never upgrade: a resolver must not touch a built mpi4py/h5py
+# (docs/install.md#never-let-pip-replace-the-built-packages).
 pip install -q "${BASE_PACKAGES[@]}"
 say "$("$VPY" -c 'import numpy, numba, pytest; print(f"numpy {numpy.__version__}, numba {numba.__version__}, pytest {pytest.__version__}")')"
 
@@ -257,13 +258,13 @@ if [ "$MODE" = serial ]; then
     pip install -q --only-binary=:all: mpich "mpi4py==$MPI4PY_VERSION"
     say "pip mpich $("$VPY" -c 'import importlib.metadata as m; print(m.version("mpich"))') + mpi4py wheel"
 elif [ "$FLAVOR" = openmpi ]; then
-    # The PyPI wheel loads Debian's libmpi.so.40 (INSTALL-NOTES 2).
+    # The PyPI wheel loads Debian's libmpi.so.40 (docs/install.md#mpi4py).
     if [ "$(mpi4py_version)" != "$MPI4PY_VERSION" ]; then
         pip install -q --no-deps --only-binary=mpi4py "mpi4py==$MPI4PY_VERSION"
     fi
     say "mpi4py $(mpi4py_version) (PyPI wheel, runs on Debian Open MPI)"
 else
-    # Debian MPICH needs mpi4py built from source (INSTALL-NOTES 2).
+    # Debian MPICH needs mpi4py built from source (docs/install.md#mpi4py).
     MPI4PY_KEY=$WHEELS/mpi4py-$MPI4PY_VERSION-mpich_$(sanitize "$MPI_PKG_VERSION")-$PYTAG
     if [ "$(mpi4py_version)" = "$MPI4PY_VERSION" ] && mpi4py_links libmpich.so; then
         say "mpi4py $MPI4PY_VERSION built for Debian MPICH is already installed"
@@ -333,7 +334,7 @@ else
         H5PY_LOG=$VENV/build-h5py.log
         H5PY_TMP=$(mktemp -d "$H5PY_KEY/.build.XXXXXX")
         say "building h5py $H5PY_VERSION from source against hdf5-$FLAVOR (about 4 min on 2 cores; log $H5PY_LOG)"
-        # Never with build isolation (INSTALL-NOTES 3), never from pip's cache (4).
+        # Never with build isolation, never from pip's cache (docs/install.md#parallel-h5py).
         if ! with_heartbeat "h5py build" "$H5PY_LOG" env -u HDF5_DIR -u HDF5_INCLUDEDIR -u HDF5_LIBDIR \
                 HDF5_MPI=ON CC="$MPICC" HDF5_PKGCONFIG_NAME="hdf5-$FLAVOR" \
                 "$VPY" -m pip --disable-pip-version-check --no-input wheel --no-deps \
@@ -383,7 +384,8 @@ sys.exit(0 if locs and os.path.realpath(locs[0]) == os.path.realpath(sys.argv[1]
 if project_ok; then
     say "parsph is already installed in editable mode from $ROOT"
 else
-    # --no-deps: the resolver must not replace the built h5py/mpi4py (INSTALL-NOTES 4).
+    # --no-deps: the resolver must not replace the built h5py/mpi4py
+    # (docs/install.md#never-let-pip-replace-the-built-packages).
     # Its output (setuptools' warnings) goes to a log, shown when it fails.
     pip install -q --no-deps --no-build-isolation -e "$ROOT" >"$VENV/install-parsph.log" 2>&1 ||
         log_fail "$VENV/install-parsph.log" "the editable install of parsph failed"
@@ -392,8 +394,8 @@ else
 fi
 
 if [ "$MODE" = parallel ]; then
-    # A script, not a symlink: MPICH's hydra looks for its proxy next to argv[0]
-    # (INSTALL-NOTES 5). Open MPI as root and oversubscription: INSTALL-NOTES 6.
+    # A script, not a symlink: MPICH's hydra looks for its proxy next to argv[0]. This and
+    # the Open MPI settings (root, oversubscription): docs/install.md#the-mpi-launcher.
     tmp=$(mktemp "$VENV/bin/.mpiexec.XXXXXX")
     {
         echo '#!/bin/sh'
@@ -445,7 +447,7 @@ mode, flavor, require_mpiio = sys.argv[1], sys.argv[2], sys.argv[3] == "1"
 comm = MPI.COMM_WORLD
 rank, size = comm.Get_rank(), comm.Get_size()
 assert size == 2, (f"rank {rank}: COMM_WORLD has {size} rank(s), not 2: mpi4py does not use "
-                   f"the MPI that .venv/bin/mpiexec launches (INSTALL-NOTES gotcha 2)")
+                   f"the MPI that .venv/bin/mpiexec launches (docs/install.md#mpi4py)")
 vendor = MPI.get_vendor()[0]
 want = {"openmpi": "Open MPI", "mpich": "MPICH"}[flavor] if mode == "parallel" else "MPICH"
 assert vendor == want, f"mpi4py runs on {vendor}, expected {want}"

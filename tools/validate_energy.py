@@ -1,6 +1,7 @@
 #!/usr/bin/env python
-"""Energy equation of the non-isothermal model: the measurements of VALIDATION.md V11, test 7,
-and the conservation invariants C1 (momentum) and C4 (sum E_i under conduction).
+"""Energy equation of the non-isothermal model: the measurements of docs/validation.md#energy-equation
+(V11 below: viscous heating and heat conduction; the energy drift), and the conservation
+invariants C1 (momentum) and C4 (sum E_i under conduction).
 
 usage: python tools/validate_energy.py [--quick] [--only CASE ...] [--json FILE]
 
@@ -11,18 +12,21 @@ Prints one table: case, quantity, measured, theory, relative deviation, toleranc
 ('info' rows are diagnostics without a verdict). Exit status 0 when every checked row passes,
 1 otherwise.
 
-Model, units (PHYSICS.md 2-3; reduced units, rho0 = 1, T0 = 1): E_i = m c_v theta_i,
-theta = T/T0; 'ideal' solvent pressure c_s^2 rho theta (entropy S^s = m c_v ln theta -
-m c_s^2 ln rho), 'isothermal' pressure c_s^2 rho (independent of T); conductivity kappa T0.
+Model, units (docs/physics.md#units-and-notation, docs/physics.md#energy-equation; reduced
+units, rho0 = 1, T0 = 1): E_i = m c_v theta_i, theta = T/T0; 'ideal' solvent pressure
+c_s^2 rho theta (entropy S^s = m c_v ln theta - m c_s^2 ln rho), 'isothermal' pressure
+c_s^2 rho (independent of T); conductivity kappa T0.
 In 2D every extensive quantity (E, kinetic energy, entropy, V) is per unit depth L0, and
-V = L_x L_y. Viscous coefficients: the D-correct a, b of PHYSICS.md 4 (eta_eff = eta).
+V = L_x L_y. Viscous coefficients: the D-correct a, b of docs/physics.md#friction-in-d-dimensions
+(eta_eff = eta).
 
 Cases and where each tolerance comes from:
   drift       total energy sum(m v^2/2 + E_i) of a decaying shear wave v_x = u0 sin 2 pi y
               (periodic, ideal pressure, C4 = 0) over a fixed time for dt, dt/2, dt/4, ...:
               the order p = slope of log|drift| vs log dt must be >= 1.8 (kick-drift-kick is
               second order); |drift| <= (c dt/rc)^2 x (kinetic energy dissipated): the booking
-              of the dissipated energy into E is exact in continuous time (P7), and a second-
+              of the dissipated energy into E is exact in continuous time
+              (docs/physics.md#energy-equation), and a second-
               order scheme errs by O((omega dt)^2) relative, with omega <= c/rc the fastest
               frequency the kernel resolves (c = adiabatic sound speed).
   conduction  v = 0, isothermal pressure with fluid.pressure_offset = c_s^2 (P = 0 at rho = 1:
@@ -36,7 +40,7 @@ Cases and where each tolerance comes from:
               summation density: the flow stays affine): the internal-energy slope over whole
               strain periods (the sheared lattice repeats every strain 1) vs V eta gdot^2
               within 3 % (kernel second-moment bias of a sheared lattice: 0.2-0.7 % on lattices,
-              VALIDATION 'Kernel and particle factors'); and the LE energy balance
+              docs/validation.md#conventions); and the LE energy balance
               d(U + K_pec) = -V gdot P_xy,total dt over one period sampled every step (the same
               pair sums, booked by the trapezoid rule): round-off bound n_steps eps U/dU.
               Long run only: the same in the paper's discretisation (background pressure c_s^2,

@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Long acceptance measurements of the full model (shared/VALIDATION.md V2, V8, V13, P1).
+"""Long acceptance measurements of the full model (docs/validation.md#dumbbells, docs/validation.md#fene-springs).
 
 usage: python tools/validate_full_model.py [--parts i,ii,iii] [--t-end 30] [--t-end-fene 30,18]
                                            [--t-end-3d 30] [--k-list 8,1] [--solvent paper|smooth]
@@ -14,11 +14,13 @@ pass/fail; SE = 1 standard error):
        (dumbbells_per_particle; default 8 then 1, side by side). Linear profile and
        Lees-Edwards from t = 0. eta_p, Psi_1, <Q^2>/<Q^2>_eq from the time series with
        block-average SE (blocks of --block-time = 5 lambda_H after --steady-after = 5;
-       the default t_end = 30 gives 5 blocks). Pass rule of V2: eta_p and <Q^2> within
-       3 SE + 2 %, Psi_1 within 3 SE + 4 %. The SPH shear rate and the solvent noise
-       (u_rms, README 'Status') are printed as diagnostics. --solvent smooth adds
-       fluid.pressure_offset = c_s^2 and summation density (README 'Status'; a departure
-       from the paper's discretisation, not from its model). About 2.5 min (K = 8) and
+       the default t_end = 30 gives 5 blocks). Pass rule of
+       docs/validation.md#the-papers-shear-experiment: eta_p and <Q^2> within 3 SE + 2 %, Psi_1
+       within 3 SE + 4 %. The SPH shear rate and the solvent noise (u_rms,
+       docs/validation.md#the-papers-shear-experiment) are printed as diagnostics. --solvent
+       smooth adds fluid.pressure_offset = c_s^2 and summation density (items 2-3 of
+       docs/physics.md#the-smooth-discretisation; a departure from the paper's
+       discretisation, not from its model). About 2.5 min (K = 8) and
        1.5 min (K = 1) per 25 lambda_H on one core.
  (ii)  FENE b = 50, 2D, steady shear at Wi = 1 and 10 in the SPH simulation against the
        Brownian-dynamics reference tests/data/fene_bd_reference.json (tools/fene_bd.py;
@@ -39,14 +41,16 @@ pass/fail; SE = 1 standard error):
  (iii) 3D Hookean steady shear at Wi = 1, passive dumbbells in the smooth 3D solvent,
        1000 particles (10^3) x K = 8, ~80 neighbours (the simple-cubic lattice factor is
        0.4 % there; at 50 neighbours it is -4.3 %), c_s = 5, eta = 0.1: <Q^2>/<Q^2>_eq =
-       1 + (2/3) Wi^2 (P1) within 3 SE + 2 %, compared with the exact start-up curve averaged
-       over the same samples (t >= 5); Wi_eff = A_xy/A_yy (V2) and the SPH shear rate as
-       diagnostics.
+       1 + (2/3) Wi^2 (docs/physics.md#eq-69-in-3d) within 3 SE + 2 %, compared with the exact
+       start-up curve averaged over the same samples (t >= 5); Wi_eff = A_xy/A_yy
+       (docs/physics.md#hookean-reference-results) and the SPH shear rate as diagnostics.
 
 Measured (t_end 25, 4 blocks): (i) paper solvent: K = 8 eta_p +3.7 +- 1.7 %, Psi_1 and <Q^2>
-2-3x theory (the solvent's particle noise, README 'Status'), K = 1 alike; smooth solvent: K = 8
-eta_p -0.8 +- 0.2 %, Psi_1 -1.8 %, <Q^2> -1.0 % (all pass), K = 1 -6.8 %, -11.5 %, -6.8 % (the
-single-Q shortfall of README 'Status'). (ii), (iii) at the defaults: every row within 0.7 %.
+2-3x theory (the solvent's particle noise, docs/validation.md#the-papers-shear-experiment),
+K = 1 alike; smooth solvent: K = 8 eta_p -0.8 +- 0.2 %, Psi_1 -1.8 %, <Q^2> -1.0 % (all pass),
+K = 1 -6.8 %, -11.5 %, -6.8 % (the single-Q shortfall of
+docs/validation.md#the-measurements-behind-the-smooth-discretisation). (ii), (iii) at the
+defaults: every row within 0.7 %.
 
 Measured run times on the 2-core VM (shared): (i) t_end 25: 206-239 s (K = 8) + 105-127 s
 (K = 1); (ii) 26 s (Wi = 1, t_end 30) + ~65 s (Wi = 10, t_end 18); (iii) 17 s (t_end 30).

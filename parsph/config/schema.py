@@ -90,7 +90,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
                              "subtracted from the EOS: P = c_s^2 rho - offset; 0 = the paper's ideal gas (reduced units in both modes)"),
         "bulk_viscosity": P(0.0, float, "same as eta", "solvent bulk viscosity zeta_b, in units of the viscosity input"),
         "viscous_coefficients": P("dimension", str, "-",
-                                  "'dimension': a, b correct in D (PHYSICS.md 4); 'paper': 5 eta/3 [v + e(e.v)] of Eq. 56 in any D",
+                                  "'dimension': a, b correct in D (docs/physics.md#friction-in-d-dimensions); 'paper': 5 eta/3 [v + e(e.v)] of Eq. 56 in any D",
                                   ("dimension", "paper")),
     },
     "polymer": {
@@ -118,14 +118,14 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "conformation_diffusivity": P(0.0, float, "L0^2/lambda_H",
                                       "diffusion D_c lap(c) added to the conformation equation (not in the paper; "
                                       "representation = 'conformation' only): a numerical stress diffusion that damps "
-                                      "the lattice-scale polymer mode of the sheared SPH lattice (README, Status); "
+                                      "the lattice-scale polymer mode of the sheared SPH lattice (docs/physics.md#the-smooth-discretisation, item 6); "
                                       "leaves any uniform c, hence homogeneous shear, exactly unchanged; 0 = off"),
-        "diffusion": P(False, bool, "-", "polymer diffusion: N_i^d evolves by Eq. 53 (as corrected in PHYSICS.md 3)"),
+        "diffusion": P(False, bool, "-", "polymer diffusion: N_i^d evolves by Eq. 53 (as corrected in docs/physics.md#eqs-53-55-the-diffusion-of-dumbbells)"),
         "diffusivity": P(0.0, float, "L0^2/lambda_H",
                          "dumbbell diffusivity D_p (reduced units in both modes); 0 = Eq. 54: kB T0/zeta = C2^2/4"),
         "diffusion_spring_term": P(False, bool, "-",
                                    "include V^d(Q)/T in mu^d/T (Eq. 46 in full); it drives N_i towards exp(-V/kB T) of "
-                                   "each particle's own Q and makes N_i stiff with one Q per particle (VALIDATION P5: "
+                                   "each particle's own Q and makes N_i stiff with one Q per particle (docs/physics.md#dumbbell-number-diffusion: "
                                    "N < 0 within ~100 steps at K = 1, measured): use it with dumbbells_per_particle >= 8; "
                                    "false = ideal-solution chemical potential kB ln n"),
         "initial_Q": P("equilibrium", str, "-", "initial dumbbells: drawn from equilibrium, or zero",
@@ -139,7 +139,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "pressure": P("ideal", str, "-",
                       "solvent pressure in the non-isothermal model: 'ideal' = rho R T from the ideal-solvent "
                       "entropy S^s = m c_v ln T - m R ln rho (R T0 = c_s^2); 'isothermal' = c_s^2 rho (independent "
-                      "of T: not from one entropy, for heat-conduction tests, VALIDATION.md V11)",
+                      "of T: not from one entropy, for heat-conduction tests, docs/validation.md#energy-equation)",
                       ("ideal", "isothermal")),
         "c_v": P(4180.0, float, "J kg^-1 K^-1", "solvent specific heat at constant volume (si)"),
         "conductivity": P(0.6, float, "W m^-1 K^-1", "solvent thermal conductivity kappa (si)"),

@@ -14,7 +14,7 @@ fig2_tau_xy.png, fig3_N1.png, fig4_eta_psi.png, fig5_Q2.png, fig6_Q2_startup.png
 fig7_Q_scatter.png. Missing, empty and still-running runs are reported, not fatal
 (timeseries.h5 is readable while a run goes on).
 
-Acceptance rule (VALIDATION.md V2), SE_rel = SE/|theory|:
+Acceptance rule (the pass rule of docs/validation.md#the-papers-shear-experiment), SE_rel = SE/|theory|:
   |eta_p/C3 - 1|          <= 3 SE_rel + 2 %
   |Q2ratio/theory - 1|    <= 3 SE_rel + 2 %
   |Psi_1/(2 C3) - 1|      <= 3 SE_rel + 4 %   (gdot >= 1 only)
@@ -518,7 +518,7 @@ def fig6(d, recs, plt):
     _, _, q2th = analysis.startup_theory(tt, r["dim"], g, r["C2"])
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     ax.plot(t, q2, ".", ms=2.5, color="C0", label=rf"parsph, $\dot\gamma$ = {g:g}")
-    ax.plot(tt, Q2eq * q2th, "-", color="k", lw=1.5, label="start-up theory (VALIDATION.md V3)")
+    ax.plot(tt, Q2eq * q2th, "-", color="k", lw=1.5, label="start-up theory (docs/validation.md#start-up-of-shear)")
     ax.axhline(Q2eq, color="C3", ls="--", lw=1.2, label=r"equilibrium $\langle Q^2\rangle_{eq}$")
     ax.set_xlabel(r"time $t$ [$\lambda_H$]")
     ax.set_ylabel(r"$\langle Q^2\rangle$ [$L_0^2$]")

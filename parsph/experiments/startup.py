@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Start-up of shear with replicas: VALIDATION.md V3 (Hookean dumbbells, Figs. 6-7 of the paper).
+"""Start-up of shear with replicas: docs/validation.md#start-up-of-shear (Hookean dumbbells, Figs. 6-7 of the paper).
 
 usage: python -m parsph startup [CONFIG] [--replicas 16] [--rate 1.0] [--t-end 5] [--jobs J]
                                [--out DIR] [--set KEY=VALUE ...] [--seed-base 1]
@@ -183,7 +183,7 @@ def format_startup(res):
     seeds = [s for s in info["seeds"] if s is not None]
     sp = res["spacing"]
     lines = [
-        f"# parsph start-up of shear (VALIDATION.md V3): gdot = {info['shear_rate']:g}, {info['dim']}D, "
+        f"# parsph start-up of shear (docs/validation.md#start-up-of-shear): gdot = {info['shear_rate']:g}, {info['dim']}D, "
         f"C2^2 = {info['C2'] ** 2:.5g}, {R} replicas"
         + (f" (seeds {min(seeds)}..{max(seeds)})" if seeds else "") + f", t = 0..{t_last:.4g}, {info['n_times']} output times",
         "# A = particle average <Q Q> in units of C2^2; mean over replicas; SE = std(ddof=1)/sqrt(R)",
@@ -257,7 +257,7 @@ def plot_startup(path, res):
     ax.set_title("normalised residuals", fontsize=9)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    fig.suptitle(rf"Start-up of shear, $\dot\gamma$ = {g:g} (VALIDATION.md V3): {res['verdict']}", fontsize=11)
+    fig.suptitle(rf"Start-up of shear, $\dot\gamma$ = {g:g} (docs/validation.md#start-up-of-shear): {res['verdict']}", fontsize=11)
     fig.tight_layout(rect=(0, 0, 1, 0.96))
     fig.savefig(path, dpi=110)
     plt.close(fig)

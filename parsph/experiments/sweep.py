@@ -27,7 +27,7 @@ only with the conformation tensor: noisy sample dumbbells disorder the particles
 disordered arrangement needs the small positive pressure of the lattice). Each of these
 four keys is set only where CONFIG leaves it at its default and --set does not name it. --discretisation
 paper runs Eqs. 56-60 as printed (one stochastic Q per particle, continuity density, pressure
-c_s^2 rho): the particle noise of that discretisation keeps it far from theory (README, Status).
+c_s^2 rho): the particle noise of that discretisation keeps it far from theory (docs/validation.md#the-papers-shear-experiment).
 
 The rates and the configuration (for every rate) are checked before anything starts.
 Every ~30 s one status line shows each running rate's last progress line; a failed run

@@ -2,7 +2,7 @@
 
 Every rank of a communicator holds some particles (rows, possibly none). A particle file
 has one root dataset per field, of shape (N, ...), N the total over the ranks, in rank-block
-order: rank r's rows occupy [rank_offsets[r], rank_offsets[r+1]) (DESIGN-NOTES 8.8).
+order: rank r's rows occupy [rank_offsets[r], rank_offsets[r+1]) (docs/output.md#particle-files-snapshots-and-checkpoints).
 
 Checksums: the group /digests holds, for every field, a dataset of the same name, shape
 (n_ranks, 16) uint8: row r is the blake2b digest (digest_size=16; group attribute
