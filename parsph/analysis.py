@@ -51,11 +51,13 @@ def startup_theory(t, dim, shear_rate, C2):
     return Axy, Axx, q2
 
 
-def steady_summary(ts, dim, shear_rate, C2, C4, t_min, block_time):
-    """Summary dict: measured means/SE next to theory, from a time-series dict."""
+def steady_summary(ts, dim, shear_rate, C2, C4, t_min, block_time, theory=None):
+    """Summary dict: measured means/SE next to theory, from a time-series dict.
+
+    theory: the reference values (keys of hookean_theory); default Hookean dumbbells (Oldroyd-B)."""
     t = ts["time"]
     tau = ts["polymer_stress"]
-    th = hookean_theory(dim, shear_rate, C2, C4)
+    th = hookean_theory(dim, shear_rate, C2, C4) if theory is None else theory
     out = {"shear_rate": shear_rate, "t_min": t_min, "block_time": block_time, "theory": th}
     g = shear_rate
 

@@ -136,3 +136,32 @@ def test_giesekus_relaxation_is_exact():
     c = c0[None].copy()
     kern.update_conformation(c, np.zeros((1, 2, 2)), np.ones(1), 1, dt, C2, kern.GIESEKUS, alpha)
     assert np.allclose(c[0], ref, rtol=1e-12)
+
+
+@pytest.mark.parametrize("sets, says", [
+    (["polymer.constitutive=fene_p"], "set polymer.representation = 'conformation'"),
+    (["polymer.representation=conformation", "polymer.constitutive=giesekus", "polymer.giesekus_alpha=1.0"],
+     "polymer.giesekus_alpha = 1.0"),
+    (["polymer.representation=conformation", "polymer.constitutive=giesekus", "polymer.giesekus_alpha=-0.1"],
+     "must be in [0, 1)"),
+    (["polymer.representation=conformation", "polymer.constitutive=fene_p", "polymer.fene_b=0"],
+     "FENE-P extensibility b must be positive"),
+    (["polymer.constitutive=maxwell"], "must be one of 'oldroyd_b', 'fene_p', 'giesekus'"),
+])
+def test_bad_constitutive_settings_are_refused(sets, says):
+    from parsph import config
+    with pytest.raises(config.ConfigError, match=None) as err:
+        config.load(assignments=sets)
+    assert says in str(err.value)
+
+
+def test_resolved_constants_of_each_law():
+    from parsph import config
+    base = ["polymer.representation=conformation"]
+    d = config.resolve(config.load(assignments=base))
+    assert (d.constitutive_id, d.constitutive_parameter, d.conformation_equilibrium) == (0, 0.0, d.C2 ** 2)
+    d = config.resolve(config.load(assignments=base + ["polymer.constitutive=fene_p", "polymer.fene_b=20"]))
+    assert d.constitutive_id == 1 and d.constitutive_parameter == 20 * d.C2 ** 2
+    assert d.conformation_equilibrium == pytest.approx(d.C2 ** 2 * 20 / 22, rel=1e-15)
+    d = config.resolve(config.load(assignments=base + ["polymer.constitutive=giesekus", "polymer.giesekus_alpha=0.3"]))
+    assert (d.constitutive_id, d.constitutive_parameter) == (2, 0.3)

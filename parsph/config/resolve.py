@@ -11,6 +11,7 @@ import dataclasses
 import math
 
 from ..errors import ConfigError
+from ..models.constitutive import law_of
 from . import units
 from .lattice import _check_particles, _fmt, _neighbours, _short, lattice_shape
 from .schema import MAX_OUTPUTS, MAX_PARTICLES, MAX_STEPS, SCHEMA, SPRING_IDS
@@ -50,6 +51,9 @@ class Derived:
     conformation: bool
     conformation_diffusivity: float
     spring_id: int
+    constitutive_id: int
+    constitutive_parameter: float
+    conformation_equilibrium: float
     fene_b: float
     Q0sq: float
     non_isothermal: bool
@@ -91,7 +95,7 @@ def _resolve(cfg: dict) -> Derived:
         f"{src['C2']}, {src['C4']}".split(", "))), positive=False)
     C5 = units.in_range("C5 = c_s^2", lambda: c_s ** 2, src["c_s"])
     protocol = shear_protocol(cfg)
-    polymer = _polymer(cfg, particles["n_particles"], C2)
+    polymer = _polymer(cfg, particles["n_particles"], C2, box["dim"])
     energy = _energy(cfg, si)
     step = _time_step(cfg, box, particles["cutoff"], c_s, C5, viscosity, polymer, energy, protocol.max_shear_rate())
     run = _run_length(cfg, step)
@@ -157,7 +161,7 @@ def _viscosity(cfg, dim, eta, zeta_b, src):
     return {"bulk_viscosity": zeta_b, "visc_a": visc_a, "visc_ab": visc_ab}
 
 
-def _polymer(cfg, n, C2):
+def _polymer(cfg, n, C2, dim):
     """Dumbbells: samples or conformation tensor, spring law, conformation and number diffusion."""
     po, en, sph = cfg["polymer"], cfg["energy"], cfg["sph"]
     K = po["dumbbells_per_particle"]
@@ -178,6 +182,11 @@ def _polymer(cfg, n, C2):
             raise ConfigError(f"polymer.representation = 'conformation' is the Hookean isothermal model without "
                               f"diffusion (its closed moment equation); {', '.join(other)} needs "
                               f"representation = 'samples'")
+    law = law_of(cfg)
+    if law.name != "oldroyd_b" and not conformation:
+        raise ConfigError(f"polymer.constitutive = {law.name!r} is a law of the conformation tensor: set "
+                          "polymer.representation = 'conformation' (sample dumbbells follow polymer.spring)")
+    law.check(cfg)
     conf_diffusivity = po["conformation_diffusivity"]
     if conf_diffusivity < 0:
         raise ConfigError(f"polymer.conformation_diffusivity = {conf_diffusivity}: must be >= 0 (0 = off)")
@@ -192,7 +201,9 @@ def _polymer(cfg, n, C2):
         raise ConfigError(f"polymer.diffusivity = {po['diffusivity']}: must be >= 0 (0 = Eq. 54, C2^2/4)")
     diffusivity = (po["diffusivity"] if po["diffusivity"] > 0 else 0.25 * C2 ** 2) if po["diffusion"] else 0.0
     return {"dumbbells_per_particle": K, "conformation": conformation, "conformation_diffusivity": conf_diffusivity,
-            "spring_id": SPRING_IDS[po["spring"]], "fene_b": po["fene_b"],
+            "spring_id": SPRING_IDS[po["spring"]], "constitutive_id": law.law_id,
+            "constitutive_parameter": law.parameter(cfg, C2), "conformation_equilibrium": law.equilibrium(cfg, C2, dim),
+            "fene_b": po["fene_b"],
             "Q0sq": po["fene_b"] * C2 ** 2 if po["spring"] == "fene" else math.inf,
             "diffusion": po["diffusion"], "diffusivity": diffusivity}
 

@@ -11,6 +11,8 @@ from __future__ import annotations
 import copy
 import dataclasses
 
+from ..models.constitutive import LAWS
+
 K_BOLTZMANN = 1.380649e-23  # [J/K]
 
 # Sizes far beyond any real run but below what breaks parsph's arithmetic; input above them is refused
@@ -103,7 +105,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
                              "polymer stress acts on the fluid (the model); false = passive dumbbells advected by the flow (a diagnostic)"),
         "spring": P("hookean", str, "-", "spring law: 'hookean' (Eq. 59) or 'fene' (F = -H Q/(1 - Q^2/Q0^2))",
                     ("hookean", "fene")),
-        "fene_b": P(50.0, float, "1", "FENE extensibility b = H Q0^2/(kB T0), so Q0^2 = b C2^2 (spring = 'fene')"),
+        "fene_b": P(50.0, float, "1", "FENE extensibility b = H Q0^2/(kB T0), so Q0^2 = b C2^2 (spring = 'fene', or constitutive = 'fene_p')"),
         "dumbbells_per_particle": P(1, int, "1",
                                     "K sample dumbbells per fluid particle (Secs. II-V, CONNFESSIT-like), each "
                                     "with its own noise; stress of Eq. 32 weighted by N^d/K; 1 = the model of Sec. VI"),
@@ -115,6 +117,12 @@ SCHEMA: dict[str, dict[str, Param]] = {
                             "same Hookean update (noise of relative size 1/sqrt(N^d) ~ 1e-4 neglected); the K "
                             "samples then ride along as passive tracers (snapshots, Fig. 7); Hookean, isothermal, "
                             "no diffusion", ("samples", "conformation")),
+        "constitutive": P("oldroyd_b", str, "-",
+                          "constitutive law of the conformation tensor (representation = 'conformation'): "
+                          "'oldroyd_b' (Hookean dumbbells, the paper's model), 'fene_p' (FENE-P, extensibility "
+                          "polymer.fene_b), 'giesekus' (mobility polymer.giesekus_alpha); "
+                          "docs/physics.md#constitutive-laws-of-the-conformation-tensor", tuple(LAWS)),
+        **{key: P(*spec) for law in LAWS.values() for key, spec in law.keys.items()},
         "conformation_diffusivity": P(0.0, float, "L0^2/lambda_H",
                                       "diffusion D_c lap(c) added to the conformation equation (not in the paper; "
                                       "representation = 'conformation' only): a numerical stress diffusion that damps "

@@ -119,6 +119,17 @@ class Giesekus:
 LAWS = {law.name: law for law in (OldroydB(), FeneP(), Giesekus())}
 
 
+def summary_theory(cfg, dim, rate, C2, C4):
+    """The reference values of the run summary (the keys of analysis.hookean_theory) for cfg's law in
+    steady shear at `rate`, in the pressure-tensor sign (tau_xy = -eta_p gdot)."""
+    law = law_of(cfg)
+    C3 = C4 * C2 ** 2
+    th = law.steady_shear(cfg, rate, C2, C3, dim)
+    q2_eq = dim * law.equilibrium(cfg, C2, dim)
+    return {"tau_xy": -th["eta_p"] * rate, "N1": th["psi_1"] * rate * rate, "eta_p": th["eta_p"],
+            "psi_1": th["psi_1"], "Q2_ratio": th["Q2"] / q2_eq, "Q2_eq": q2_eq}
+
+
 def law_of(cfg):
     """The constitutive law of cfg (polymer.constitutive)."""
     return LAWS[cfg["polymer"]["constitutive"]]
