@@ -34,7 +34,7 @@ from .version import __version__
 from .domain import LeesEdwardsBox, SlabDomain
 from .errors import CheckpointError, ConfigError, OutputError, RuntimeGuardError
 from .initial import make_initial
-from .kernels import dumbbells, forces, full_pairs, integrate, pairs
+from .kernels import dumbbells, forces, integrate, pairs
 from .kernels.sph import KERNEL_IDS, kernel_norm
 from .parallel.comm import make_comm, reproducible_sums
 from .state import ParticleState
@@ -226,11 +226,19 @@ class Simulation:
             st.aux[:n, D2 + 1] = st.Nd_pred[:n] if d.diffusion else 1.0
             st.aux[:n, D2 + 2] = phi[:n] if self.spring_term else 0.0
 
+    # The run loop's hook: virials_at(step) is True when the time series observes `step`; the rate
+    # evaluation of that step then also sums the pair virials, and observables() reads them instead
+    # of a second pass (without the hook it makes that pass: the same loop, the same sums).
+    virials_at = None
+    _virials_step = None  # the step whose rate evaluation left its virials in _virials_buffer()
+
     def _rates(self, halo=None):
         """acc, drho/dt, grad v (and dE/dt, dN^d/dt) of the owned rows at the current state.
 
         halo: a ghost refresh posted by domain.update_start (the overlapped step, Simulation.overlap),
         received by the 2D pass between its owned and ghost parts; None when the ghosts are current.
+        The pair virials too when virials_at(step) says the step is observed (not with particle
+        shifting: it moves the particles after the rates, and the virials are taken after it).
         """
         st, d, dom = self.state, self.d, self.domain
         if not self.evolve_rho:
@@ -238,14 +246,24 @@ class Simulation:
             density(st.x, st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, st.rho)
             st.rho_pred[:st.n_owned] = st.rho[:st.n_owned]
             dom.refresh_density(st)
+        observed = self.virials_at is not None and self.shifting == 0.0 and self.virials_at(self.step)
+        virials = self._virials_buffer() if observed else None
         if self.full_model:
-            self._rates_full()
+            self._rates_full(virials)
         else:
-            self._rates_isothermal(halo)
+            self._rates_isothermal(halo, virials)
+        self._virials_step = self.step if observed else None
         if self.body_force_id:
             forces.add_body_force(st.x, st.acc, st.n_owned, self.body_force_id, self.body_force, d.lengths[1])
         if self.conformation_diffusivity > 0.0:
             self._conformation_laplacian()
+
+    def _virials_buffer(self):
+        """(2, D, D): the conservative and friction pair virials of the last pass that summed them."""
+        vir = self._scratch.get("virials")
+        if vir is None:
+            vir = self._scratch["virials"] = np.zeros((2, self.dim, self.dim))
+        return vir
 
     def _conformation_laplacian(self):
         """lap(c) of the owned rows from the current positions, densities and ghost conformations (aux)."""
@@ -319,60 +337,93 @@ class Simulation:
         return ((d.C5 * self._rho_mean + self.C3_momentum - d.pressure_offset) * np.eye(D)
                 - self.C4_momentum * self._tau_mean.reshape(D, D))
 
-    def _rates_full(self):
-        st, d, dom = self.state, self.d, self.domain
+    def _rates_full(self, virials=None):
+        st, d = self.state, self.d
         theta, nhat, chem = self._stress()
-        kernel = full_pairs.compute_rates_full_gather if self.deterministic else full_pairs.compute_rates_full
-        kernel(st.x, st.v_pred, st.rho_pred, st.stress_rho2, theta, nhat, chem, st.n_owned, dom.nbr_start,
-               dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, d.conductivity,
-               d.diffusivity, st.acc, st.drhodt, st.gradv,
-               st.dEdt if d.non_isothermal else self._buffer("dEdt_unused", (st.n_owned,)),
-               st.dNddt if d.diffusion else self._buffer("dNddt_unused", (st.n_owned,)))
+        self._pair_pass(st.acc, st.drhodt, st.gradv, virials, theta, nhat, chem,
+                        st.dEdt if d.non_isothermal else None, st.dNddt if d.diffusion else None)
 
-    def _rates_isothermal(self, halo=None):
-        st, d, dom = self.state, self.d, self.domain
+    def _rates_isothermal(self, halo=None, virials=None):
         if self.subtract_mean_stress:
             self._update_mean_stress()
         if self.dim == 2 and not self.deterministic:
-            self._rates_2d(halo)
+            self._rates_2d(halo, virials)
             return
         assert halo is None, "only the 2D half-list pass receives the halo between its parts"
         self._stress()
-        args = (st.x, st.v_pred, st.rho_pred, st.stress_rho2, st.n_owned, dom.nbr_start, dom.nbr_rows,
-                d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, st.acc, st.drhodt, st.gradv)
+        st = self.state
+        self._pair_pass(st.acc, st.drhodt, st.gradv, virials)
+
+    def _pair_pass(self, acc, drhodt, gradv, virials, theta=None, nhat=None, chem=None, dEdt=None, dNdt=None):
+        """The rate loop of this configuration over the current list and rate inputs, into the given outputs
+        (None: not computed), except the 2D isothermal half-list pass (_rates_2d): deterministic mode the
+        gather loop, else the half list, any D with the full model, D = 3 for the isothermal one."""
+        st, d, dom = self.state, self.d, self.domain
+        args = (st.x, st.v_pred, st.rho_pred, st.stress_rho2, st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff,
+                self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, acc, drhodt, gradv, virials)
         if self.deterministic:
-            pairs.compute_rates_gather(*args, self._no_virials, self._no_virials)
+            pairs.compute_rates_gather(*args, theta, nhat, chem, d.conductivity, d.diffusivity, dEdt, dNdt)
+        elif self.full_model:
+            pairs.compute_rates(*args, theta, nhat, chem, d.conductivity, d.diffusivity, dEdt, dNdt)
         else:
             pairs.compute_rates_3d(*args)
 
-    def _rates_2d(self, halo):
+    def _rates_2d(self, halo, virials=None):
         """The 2D rates of the paper's model in two parts: owned entries, then (halo in) ghost entries.
 
         halo: a refresh posted by domain.update_start, received between the parts,
         or None when the ghosts are current. Either way the sums are bitwise those
         of one pass (pairs.pair_pass_2d).
         """
-        st, d, dom = self.state, self.d, self.domain
+        st, d = self.state, self.d
         n = st.n_owned
+        self._grow_rows_2d()
+        self._stress_isothermal(0, n)
+        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, n, self._rows_in)
+        self._pass_2d(False, virials)
+        if halo is not None:
+            self.domain.update_finish(st, halo, self.step)
+        nt = st.n_total
+        self._stress_isothermal(n, nt)
+        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, nt, self._rows_in)
+        self._pass_2d(True, virials)
+        pairs.finish_rates_2d(self._rows_out, self._rows_self, st.rho_pred, d.mass, n, st.acc, st.drhodt,
+                              st.gradv)
+
+    def _grow_rows_2d(self):
+        st = self.state
         if self._rows_in.shape[0] < st.capacity:  # grows with the state, not at every rebuild
             self._rows_in = np.empty((st.capacity, 8))
             self._rows_out = np.empty((st.capacity, 8))
             self._rows_self = np.empty((st.capacity, 8))
+
+    def _pass_2d(self, ghosts, virials):
+        """pair_pass_2d over the owned entries of every row (ghosts False: the sums start from zero), or over
+        its ghost entries (True: they continue)."""
+        st, d, dom = self.state, self.d, self.domain
+        n = st.n_owned
         start, split = dom.nbr_start, dom.nbr_split
-        consts = (d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length)
-        self._stress_isothermal(0, n)
-        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, n, self._rows_in)
-        pairs.pair_pass_2d(self._rows_in, self._rows_out, self._rows_self, dom.nbr_rows, start[:n], split[:n],
-                           n, False, *consts)
-        if halo is not None:
-            dom.update_finish(st, halo, self.step)
-        nt = st.n_total
-        self._stress_isothermal(n, nt)
-        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, nt, self._rows_in)
-        pairs.pair_pass_2d(self._rows_in, self._rows_out, self._rows_self, dom.nbr_rows, split[:n],
-                           start[1:n + 1], n, True, *consts)
-        pairs.finish_rates_2d(self._rows_out, self._rows_self, st.rho_pred, d.mass, n, st.acc, st.drhodt,
-                              st.gradv)
+        begin, end = (split[:n], start[1:n + 1]) if ghosts else (start[:n], split[:n])
+        pairs.pair_pass_2d(self._rows_in, self._rows_out, self._rows_self, dom.nbr_rows, begin, end, n, ghosts,
+                           d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length,
+                           virials)
+
+    def _pair_virials(self):
+        """The pair virials of the current list and rate inputs (x, v_pred, rho_pred and Pi/rho^2 of the last
+        rate evaluation), by the pass the step runs (so the same sums as a step that summed them); the
+        integrator's acc, drhodt, gradv are left alone."""
+        st = self.state
+        n, D = st.n_owned, self.dim
+        virials = self._virials_buffer()
+        if self.dim == 2 and not self.deterministic and not self.full_model:
+            self._grow_rows_2d()
+            pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, st.n_total, self._rows_in)
+            self._pass_2d(False, virials)
+            self._pass_2d(True, virials)
+        else:
+            self._pair_pass(self._buffer("acc_obs", (n, D)), self._buffer("drhodt_obs", (n,)),
+                            self._buffer("gradv_obs", (n, D, D)), virials)
+        return virials
 
     def _shift(self):
         """Particle shifting (sph.shifting > 0): nudge owned rows away from crowded places."""
@@ -453,7 +504,7 @@ class Simulation:
     def observables(self):
         """One time-series row: local partial sums reduced over all ranks (a collective)."""
         self.start()  # the virials read the list and the rates of the current state
-        st, d, dom = self.state, self.d, self.domain
+        st, d = self.state, self.d
         n = st.n_owned
         D = self.dim
         gdot_now = self.box.shear_rate_at(self.step)
@@ -463,15 +514,10 @@ class Simulation:
             s[:D * D] = conf_sum.ravel()
             s[D * D] = np.trace(conf_sum)
         s = np.concatenate([s, self._model_sums()])
-        # pair virials of the last rate evaluation, recomputed on the same inputs into scratch
-        # rates (the integrator's acc, drhodt, gradv are left alone)
-        vir_c = np.zeros((D, D))
-        vir_v = np.zeros((D, D))
-        virial = pairs.compute_rates_gather if self.deterministic else pairs.compute_rates
-        virial(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw,
-               self.kernel_id, d.mass, d.visc_a, d.visc_ab, np.empty((n, D)), np.empty(n), np.empty((n, D, D)),
-               vir_c, vir_v)
-        total = self.comm.allreduce_sum(np.concatenate([s, vir_c.ravel(), vir_v.ravel(), [n]]))
+        # pair virials of the last rate evaluation: summed by it when the step is observed (virials_at),
+        # else now, by the same pass on the same inputs
+        vir = self._virials_buffer() if self._virials_step == self.step else self._pair_virials()
+        total = self.comm.allreduce_sum(np.concatenate([s, vir[0].ravel(), vir[1].ravel(), [n]]))
         s = total[:len(s)]
         n_model = len(MODEL_SUMS) + D * D
         model = dict(zip(MODEL_SUMS, s[len(s) - n_model:]))

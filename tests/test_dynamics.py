@@ -74,7 +74,7 @@ def test_sph_gradient_of_linear_field():
     # generic and specialised kernels agree
     acc2, drho2, grad2 = np.zeros((N, 2)), np.zeros(N), np.zeros((N, 2, 2))
     pairs.compute_rates(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, 0.0, 0.0,
-                        acc2, drho2, grad2, np.zeros((2, 2)), np.zeros((2, 2)))
+                        acc2, drho2, grad2, np.zeros((2, 2, 2)))
     assert np.allclose(grad2, grad, rtol=1e-13, atol=1e-14) and np.allclose(drho2, drho, rtol=1e-13, atol=1e-14)
 
 
@@ -93,7 +93,7 @@ def test_specialised_rate_kernels_match_generic(dim):
     args = (st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, sim.domain.nbr_start, sim.domain.nbr_rows,
             sim.d.cutoff, sim.cw, sim.kernel_id, sim.d.mass, 0.3, 0.2)
     outs = [(np.zeros((n, dim)), np.zeros(n), np.zeros((n, dim, dim))) for _ in range(2)]
-    pairs.compute_rates(*args, *outs[0], np.zeros((dim, dim)), np.zeros((dim, dim)))
+    pairs.compute_rates(*args, *outs[0], np.zeros((2, dim, dim)))
     if dim == 2:
         rates_2d_one_pass(*args, *outs[1], np.empty((st.n_total, 8)), np.empty((n, 8)), st.n_total,
                           sim.domain.max_row_length)
@@ -182,9 +182,10 @@ def test_pair_virial_matches_the_forces_of_the_rate_kernel():
     acc, drho, grad = np.zeros((N, 2)), np.zeros(N), np.zeros((N, 2, 2))
     rates_2d_one_pass(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, a, ab, acc, drho, grad,
                       np.empty((N, 8)), np.empty((N, 8)), N, int(np.max(np.diff(starts))))
-    vc, vv = np.zeros((2, 2)), np.zeros((2, 2))
+    vir = np.zeros((2, 2, 2))
     pairs.compute_rates(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, a, ab,
-                        np.empty((N, 2)), np.empty(N), np.empty((N, 2, 2)), vc, vv)
+                        np.empty((N, 2)), np.empty(N), np.empty((N, 2, 2)), vir)
+    vc, vv = vir
     direct = np.einsum("ia,ib->ab", x, mass * acc)
     assert np.allclose(vc + vv, direct, rtol=1e-10, atol=1e-12 * np.abs(direct).max())
 

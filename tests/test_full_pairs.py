@@ -1,6 +1,7 @@
-"""Pair kernels of the full model (kernels/full_pairs.py): energy (Eq. 43) and dumbbell number (Eq. 53).
+"""Pair terms of the full model (kernels/pairs.py, the rate loops with dEdt and dNdt given): energy
+(Eq. 43) and dumbbell number (Eq. 53).
 
-- the isothermal rates (acc, drhodt, gradv) are those of kernels/pairs.py;
+- the isothermal rates (acc, drhodt, gradv) are those of the same loops without them;
 - the continuous-time identities hold to round-off on disordered particles in a periodic box:
   sum_i (m v_i.acc_i + dEdt_i) = 0, sum_i dNdt_i = 0, and sum_i dEdt_i = 0 under conduction alone;
 - the gather form equals the half-list form, is bitwise independent of the storage order, and
@@ -16,7 +17,7 @@ import numpy as np
 import pytest
 
 from parsph.domain import LeesEdwardsBox, SlabDomain
-from parsph.kernels import full_pairs, pairs
+from parsph.kernels import pairs
 from parsph.kernels.sph import kernel_factors, kernel_norm
 from parsph.state import ParticleState
 from util import full_list, two_particle_systems
@@ -27,7 +28,7 @@ KERNELS = {0: "lucy", 1: "wendland_c2"}
 MASS, VISC_A, VISC_AB = 0.013, 0.7, 0.3          # [m_s], friction a, a b
 PRESSURE_COEF, PRESSURE_CONST, POLYMER_COEF = 2.0, 0.5, 3.0
 CONDUCTIVITY, DIFFUSIVITY = 0.9, 0.4              # kappa T0, D [L0^2/lambda_H]
-FULL, GATHER = full_pairs.compute_rates_full, full_pairs.compute_rates_full_gather
+FULL, GATHER = pairs.compute_rates, pairs.compute_rates_gather  # half list, full list (gather)
 
 
 def lengths_of(dim):
@@ -108,21 +109,21 @@ def run(kernel, inputs, lists, kernel_id, conductivity, diffusivity, rc=RC, mass
     cw = kernel_norm(KERNELS[kernel_id], dim, rc)
     out = {"acc": np.full((n, dim), np.nan), "drhodt": np.full(n, np.nan), "gradv": np.full((n, dim, dim), np.nan),
            "dEdt": np.full(n, np.nan), "dNdt": np.full(n, np.nan)}
-    kernel(x, v, rho, S, th, nh, ch, n, lists[0], lists[1], rc, cw, kernel_id, mass, VISC_A, VISC_AB,
-           conductivity, diffusivity, out["acc"], out["drhodt"], out["gradv"], out["dEdt"], out["dNdt"])
+    kernel(x, v, rho, S, n, lists[0], lists[1], rc, cw, kernel_id, mass, VISC_A, VISC_AB, out["acc"], out["drhodt"],
+           out["gradv"], None, th, nh, ch, conductivity, diffusivity, out["dEdt"], out["dNdt"])
     for name, val in out.items():
         assert np.all(np.isfinite(val)), name
     return out
 
 
 def isothermal(kernel, inputs, lists, kernel_id):
-    """pairs.compute_rates(_gather) on the same rows: acc, drhodt, gradv."""
+    """pairs.compute_rates(_gather) on the same rows without the full model's terms: acc, drhodt, gradv."""
     x, v, rho, S, th, nh, ch, n = inputs
     dim = x.shape[1]
     acc, drho, gradv = np.full((n, dim), np.nan), np.full(n, np.nan), np.full((n, dim, dim), np.nan)
-    vir = (np.zeros((dim, dim)), np.zeros((dim, dim)))
+    vir = np.zeros((2, dim, dim))
     kernel(x, v, rho, S, n, lists[0], lists[1], RC, kernel_norm(KERNELS[kernel_id], dim, RC), kernel_id, MASS,
-           VISC_A, VISC_AB, acc, drho, gradv, *vir)
+           VISC_A, VISC_AB, acc, drho, gradv, vir)
     return {"acc": acc, "drhodt": drho, "gradv": gradv}
 
 

@@ -94,9 +94,12 @@ def run_rates(kernel, st, start, rows, kernel_id, virials=True):
     n, D = st.n_owned, st.dim
     cw = kernel_norm(KERNELS[kernel_id], D, RC)
     acc, drho, gradv = np.full((n, D), np.nan), np.full(n, np.nan), np.full((n, D, D), np.nan)
-    vc, vf = (np.full((D, D), np.nan), np.full((D, D), np.nan)) if virials else (np.zeros((0, 0)), np.zeros((0, 0)))
-    kernel(*rates_inputs(st), start, rows, RC, cw, kernel_id, MASS, VISC_A, VISC_AB, acc, drho, gradv, vc, vf)
-    return {"acc": acc, "drhodt": drho, "gradv": gradv, "virial_cons": vc, "virial_fric": vf}
+    vir = np.full((2, D, D), np.nan) if virials else None  # None: the loop skips them
+    kernel(*rates_inputs(st), start, rows, RC, cw, kernel_id, MASS, VISC_A, VISC_AB, acc, drho, gradv, vir)
+    out = {"acc": acc, "drhodt": drho, "gradv": gradv}
+    if virials:
+        out.update(virial_cons=vir[0], virial_fric=vir[1])
+    return out
 
 
 def run_density(kernel, st, start, rows, kernel_id):
@@ -240,9 +243,9 @@ def test_pair_term_is_exactly_antisymmetric(dim, kernel_id):
     for swap in (False, True):
         order = (np.arange(2 * K) ^ 1) if swap else np.arange(2 * K)
         acc, drho, gradv = np.zeros((2 * K, dim)), np.zeros(2 * K), np.zeros((2 * K, dim, dim))
-        vc, vf = np.zeros((dim, dim)), np.zeros((dim, dim))
+        vir = np.zeros((2, dim, dim))
         pairs.compute_rates_gather(pos[order], vel[order], rho[order], S[order], 2 * K, start, rows, RC, cw,
-                                   kernel_id, MASS, VISC_A, VISC_AB, acc, drho, gradv, vc, vf)
+                                   kernel_id, MASS, VISC_A, VISC_AB, acc, drho, gradv, vir)
         assert np.all(acc != 0.0)
         assert np.array_equal(acc[0::2], -acc[1::2])
         inv = np.argsort(order)

@@ -1,13 +1,51 @@
-"""Pair kernels of the isothermal model (paper Eqs. 56-60).
+"""Pair kernels: every SPH pair term of the model, written once, and the neighbour loops that sum them.
 
-kernel_id selects the smoothing function (see kernels/sph.py): 0 Lucy (Eq. 58),
-1 Wendland C2; F(r) = f_prefactor c_w (1 - q)^2 [(1 - q) for Wendland] / rc^2.
+Isothermal model (paper Eqs. 56-60) and the full model (Eqs. 42-43, 50, 53 as corrected in PHYSICS.md 3):
+momentum (pressure + polymer stress, friction), continuity, SPH velocity gradient, and optionally the
+pair virials, the internal energy (reversible work, viscous heating, conduction) and the dumbbell number
+(diffusive flux); besides, the summation density (Eq. 1), the concentration gradient (particle shifting)
+and Brookshaw's Laplacian (conformation diffusion).
 
-Conventions: x_ij = x_i - x_j, v_ij = v_i - v_j, r = |x_ij|,
-omega_ij = F(r) x_ij with F = -W'(r)/r >= 0 (Eqs. 13, 41).
-Rows [0, n_owned) are owned; j may be a ghost row (read only). Each owned
-pair appears once in the half list and its contributions go to both rows
-(Newton's third law), so total momentum is conserved to round-off.
+kernel_id selects the smoothing function (see kernels/sph.py): 0 Lucy (Eq. 58), 1 Wendland C2;
+F(r) = f_prefactor c_w (1 - q)^2 [(1 - q) for Wendland] / rc^2.
+
+Conventions: x_ij = x_i - x_j, v_ij = v_i - v_j, r^2 = |x_ij|^2, pairs with r^2 >= rc^2 or r^2 == 0
+skipped, omega_ij = F(r) x_ij with F = -W'(r)/r >= 0 (Eqs. 13, 41), m the mass of every particle,
+stress_rho2[i] = Pi_i/rho_i^2 (D x D). Rows [0, n_owned) are owned; j may be a ghost row (read only).
+
+Layout of this module
+- Pair terms: one small scalar function per term (inline="always"; scalars only, so inlining costs
+  nothing): momentum_pair, continuity_pair, gradient_pair, heating_pair, conduction_pair,
+  number_flux_pair, virial_pair, density_pair, gradc_pair, laplacian_pair, with the row terms
+  continuity_row, volume_of and reversible_work. They live in this file with the loops that inline
+  them: numba's disk cache is keyed by the file of the cached function, so a term kept elsewhere
+  could be edited without recompiling the loops (stale caches in the next process).
+- Rounding forms. The 1/(rho_i rho_j) factors have always been rounded in one of three ways, kept so
+  that every result is bitwise what it was (form, a compile-time constant of each loop):
+    MUL     x (1/rho_i)(1/rho_j), left to right: the half-list loops of the step (D = 2, 3);
+    DIV     x/(rho_i rho_j): the half-list loop for any D (the reference form and the full model);
+    GATHER  x ((1/rho_i)(1/rho_j)): the gather loops; symmetric in i and j bit for bit, so the term of
+            (j, i) is the exact negative (or copy) of that of (i, j).
+- Rate loops, each written once (momentum, continuity, velocity gradient; the optional terms are
+  compile-time flags: an optional output passed as None is not computed, numba removes its branches and
+  compiles, and caches, one specialisation per combination):
+    half list   pair_pass_2d (packed rows, D = 2: pack_rows_2d, finish_rates_2d; virials),
+                compute_rates_3d (D = 3; virials),
+                compute_rates (any D; virials, energy, dumbbell number);
+    full list   compute_rates_gather (-> _rates_gather_2d, _rates_gather_3d, _rates_gather_nd, bitwise
+                the same; virials, energy, dumbbell number).
+- Other passes: compute_density_sum(_gather), compute_concentration_gradient(_gather),
+  compute_field_laplacian(_2d3, _gather); per-row inputs: compute_stress_rho2(_full).
+
+Half list: each owned pair appears once and its terms go to both rows (Newton's third law, so total
+momentum is conserved to round-off); a pair with a ghost j is listed in the row of the owned i only, and
+only row i is written (on one rank the mirror pair (j, image of i) is listed in row j, so every pair is
+counted from both sides; under MPI the rank of j computes it). Owned neighbours j of row i come after i
+(the list lists owned j > i), so row i's sums from other rows are complete when row i starts.
+Gather (deterministic mode): over a full list whose rows are sorted by gid (cells.build_full_list_sorted +
+cells.sort_rows_by_gid) each owned row i sums only its own pair terms, in list order, and writes only its
+own outputs: its result depends only on the ordered values of its neighbours, the same for any storage
+order and on any number of ranks (twice the pair work of the half list).
 """
 import math
 
@@ -18,128 +56,131 @@ from .sph import f_prefactor, pair_f, w_of_q
 
 # error_model="numpy": no zero-division checks in the hot loops (IEEE results are otherwise identical)
 
+MUL, DIV, GATHER = 0, 1, 2  # rounding forms (module docstring)
 
-@njit(cache=True, error_model="numpy")
-def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
-                  rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric):
-    """One fused pass: acceleration, continuity rate, SPH velocity gradient and pair virials.
 
-    The reference form for any D; the 2D pass (pair_pass_2d) and compute_rates_3d are its fast
-    copies for the step, and this one also serves the observables (the virials).
+# --- pair terms ---------------------------------------------------------------------------
 
-    x, v         [L], [L/T]    positions and (predicted) velocities, all rows
-    rho          [M L^-D]      densities, all rows
-    stress_rho2  (n, D, D)     Pi_i / rho_i^2, the pressure tensor of Eq. 57 over rho^2
-    mass         [M]           particle mass m
-    visc_a, visc_ab            friction coefficients a and a*b of PHYSICS.md sec. 4
-    Outputs, owned rows only:
-      acc[i]    = sum_j m (S_i + S_j).omega_ij
-                  - sum_j m F/(rho_i rho_j) [a v_ij + a b (e.v_ij) e]          [L T^-2]
-      drhodt[i] = -rho_i sum_j (m/rho_j) v_ij.omega_ij                         [M L^-D T^-1]
-      gradv[i]  = (m/rho_i) sum_j omega_ij (x) v_ij = SPH grad v, (a,b) = d_a v_b  [T^-1]
-      virial_cons, virial_fric (D, D): sum over pairs of x_ij,a f_ij,b for the conservative
-        (pressure + polymer) and the friction part of f_ij = m * (pair acceleration of i),
-        owned pairs once, pairs with a ghost half (they appear from both sides) [M L^2 T^-2];
-        divided by the volume they are the pair parts of the pressure tensor.
+@njit(inline="always")
+def over_rho_pair(value, rhoi, rhoj, inv_rhoi, inv_rhoj, form):
+    """value/(rho_i rho_j) in the rounding of `form` (MUL, DIV, GATHER)."""
+    if form == DIV:
+        return value / (rhoi * rhoj)
+    if form == MUL:
+        return value * inv_rhoi * inv_rhoj
+    return value * (inv_rhoi * inv_rhoj)
+
+
+@njit(inline="always")
+def friction_e(visc_ab, vr, r2):
+    """a b (x_ij.v_ij)/r^2: the factor of the central friction a b (e.v_ij) e times r (PHYSICS.md 4)."""
+    return visc_ab * vr / r2
+
+
+@njit(inline="always")
+def momentum_pair(mF, sdx, cv, visc_a, fe, dv, dx):
+    """Component a of the Eq. 56 pair acceleration of i [L T^-2] as (conservative, friction):
+
+      conservative  m F [(S_i + S_j).x_ij]_a          (pressure and polymer stress, S = Pi/rho^2)
+      friction      -m F/(rho_i rho_j) [a v_ij + a b (e.v_ij) e]_a
+    sdx = [(S_i + S_j).x_ij]_a, cv = m F/(rho_i rho_j) (over_rho_pair), fe = friction_e, dv, dx the
+    a-components of v_ij, x_ij. Row j gets minus the sum (the arguments are antisymmetric or symmetric).
     """
-    dim = x.shape[1]
-    virial_cons[:, :] = 0.0
-    virial_fric[:, :] = 0.0
-    rc2 = rc * rc
-    f0 = f_prefactor(kernel_id) * cw / rc2
-    inv_rc = 1.0 / rc
-    for i in range(n_owned):
-        for a in range(dim):
-            acc[i, a] = 0.0
-            for b in range(dim):
-                gradv[i, a, b] = 0.0
-        drhodt[i] = 0.0
-    dx = np.empty(dim)
-    dv = np.empty(dim)
-    ai = np.empty(dim)
-    gi = np.empty((dim, dim))
-    for i in range(n_owned):
-        rhoi = rho[i]
-        for a in range(dim):
-            ai[a] = 0.0
-            for b in range(dim):
-                gi[a, b] = 0.0
-        drhoi = 0.0
-        for k in range(nbr_start[i], nbr_start[i + 1]):
-            j = nbr_rows[k]
-            r2 = 0.0
-            for a in range(dim):
-                dx[a] = x[i, a] - x[j, a]
-                r2 += dx[a] * dx[a]
-            if r2 >= rc2 or r2 == 0.0:
-                continue
-            F = pair_f(r2, inv_rc, f0, kernel_id)
-            vr = 0.0
-            for a in range(dim):
-                dv[a] = v[i, a] - v[j, a]
-                vr += dv[a] * dx[a]
-            rhoj = rho[j]
-            mF = mass * F
-            fvisc = mF / (rhoi * rhoj)
-            fe = visc_ab * vr / r2
-            owned_j = j < n_owned
-            weight = mass if owned_j else 0.5 * mass
-            drhoi -= mF * vr * rhoi / rhoj
-            if owned_j:
-                drhodt[j] -= mF * vr * rhoj / rhoi
-            for a in range(dim):
-                s = 0.0
-                for b in range(dim):
-                    s += (stress_rho2[i, a, b] + stress_rho2[j, a, b]) * dx[b]
-                    g = F * dx[a] * dv[b]
-                    gi[a, b] += g
-                    if owned_j:
-                        gradv[j, a, b] += g
-                f_cons = mF * s
-                f_fric = -fvisc * (visc_a * dv[a] + fe * dx[a])
-                f = f_cons + f_fric
-                ai[a] += f
-                if owned_j:
-                    acc[j, a] -= f
-                for c in range(dim):
-                    virial_cons[c, a] += weight * dx[c] * f_cons
-                    virial_fric[c, a] += weight * dx[c] * f_fric
-        drhodt[i] += drhoi
-        for a in range(dim):
-            acc[i, a] += ai[a]
-            for b in range(dim):
-                gradv[i, a, b] += gi[a, b]
-    for i in range(n_owned):
-        d_inv = mass / rho[i]
-        for a in range(dim):
-            for b in range(dim):
-                gradv[i, a, b] *= d_inv
+    return mF * sdx, -(cv * (visc_a * dv + fe * dx))
 
 
-@njit(cache=True, error_model="numpy")
-def compute_density_sum(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho):
-    """Summation density (Eq. 1): rho_i = m (W(0) + sum_j W(r_ij)) for owned rows."""
-    dim = x.shape[1]
-    rc2 = rc * rc
-    inv_rc = 1.0 / rc
-    for i in range(n_owned):
-        rho[i] = mass * cw
-    for i in range(n_owned):
-        s = 0.0
-        for k in range(nbr_start[i], nbr_start[i + 1]):
-            j = nbr_rows[k]
-            r2 = 0.0
-            for a in range(dim):
-                d = x[i, a] - x[j, a]
-                r2 += d * d
-            if r2 >= rc2:
-                continue
-            w = mass * w_of_q(math.sqrt(r2) * inv_rc, cw, kernel_id)
-            s += w
-            if j < n_owned:
-                rho[j] += w
-        rho[i] += s
+@njit(inline="always")
+def continuity_pair(t, rho_a, rho_b, inv_rho_b, form):
+    """The pair's term of drho_a/dt [M L^-D T^-1] with t = m F v_ab.x_ab (the same for (a, b) and (b, a)):
 
+      half forms   -rho_a (m/rho_b) F v_ab.x_ab   (row b gets continuity_pair(t, rho_b, rho_a, ...))
+      GATHER       (m/rho_b) F v_ab.x_ab, the row sum then taken times -rho_a once (continuity_row).
+    """
+    if form == DIV:
+        return -(t * rho_a / rho_b)
+    if form == MUL:
+        return -(t * rho_a * inv_rho_b)
+    return t * inv_rho_b
+
+
+@njit(inline="always")
+def continuity_row(rho_i, pair_sum):
+    """GATHER: drho_i/dt = -rho_i sum_j (m/rho_j) F v_ij.x_ij from the row's continuity_pair sum."""
+    return -(rho_i * pair_sum)
+
+
+@njit(inline="always")
+def gradient_pair(F, dx_a, dv_b):
+    """F x_ij,a v_ij,b: the pair's term of (rho_i/m) grad v_i, (a, b) = d_a v_b (the same for (j, i))."""
+    return F * dx_a * dv_b
+
+
+@njit(inline="always")
+def volume_of(mass, rho_i, inv_rho_i, form):
+    """m/rho_i, the particle volume d_i^-1 that turns the gradient sums into grad v."""
+    if form == GATHER:
+        return mass * inv_rho_i
+    return mass / rho_i
+
+
+@njit(inline="always")
+def heating_pair(half_m, cv, visc_a, v2, fe, vr):
+    """Viscous heating of Eq. 43 given to each of the two rows [M L^2 T^-3]: half of the pair's friction
+    loss, (1/2) m^2 F/(rho_i rho_j) [a |v_ij|^2 + a b (x_ij.v_ij)^2/r^2]; cv = m F/(rho_i rho_j)."""
+    return half_m * cv * (visc_a * v2 + fe * vr)
+
+
+@njit(inline="always")
+def conduction_pair(two_kappa_m, cv, theta_a, theta_b):
+    """Heat row a loses to row b by conduction (Eq. 43) [M L^2 T^-3]: 2 kappa T0 m^2 F/(rho_a rho_b)
+    (theta_a - theta_b), two_kappa_m = 2 conductivity m; row b gains it."""
+    return two_kappa_m * cv * (theta_a - theta_b)
+
+
+@njit(inline="always")
+def reversible_work(stress_rho2, gradv, i, mass, rho_i):
+    """m rho_i S_i : grad v_i, the reversible work of Eq. 43 (taken off row i's pair sums of dE_i/dt)."""
+    dim = gradv.shape[1]
+    w = 0.0
+    for a in range(dim):
+        for b in range(dim):
+            w += stress_rho2[i, a, b] * gradv[i, a, b]
+    return mass * rho_i * w
+
+
+@njit(inline="always")
+def number_flux_pair(diffusivity, Fr, tn_a, tn_b, chem_a, chem_b):
+    """Dumbbell-number flux from row a to row b (Eq. 53, PHYSICS.md 3), in units of m [1/T]:
+    D F/(rho_a rho_b) (theta_a nhat_a + theta_b nhat_b) (chem_a - chem_b), Fr = F/(rho_a rho_b)
+    (over_rho_pair), tn = theta nhat, chem = mu^d/(kB T); row a loses it, row b gains it."""
+    return diffusivity * Fr * (tn_a + tn_b) * (chem_a - chem_b)
+
+
+@njit(inline="always")
+def virial_pair(wdx_c, f_a):
+    """x_ij,c f_ij,a with any weight folded into wdx_c: the pair's part of the virial sum_pairs x (x) f."""
+    return wdx_c * f_a
+
+
+@njit(inline="always")
+def density_pair(mass, r2, inv_rc, cw, kernel_id):
+    """m W(r_ij), the pair's term of the summation density (Eq. 1) [M L^-D]."""
+    return mass * w_of_q(math.sqrt(r2) * inv_rc, cw, kernel_id)
+
+
+@njit(inline="always")
+def gradc_pair(mass, rho_b, F, d_a):
+    """(m/rho_b) F x_ab,a: the pair's term of -grad C_a [L^-1] (C_a = sum_b V_b W_ab)."""
+    return mass / rho_b * F * d_a
+
+
+@njit(inline="always")
+def laplacian_pair(mass, F, inv_rho_b, f_b, f_a):
+    """2 (m/rho_b) F (f_b - f_a): the pair's term of Brookshaw's Laplacian of f at a [f L^-2]."""
+    return 2.0 * mass * F * inv_rho_b * (f_b - f_a)
+
+
+# --- per-row inputs of the rate loops -----------------------------------------------------
 
 @njit(cache=True, error_model="numpy")
 def compute_stress_rho2(rho, aux, n_rows, pressure_coef, pressure_const, polymer_coef, tau_mean, out):
@@ -191,8 +232,34 @@ def compute_stress_rho2_full(rho, aux, n_rows, pressure_coef, ideal, pressure_of
             out[i, a, a] += p * inv2
 
 
-# --- the 2D step: compute_rates specialised to D = 2 -------------------------------------
-# The same pair terms, faster (results equal to round-off):
+# --- rate loops: common arguments and outputs ---------------------------------------------
+# Inputs (all rows, owned + ghost): x [L], v [L/T] (predicted velocities), rho [M L^-D],
+# stress_rho2 (n, D, D) Pi_i/rho_i^2; rc [L], cw [L^-D], kernel_id, mass m [M], visc_a, visc_ab the
+# friction coefficients a and a*b of PHYSICS.md 4.
+# Outputs, owned rows only:
+#   acc[i]    = sum_j m (S_i + S_j).omega_ij - sum_j m F/(rho_i rho_j) [a v_ij + a b (e.v_ij) e]   [L T^-2]
+#   drhodt[i] = -rho_i sum_j (m/rho_j) v_ij.omega_ij                                              [M L^-D T^-1]
+#   gradv[i]  = (m/rho_i) sum_j omega_ij (x) v_ij = SPH grad v, (a, b) = d_a v_b                  [T^-1]
+# Optional (None: not computed):
+#   virials (2, D, D): [0] sum over pairs of x_ij,c f_ij,a for the conservative (pressure + polymer) and
+#     [1] the friction part of f_ij = m * (pair acceleration of i), owned pairs once, pairs with a ghost
+#     half (they appear from both sides) [M L^2 T^-2]; over the volume: the pair parts of the pressure
+#     tensor. The virials are plain sums over the rows: equal to round-off (not bitwise) across
+#     decompositions and loops.
+#   Full model (compute_rates, compute_rates_gather), with per-row inputs theta = T/T0, nhat = n^d/n0,
+#   chem = mu^d/(kB T) of all rows (compute_stress_rho2_full), conductivity = kappa T0, diffusivity = D:
+#   dEdt[i] = -m rho_i S_i : gradv_i                                                (reversible work, Eq. 43)
+#             + (1/2) sum_j m^2 F/(rho_i rho_j) [a |v_ij|^2 + a b (x_ij.v_ij)^2/r^2]   (viscous heating)
+#             - 2 conductivity sum_j m^2 F/(rho_i rho_j) (theta_i - theta_j)         (conduction)
+#             [M L^2 T^-3] (needs theta; conductivity 0 skips conduction)
+#   dNdt[i] = -diffusivity m sum_j F/(rho_i rho_j) (theta_i nhat_i + theta_j nhat_j) (chem_i - chem_j)
+#             [1/T] (rate of N^d/N0; needs theta, nhat, chem; diffusivity 0 gives 0)
+# Continuous-time identities (periodic box without shear, every pair seen from both sides, symmetric
+# stress; tests/test_full_pairs.py): sum_i [m v_i . acc_i + dEdt_i] = 0, sum_i dNdt_i = 0, and with v = 0,
+# sum_i dEdt_i = 0.
+
+
+# --- half list, D = 2: the step of the paper's model ----------------------------------------
 # - the inputs of rows [0, n_rows) (owned + ghost) are packed into rows_in (>= n_rows, 8) =
 #   [x, y, v_x, v_y, rho, S_xx, S_xy, S_yy] and the Newton's-third-law sums go to rows_out
 #   (>= n_owned, 8): a neighbour costs one cache line to read and one to update;
@@ -201,7 +268,7 @@ def compute_stress_rho2_full(rho, aux, n_rows, pressure_coef, ideal, pressure_of
 # Together about 30 % faster than the plain form at 4e4 particles (measured side by side).
 # A step is pack_rows_2d + pair_pass_2d + finish_rates_2d (Simulation._rates_2d); a parallel
 # step makes the first two in two parts, owned entries and then ghost entries, with bitwise
-# the result of one pass.
+# the result of one pass. The stress is taken as symmetric (S_yx = S_xy).
 
 
 @njit(cache=True, error_model="numpy")
@@ -220,18 +287,19 @@ def pack_rows_2d(x, v, rho, stress_rho2, r_begin, r_end, rows_in):
 
 @njit(cache=True, error_model="numpy")
 def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_id, mass, visc_a, visc_ab,
-                 max_row_length):
-    """The 2D pair terms of the list entries [begin[i], end[i]) of every owned row i.
+                 max_row_length, virials=None):
+    """The 2D pair terms of the list entries [begin[i], end[i]) of every owned row i (MUL form).
 
     P: packed rows (pack_rows_2d) of every row the entries name. O[j]: the
     Newton's-third-law sums that other rows give owned row j; S[i]: row i's own
-    running sums. resume = False zeroes both first; resume = True continues
+    running sums. resume = False zeroes both (and virials) first; resume = True continues
     them. A row's sums run over its entries in list order whatever the split,
     and only owned neighbours (j < n_owned) write to O, so splitting every row
     into its owned entries and then its ghost entries (the list keeps them in
     that order) gives bitwise the result of one pass: the parallel step computes
     the owned part while the halo is still in flight.
     Columns of O and S: [a_x, a_y, drho/dt, sum F dx_a dv_b (00, 01, 10, 11)].
+    virials (2, 2, 2) or None: the pair virials (module notes), summed per row and part.
     """
     rc2 = rc * rc
     f0 = f_prefactor(kernel_id) * cw / rc2
@@ -241,6 +309,8 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
             for c in range(8):
                 O[i, c] = 0.0
                 S[i, c] = 0.0
+        if virials is not None:
+            virials[:, :, :] = 0.0
     # scratch for the entries of one row that lie within rc
     near_row = np.empty(max_row_length, np.int64)
     near_dx0 = np.empty(max_row_length)
@@ -276,6 +346,8 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
         g01 = S[i, 4]
         g10 = S[i, 5]
         g11 = S[i, 6]
+        c00 = c01 = c10 = c11 = 0.0  # virial sums of the row: conservative, friction
+        e00 = e01 = e10 = e11 = 0.0
         for q in range(m):
             j = near_row[q]
             dx0 = near_dx0[q]
@@ -288,21 +360,23 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
             rhoj = P[j, 4]
             inv_rhoj = 1.0 / rhoj
             mF = mass * F
-            cv = mF * inv_rhoi * inv_rhoj
-            fe = visc_ab * vr / r2
+            cv = over_rho_pair(mF, rhoi, rhoj, inv_rhoi, inv_rhoj, MUL)
+            fe = friction_e(visc_ab, vr, r2)
             txx = sxx + P[j, 5]
             txy = sxy + P[j, 6]
             tyy = syy + P[j, 7]
-            f0x = mF * (txx * dx0 + txy * dx1) - cv * (visc_a * dv0 + fe * dx0)
-            f1y = mF * (txy * dx0 + tyy * dx1) - cv * (visc_a * dv1 + fe * dx1)
+            fc0, ff0 = momentum_pair(mF, txx * dx0 + txy * dx1, cv, visc_a, fe, dv0, dx0)
+            fc1, ff1 = momentum_pair(mF, txy * dx0 + tyy * dx1, cv, visc_a, fe, dv1, dx1)
+            f0x = fc0 + ff0
+            f1y = fc1 + ff1
             t = mF * vr
-            h00 = F * dx0 * dv0
-            h01 = F * dx0 * dv1
-            h10 = F * dx1 * dv0
-            h11 = F * dx1 * dv1
+            h00 = gradient_pair(F, dx0, dv0)
+            h01 = gradient_pair(F, dx0, dv1)
+            h10 = gradient_pair(F, dx1, dv0)
+            h11 = gradient_pair(F, dx1, dv1)
             a0 += f0x
             a1 += f1y
-            dri -= t * rhoi * inv_rhoj
+            dri += continuity_pair(t, rhoi, rhoj, inv_rhoj, MUL)
             g00 += h00
             g01 += h01
             g10 += h10
@@ -310,11 +384,23 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
             if j < n_owned:
                 O[j, 0] -= f0x
                 O[j, 1] -= f1y
-                O[j, 2] -= t * rhoj * inv_rhoi
+                O[j, 2] += continuity_pair(t, rhoj, rhoi, inv_rhoi, MUL)
                 O[j, 3] += h00
                 O[j, 4] += h01
                 O[j, 5] += h10
                 O[j, 6] += h11
+            if virials is not None:
+                h = 1.0 if j < n_owned else 0.5  # a pair with a ghost counts half (exact scaling)
+                w0 = h * dx0
+                w1 = h * dx1
+                c00 += virial_pair(w0, fc0)
+                c01 += virial_pair(w0, fc1)
+                c10 += virial_pair(w1, fc0)
+                c11 += virial_pair(w1, fc1)
+                e00 += virial_pair(w0, ff0)
+                e01 += virial_pair(w0, ff1)
+                e10 += virial_pair(w1, ff0)
+                e11 += virial_pair(w1, ff1)
         S[i, 0] = a0
         S[i, 1] = a1
         S[i, 2] = dri
@@ -322,13 +408,22 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
         S[i, 4] = g01
         S[i, 5] = g10
         S[i, 6] = g11
+        if virials is not None:
+            virials[0, 0, 0] += mass * c00
+            virials[0, 0, 1] += mass * c01
+            virials[0, 1, 0] += mass * c10
+            virials[0, 1, 1] += mass * c11
+            virials[1, 0, 0] += mass * e00
+            virials[1, 0, 1] += mass * e01
+            virials[1, 1, 0] += mass * e10
+            virials[1, 1, 1] += mass * e11
 
 
 @njit(cache=True, error_model="numpy")
 def finish_rates_2d(O, S, rho, mass, n_owned, acc, drhodt, gradv):
     """acc, drho/dt and grad v of the owned rows from the pair sums of pair_pass_2d (O + S)."""
     for i in range(n_owned):
-        d_inv = mass / rho[i]
+        d_inv = volume_of(mass, rho[i], 0.0, MUL)
         acc[i, 0] = O[i, 0] + S[i, 0]
         acc[i, 1] = O[i, 1] + S[i, 1]
         drhodt[i] = O[i, 2] + S[i, 2]
@@ -338,13 +433,18 @@ def finish_rates_2d(O, S, rho, mass, n_owned, acc, drhodt, gradv):
         gradv[i, 1, 1] = (O[i, 6] + S[i, 6]) * d_inv
 
 
+# --- half list, D = 3 ------------------------------------------------------------------------
+
 @njit(cache=True, error_model="numpy")
 def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
-                     rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv):
-    """compute_rates specialised to D = 3 with scalar locals."""
+                     rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv, virials=None):
+    """The half-list rates for D = 3 with scalar locals (MUL form; the stress taken as symmetric).
+    virials (2, 3, 3) or None (module notes)."""
     rc2 = rc * rc
     f0 = f_prefactor(kernel_id) * cw / rc2
     inv_rc = 1.0 / rc
+    if virials is not None:
+        virials[:, :, :] = 0.0
     for i in range(n_owned):
         drhodt[i] = 0.0
         for a in range(3):
@@ -352,6 +452,8 @@ def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
             for b in range(3):
                 gradv[i, a, b] = 0.0
     g = np.zeros((3, 3))  # gradient sums of row i (allocated once)
+    vc = np.zeros((3, 3))  # virial sums of row i (conservative, friction)
+    vf = np.zeros((3, 3))
     for i in range(n_owned):
         xi0 = x[i, 0]
         xi1 = x[i, 1]
@@ -372,6 +474,9 @@ def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
         a2 = 0.0
         dri = 0.0
         g[:, :] = 0.0
+        if virials is not None:
+            vc[:, :] = 0.0
+            vf[:, :] = 0.0
         for k in range(nbr_start[i], nbr_start[i + 1]):
             j = nbr_rows[k]
             dx0 = xi0 - x[j, 0]
@@ -388,50 +493,82 @@ def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
             rhoj = rho[j]
             inv_rhoj = 1.0 / rhoj
             mF = mass * F
-            cv = mF * inv_rhoi * inv_rhoj
-            fe = visc_ab * vr / r2
+            cv = over_rho_pair(mF, rhoi, rhoj, inv_rhoi, inv_rhoj, MUL)
+            fe = friction_e(visc_ab, vr, r2)
             txx = sxx + stress_rho2[j, 0, 0]
             txy = sxy + stress_rho2[j, 0, 1]
             txz = sxz + stress_rho2[j, 0, 2]
             tyy = syy + stress_rho2[j, 1, 1]
             tyz = syz + stress_rho2[j, 1, 2]
             tzz = szz + stress_rho2[j, 2, 2]
-            f0x = mF * (txx * dx0 + txy * dx1 + txz * dx2) - cv * (visc_a * dv0 + fe * dx0)
-            f1y = mF * (txy * dx0 + tyy * dx1 + tyz * dx2) - cv * (visc_a * dv1 + fe * dx1)
-            f2z = mF * (txz * dx0 + tyz * dx1 + tzz * dx2) - cv * (visc_a * dv2 + fe * dx2)
+            fc0, ff0 = momentum_pair(mF, txx * dx0 + txy * dx1 + txz * dx2, cv, visc_a, fe, dv0, dx0)
+            fc1, ff1 = momentum_pair(mF, txy * dx0 + tyy * dx1 + tyz * dx2, cv, visc_a, fe, dv1, dx1)
+            fc2, ff2 = momentum_pair(mF, txz * dx0 + tyz * dx1 + tzz * dx2, cv, visc_a, fe, dv2, dx2)
+            f0x = fc0 + ff0
+            f1y = fc1 + ff1
+            f2z = fc2 + ff2
             t = mF * vr
             a0 += f0x
             a1 += f1y
             a2 += f2z
-            dri -= t * rhoi * inv_rhoj
+            dri += continuity_pair(t, rhoi, rhoj, inv_rhoj, MUL)
             owned_j = j < n_owned
             if owned_j:
                 acc[j, 0] -= f0x
                 acc[j, 1] -= f1y
                 acc[j, 2] -= f2z
-                drhodt[j] -= t * rhoj * inv_rhoi
-            Fd0 = F * dx0
-            Fd1 = F * dx1
-            Fd2 = F * dx2
-            g[0, 0] += Fd0 * dv0
-            g[0, 1] += Fd0 * dv1
-            g[0, 2] += Fd0 * dv2
-            g[1, 0] += Fd1 * dv0
-            g[1, 1] += Fd1 * dv1
-            g[1, 2] += Fd1 * dv2
-            g[2, 0] += Fd2 * dv0
-            g[2, 1] += Fd2 * dv1
-            g[2, 2] += Fd2 * dv2
+                drhodt[j] += continuity_pair(t, rhoj, rhoi, inv_rhoi, MUL)
+            h00 = gradient_pair(F, dx0, dv0)
+            h01 = gradient_pair(F, dx0, dv1)
+            h02 = gradient_pair(F, dx0, dv2)
+            h10 = gradient_pair(F, dx1, dv0)
+            h11 = gradient_pair(F, dx1, dv1)
+            h12 = gradient_pair(F, dx1, dv2)
+            h20 = gradient_pair(F, dx2, dv0)
+            h21 = gradient_pair(F, dx2, dv1)
+            h22 = gradient_pair(F, dx2, dv2)
+            g[0, 0] += h00
+            g[0, 1] += h01
+            g[0, 2] += h02
+            g[1, 0] += h10
+            g[1, 1] += h11
+            g[1, 2] += h12
+            g[2, 0] += h20
+            g[2, 1] += h21
+            g[2, 2] += h22
             if owned_j:
-                gradv[j, 0, 0] += Fd0 * dv0
-                gradv[j, 0, 1] += Fd0 * dv1
-                gradv[j, 0, 2] += Fd0 * dv2
-                gradv[j, 1, 0] += Fd1 * dv0
-                gradv[j, 1, 1] += Fd1 * dv1
-                gradv[j, 1, 2] += Fd1 * dv2
-                gradv[j, 2, 0] += Fd2 * dv0
-                gradv[j, 2, 1] += Fd2 * dv1
-                gradv[j, 2, 2] += Fd2 * dv2
+                gradv[j, 0, 0] += h00
+                gradv[j, 0, 1] += h01
+                gradv[j, 0, 2] += h02
+                gradv[j, 1, 0] += h10
+                gradv[j, 1, 1] += h11
+                gradv[j, 1, 2] += h12
+                gradv[j, 2, 0] += h20
+                gradv[j, 2, 1] += h21
+                gradv[j, 2, 2] += h22
+            if virials is not None:
+                h = 1.0 if owned_j else 0.5  # a pair with a ghost counts half (exact scaling)
+                w0 = h * dx0
+                w1 = h * dx1
+                w2 = h * dx2
+                vc[0, 0] += virial_pair(w0, fc0)
+                vc[0, 1] += virial_pair(w0, fc1)
+                vc[0, 2] += virial_pair(w0, fc2)
+                vc[1, 0] += virial_pair(w1, fc0)
+                vc[1, 1] += virial_pair(w1, fc1)
+                vc[1, 2] += virial_pair(w1, fc2)
+                vc[2, 0] += virial_pair(w2, fc0)
+                vc[2, 1] += virial_pair(w2, fc1)
+                vc[2, 2] += virial_pair(w2, fc2)
+                vf[0, 0] += virial_pair(w0, ff0)
+                vf[0, 1] += virial_pair(w0, ff1)
+                vf[0, 2] += virial_pair(w0, ff2)
+                vf[1, 0] += virial_pair(w1, ff0)
+                vf[1, 1] += virial_pair(w1, ff1)
+                vf[1, 2] += virial_pair(w1, ff2)
+                vf[2, 0] += virial_pair(w2, ff0)
+                vf[2, 1] += virial_pair(w2, ff1)
+                vf[2, 2] += virial_pair(w2, ff2)
         acc[i, 0] += a0
         acc[i, 1] += a1
         acc[i, 2] += a2
@@ -439,113 +576,70 @@ def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
         for a in range(3):
             for b in range(3):
                 gradv[i, a, b] += g[a, b]
+                if virials is not None:
+                    virials[0, a, b] += mass * vc[a, b]
+                    virials[1, a, b] += mass * vf[a, b]
     for i in range(n_owned):
-        d_inv = mass / rho[i]
+        d_inv = volume_of(mass, rho[i], 0.0, MUL)
         for a in range(3):
             for b in range(3):
                 gradv[i, a, b] *= d_inv
 
 
-@njit(cache=True, error_model="numpy")
-def compute_concentration_gradient(x, rho, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, out):
-    """grad C_i = sum_j V_j grad W(r_ij) = -sum_j (m/rho_j) F_ij x_ij for owned rows [L^-1].
+# --- half list, any D: the reference form (DIV), and the full model ---------------------------
 
-    C_i = sum_j V_j W_ij is 1 for an ideal arrangement; its gradient points to
-    where particles crowd (used by particle shifting).
+@njit(cache=True, error_model="numpy")
+def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, visc_a,
+                  visc_ab, acc, drhodt, gradv, virials=None, theta=None, nhat=None, chem=None, conductivity=0.0,
+                  diffusivity=0.0, dEdt=None, dNdt=None):
+    """One fused half-list pass for any D (DIV form, the full stress tensor): acceleration, continuity
+    rate, SPH velocity gradient, and the optional virials, dE/dt and dN^d/dt (module notes).
+
+    The reference form of pair_pass_2d and compute_rates_3d (equal to round-off) and the half-list
+    pass of the full model. The virials go straight to the totals, pair by pair, weighted m (owned
+    pair) or m/2 (pair with a ghost).
     """
     dim = x.shape[1]
+    if virials is not None:
+        virials[:, :, :] = 0.0
     rc2 = rc * rc
     f0 = f_prefactor(kernel_id) * cw / rc2
     inv_rc = 1.0 / rc
+    with_conduction = conductivity != 0.0
+    with_diffusion = diffusivity != 0.0
+    two_kappa_m = 2.0 * conductivity * mass
+    half_m = 0.5 * mass
     for i in range(n_owned):
         for a in range(dim):
-            out[i, a] = 0.0
-    for i in range(n_owned):
-        for k in range(nbr_start[i], nbr_start[i + 1]):
-            j = nbr_rows[k]
-            r2 = 0.0
-            for a in range(dim):
-                d = x[i, a] - x[j, a]
-                r2 += d * d
-            if r2 >= rc2 or r2 == 0.0:
-                continue
-            F = pair_f(r2, inv_rc, f0, kernel_id)
-            vj = mass / rho[j]
-            vi = mass / rho[i]
-            for a in range(dim):
-                d = x[i, a] - x[j, a]
-                out[i, a] -= vj * F * d
-                if j < n_owned:
-                    out[j, a] += vi * F * d
-
-
-# --- gather kernels (deterministic mode) ------------------------------------------------
-# Over a full list whose rows are sorted by gid (cells.build_full_list_sorted +
-# cells.sort_rows_by_gid): each owned row i sums only its own pair terms, in list
-# order, and writes nothing to other rows. The result of row i then depends only on
-# the ordered values of its neighbours, the same on any number of ranks and for any
-# storage order. Each pair is evaluated from both sides (twice the pair work of the
-# half list); the momentum pair term is written so that the term of (j, i) is the
-# exact negative of that of (i, j): differences x_i - x_j, v_i - v_j, sums S_i + S_j,
-# products symmetric in i and j (1/rho_i * 1/rho_j).
-
-
-@njit(cache=True, error_model="numpy")
-def compute_rates_gather(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
-                         rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric):
-    """compute_rates in gather form over a full list: the same physics, inputs and outputs.
-
-    acc[i], drhodt[i], gradv[i] accumulate only the terms of row i, in list order:
-      acc[i]    = sum_j f_ij,  f_ij = m F (S_i + S_j).x_ij - m F (1/rho_i)(1/rho_j) [a v_ij + a b (e.v_ij) e]
-                  with f_ji = -f_ij exactly (bitwise), so total momentum is conserved to round-off;
-      drhodt[i] = -rho_i sum_j (m F v_ij.x_ij) (1/rho_j);
-      gradv[i]  = (m/rho_i) sum_j F x_ij (x) v_ij.
-    virial_cons, virial_fric: every listed pair (i, j) within rc with weight 0.5 m (each
-    pair is seen from both sides, on this or another rank); summed over rows in storage
-    order, so (unlike the per-row rates) they are equal to round-off, not bitwise,
-    across decompositions. Pass virial_cons and virial_fric of shape (0, 0) to skip them
-    (the step: they cost ~25 % of the kernel); acc, drhodt, gradv are the same either way.
-    D = 2 and D = 3 run specialised paths with scalar locals (bit-identical to the generic one).
-    """
-    if x.shape[1] == 2:
-        _rates_gather_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
-                         visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric)
-    elif x.shape[1] == 3:
-        _rates_gather_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
-                         visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric)
-    else:
-        _rates_gather_nd(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
-                         visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric)
-
-
-@njit(cache=True, error_model="numpy")
-def _rates_gather_nd(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
-                     rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric):
-    """compute_rates_gather for any D (the reference form; _rates_gather_2d is its fast copy)."""
-    dim = x.shape[1]
-    with_virials = virial_cons.shape[0] > 0 and virial_fric.shape[0] > 0
-    if with_virials:
-        virial_cons[:, :] = 0.0
-        virial_fric[:, :] = 0.0
-    rc2 = rc * rc
-    f0 = f_prefactor(kernel_id) * cw / rc2
-    inv_rc = 1.0 / rc
-    half_m = 0.5 * mass
+            acc[i, a] = 0.0
+            for b in range(dim):
+                gradv[i, a, b] = 0.0
+        drhodt[i] = 0.0
+        if dEdt is not None:
+            dEdt[i] = 0.0
+        if dNdt is not None:
+            dNdt[i] = 0.0
     dx = np.empty(dim)
     dv = np.empty(dim)
     ai = np.empty(dim)
     gi = np.empty((dim, dim))
-    vc = np.empty((dim, dim))
-    vf = np.empty((dim, dim))
     for i in range(n_owned):
-        inv_rhoi = 1.0 / rho[i]
+        rhoi = rho[i]
+        thi = 1.0
+        tni = 1.0
+        chi = 0.0
+        if dEdt is not None:
+            thi = theta[i]
+        if dNdt is not None:
+            tni = theta[i] * nhat[i]
+            chi = chem[i]
         for a in range(dim):
             ai[a] = 0.0
             for b in range(dim):
                 gi[a, b] = 0.0
-                vc[a, b] = 0.0
-                vf[a, b] = 0.0
-        dri = 0.0
+        drhoi = 0.0
+        ei = 0.0
+        ni = 0.0
         for k in range(nbr_start[i], nbr_start[i + 1]):
             j = nbr_rows[k]
             r2 = 0.0
@@ -556,62 +650,226 @@ def _rates_gather_nd(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
                 continue
             F = pair_f(r2, inv_rc, f0, kernel_id)
             vr = 0.0
+            v2 = 0.0
             for a in range(dim):
                 dv[a] = v[i, a] - v[j, a]
                 vr += dv[a] * dx[a]
-            inv_rhoj = 1.0 / rho[j]
+                if dEdt is not None:
+                    v2 += dv[a] * dv[a]
+            rhoj = rho[j]
             mF = mass * F
-            cv = mF * (inv_rhoi * inv_rhoj)
-            fe = visc_ab * vr / r2
-            dri += mF * vr * inv_rhoj
+            cv = over_rho_pair(mF, rhoi, rhoj, 0.0, 0.0, DIV)
+            fe = friction_e(visc_ab, vr, r2)
+            owned_j = j < n_owned
+            t = mF * vr
+            drhoi += continuity_pair(t, rhoi, rhoj, 0.0, DIV)
+            if owned_j:
+                drhodt[j] += continuity_pair(t, rhoj, rhoi, 0.0, DIV)
             for a in range(dim):
                 s = 0.0
                 for b in range(dim):
                     s += (stress_rho2[i, a, b] + stress_rho2[j, a, b]) * dx[b]
-                    gi[a, b] += F * dx[a] * dv[b]
-                f_cons = mF * s
-                f_fric = -(cv * (visc_a * dv[a] + fe * dx[a]))
-                ai[a] += f_cons + f_fric
-                if with_virials:
+                    h = gradient_pair(F, dx[a], dv[b])
+                    gi[a, b] += h
+                    if owned_j:
+                        gradv[j, a, b] += h
+                fc, ff = momentum_pair(mF, s, cv, visc_a, fe, dv[a], dx[a])
+                f = fc + ff
+                ai[a] += f
+                if owned_j:
+                    acc[j, a] -= f
+                if virials is not None:
+                    weight = mass if owned_j else half_m
                     for c in range(dim):
-                        vc[c, a] += dx[c] * f_cons
-                        vf[c, a] += dx[c] * f_fric
-        drhodt[i] = -(rho[i] * dri)
-        d_inv = mass * inv_rhoi
+                        virials[0, c, a] += virial_pair(weight * dx[c], fc)
+                        virials[1, c, a] += virial_pair(weight * dx[c], ff)
+            if dEdt is not None:
+                heat = heating_pair(half_m, cv, visc_a, v2, fe, vr)
+                ei += heat
+                if owned_j:
+                    dEdt[j] += heat
+                if with_conduction:
+                    qc = conduction_pair(two_kappa_m, cv, thi, theta[j])
+                    ei -= qc
+                    if owned_j:
+                        dEdt[j] += qc
+            if dNdt is not None:
+                if with_diffusion:
+                    Fr = over_rho_pair(F, rhoi, rhoj, 0.0, 0.0, DIV)
+                    flux = number_flux_pair(diffusivity, Fr, tni, theta[j] * nhat[j], chi, chem[j])
+                    ni -= flux
+                    if owned_j:
+                        dNdt[j] += flux
+        drhodt[i] += drhoi
+        if dEdt is not None:
+            dEdt[i] += ei
+        if dNdt is not None:
+            dNdt[i] += ni
+        for a in range(dim):
+            acc[i, a] += ai[a]
+            for b in range(dim):
+                gradv[i, a, b] += gi[a, b]
+    for i in range(n_owned):
+        d_inv = volume_of(mass, rho[i], 0.0, DIV)
+        for a in range(dim):
+            for b in range(dim):
+                gradv[i, a, b] *= d_inv
+        if dEdt is not None:
+            dEdt[i] -= reversible_work(stress_rho2, gradv, i, mass, rho[i])
+        if dNdt is not None:
+            dNdt[i] *= mass
+
+
+# --- gather loops (deterministic mode) --------------------------------------------------------
+# The momentum pair term of (j, i) is the exact negative of that of (i, j): differences x_i - x_j,
+# v_i - v_j, sums S_i + S_j, products symmetric in i and j (GATHER form); conduction and diffusion
+# are likewise exact negatives, the viscous heating an exact copy. The three loops do the same
+# arithmetic in the same order: bit-identical results (the virials, summed over rows, to round-off).
+
+
+@njit(cache=True, error_model="numpy")
+def compute_rates_gather(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, visc_a,
+                         visc_ab, acc, drhodt, gradv, virials=None, theta=None, nhat=None, chem=None,
+                         conductivity=0.0, diffusivity=0.0, dEdt=None, dNdt=None):
+    """The rates in gather form over a full list: the arguments, outputs and physics of compute_rates.
+
+    acc[i], drhodt[i], gradv[i] (dEdt[i], dNdt[i]) accumulate only the terms of row i, in list order:
+      acc[i]    = sum_j f_ij,  f_ij = m F (S_i + S_j).x_ij - m F (1/rho_i)(1/rho_j) [a v_ij + a b (e.v_ij) e]
+                  with f_ji = -f_ij exactly (bitwise), so total momentum is conserved to round-off;
+      drhodt[i] = -rho_i sum_j (m F v_ij.x_ij) (1/rho_j);
+      gradv[i]  = (m/rho_i) sum_j F x_ij (x) v_ij.
+    virials: every listed pair (i, j) within rc with weight m/2 (each pair is seen from both sides,
+    on this or another rank); summed over rows in storage order, so (unlike the per-row rates) they
+    are equal to round-off, not bitwise, across decompositions; None skips them (the step: they cost
+    ~25 % of the kernel); acc, drhodt, gradv are the same either way.
+    D = 2 and D = 3 run specialised loops with scalar locals (bit-identical to the generic one).
+    """
+    if x.shape[1] == 2:
+        _rates_gather_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, visc_a,
+                         visc_ab, acc, drhodt, gradv, virials, theta, nhat, chem, conductivity, diffusivity, dEdt,
+                         dNdt)
+    elif x.shape[1] == 3:
+        _rates_gather_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, visc_a,
+                         visc_ab, acc, drhodt, gradv, virials, theta, nhat, chem, conductivity, diffusivity, dEdt,
+                         dNdt)
+    else:
+        _rates_gather_nd(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, visc_a,
+                         visc_ab, acc, drhodt, gradv, virials, theta, nhat, chem, conductivity, diffusivity, dEdt,
+                         dNdt)
+
+
+@njit(cache=True, error_model="numpy")
+def _rates_gather_nd(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, visc_a,
+                     visc_ab, acc, drhodt, gradv, virials=None, theta=None, nhat=None, chem=None, conductivity=0.0,
+                     diffusivity=0.0, dEdt=None, dNdt=None):
+    """compute_rates_gather for any D (the reference form; _rates_gather_2d, _3d are its fast copies)."""
+    dim = x.shape[1]
+    if virials is not None:
+        virials[:, :, :] = 0.0
+    rc2 = rc * rc
+    f0 = f_prefactor(kernel_id) * cw / rc2
+    inv_rc = 1.0 / rc
+    with_conduction = conductivity != 0.0
+    with_diffusion = diffusivity != 0.0
+    two_kappa_m = 2.0 * conductivity * mass
+    half_m = 0.5 * mass
+    dx = np.empty(dim)
+    dv = np.empty(dim)
+    ai = np.empty(dim)
+    gi = np.empty((dim, dim))
+    vc = np.empty((dim, dim))
+    vf = np.empty((dim, dim))
+    for i in range(n_owned):
+        rhoi = rho[i]
+        inv_rhoi = 1.0 / rhoi
+        thi = 1.0
+        tni = 1.0
+        chi = 0.0
+        if dEdt is not None:
+            thi = theta[i]
+        if dNdt is not None:
+            tni = theta[i] * nhat[i]
+            chi = chem[i]
+        for a in range(dim):
+            ai[a] = 0.0
+            for b in range(dim):
+                gi[a, b] = 0.0
+                vc[a, b] = 0.0
+                vf[a, b] = 0.0
+        dri = 0.0
+        ei = 0.0
+        ni = 0.0
+        for k in range(nbr_start[i], nbr_start[i + 1]):
+            j = nbr_rows[k]
+            r2 = 0.0
+            for a in range(dim):
+                dx[a] = x[i, a] - x[j, a]
+                r2 += dx[a] * dx[a]
+            if r2 >= rc2 or r2 == 0.0:
+                continue
+            F = pair_f(r2, inv_rc, f0, kernel_id)
+            vr = 0.0
+            v2 = 0.0
+            for a in range(dim):
+                dv[a] = v[i, a] - v[j, a]
+                vr += dv[a] * dx[a]
+                if dEdt is not None:
+                    v2 += dv[a] * dv[a]
+            rhoj = rho[j]
+            inv_rhoj = 1.0 / rhoj
+            mF = mass * F
+            cv = over_rho_pair(mF, rhoi, rhoj, inv_rhoi, inv_rhoj, GATHER)
+            fe = friction_e(visc_ab, vr, r2)
+            dri += continuity_pair(mF * vr, rhoi, rhoj, inv_rhoj, GATHER)
+            for a in range(dim):
+                s = 0.0
+                for b in range(dim):
+                    s += (stress_rho2[i, a, b] + stress_rho2[j, a, b]) * dx[b]
+                    gi[a, b] += gradient_pair(F, dx[a], dv[b])
+                fc, ff = momentum_pair(mF, s, cv, visc_a, fe, dv[a], dx[a])
+                ai[a] += fc + ff
+                if virials is not None:
+                    for c in range(dim):
+                        vc[c, a] += virial_pair(dx[c], fc)
+                        vf[c, a] += virial_pair(dx[c], ff)
+            if dEdt is not None:
+                ei += heating_pair(half_m, cv, visc_a, v2, fe, vr)
+                if with_conduction:
+                    ei -= conduction_pair(two_kappa_m, cv, thi, theta[j])
+            if dNdt is not None:
+                if with_diffusion:
+                    Fr = over_rho_pair(F, rhoi, rhoj, inv_rhoi, inv_rhoj, GATHER)
+                    ni -= number_flux_pair(diffusivity, Fr, tni, theta[j] * nhat[j], chi, chem[j])
+        drhodt[i] = continuity_row(rhoi, dri)
+        d_inv = volume_of(mass, rhoi, inv_rhoi, GATHER)
         for a in range(dim):
             acc[i, a] = ai[a]
             for b in range(dim):
                 gradv[i, a, b] = gi[a, b] * d_inv
-                if with_virials:
-                    virial_cons[a, b] += half_m * vc[a, b]
-                    virial_fric[a, b] += half_m * vf[a, b]
+                if virials is not None:
+                    virials[0, a, b] += half_m * vc[a, b]
+                    virials[1, a, b] += half_m * vf[a, b]
+        if dEdt is not None:
+            dEdt[i] = ei - reversible_work(stress_rho2, gradv, i, mass, rhoi)
+        if dNdt is not None:
+            dNdt[i] = mass * ni
 
 
 @njit(cache=True, error_model="numpy")
-def _rates_gather_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
-                     rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric):
-    """compute_rates_gather for D = 2: scalar locals; the entries within rc are first
-    compacted without a branch (as in pair_pass_2d), then the pair terms run over them.
-    The same arithmetic in the same order as _rates_gather_nd: bit-identical results.
-    The body is inlined twice with a constant flag, so the step (no virials) does not
-    pay for them (they cost ~25 % of the kernel, measured)."""
-    if virial_cons.shape[0] > 0 and virial_fric.shape[0] > 0:
-        _rates_gather_2d_body(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
-                              visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric, True)
-    else:
-        _rates_gather_2d_body(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
-                              visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric, False)
-
-
-@njit(inline="always", error_model="numpy")
-def _rates_gather_2d_body(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
-                          visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric, with_virials):
-    if with_virials:
-        virial_cons[:, :] = 0.0
-        virial_fric[:, :] = 0.0
+def _rates_gather_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, visc_a,
+                     visc_ab, acc, drhodt, gradv, virials=None, theta=None, nhat=None, chem=None, conductivity=0.0,
+                     diffusivity=0.0, dEdt=None, dNdt=None):
+    """compute_rates_gather for D = 2: scalar locals; the entries within rc are first compacted without
+    a branch (as in pair_pass_2d), then the pair terms run over them. The arithmetic and order of
+    _rates_gather_nd: bit-identical results."""
+    if virials is not None:
+        virials[:, :, :] = 0.0
     rc2 = rc * rc
     f0 = f_prefactor(kernel_id) * cw / rc2
     inv_rc = 1.0 / rc
+    with_conduction = conductivity != 0.0
+    with_diffusion = diffusivity != 0.0
+    two_kappa_m = 2.0 * conductivity * mass
     half_m = 0.5 * mass
     longest = 0
     for i in range(n_owned):
@@ -638,11 +896,20 @@ def _rates_gather_2d_body(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, 
             m += 1 if (r2 < rc2 and r2 > 0.0) else 0  # branch-free compaction, list order kept
         vi0 = v[i, 0]
         vi1 = v[i, 1]
-        inv_rhoi = 1.0 / rho[i]
+        rhoi = rho[i]
+        inv_rhoi = 1.0 / rhoi
         sxx = stress_rho2[i, 0, 0]
         sxy = stress_rho2[i, 0, 1]
         syx = stress_rho2[i, 1, 0]
         syy = stress_rho2[i, 1, 1]
+        thi = 1.0
+        tni = 1.0
+        chi = 0.0
+        if dEdt is not None:
+            thi = theta[i]
+        if dNdt is not None:
+            tni = theta[i] * nhat[i]
+            chi = chem[i]
         a0 = 0.0
         a1 = 0.0
         dri = 0.0
@@ -650,14 +917,10 @@ def _rates_gather_2d_body(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, 
         g01 = 0.0
         g10 = 0.0
         g11 = 0.0
-        c00 = 0.0
-        c01 = 0.0
-        c10 = 0.0
-        c11 = 0.0
-        e00 = 0.0
-        e01 = 0.0
-        e10 = 0.0
-        e11 = 0.0
+        c00 = c01 = c10 = c11 = 0.0  # virial sums of the row: conservative, friction
+        e00 = e01 = e10 = e11 = 0.0
+        ei = 0.0
+        ni = 0.0
         for q in range(m):
             j = near_row[q]
             dx0 = near_dx0[q]
@@ -667,77 +930,78 @@ def _rates_gather_2d_body(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, 
             dv0 = vi0 - v[j, 0]
             dv1 = vi1 - v[j, 1]
             vr = dv0 * dx0 + dv1 * dx1
-            inv_rhoj = 1.0 / rho[j]
+            rhoj = rho[j]
+            inv_rhoj = 1.0 / rhoj
             mF = mass * F
-            cv = mF * (inv_rhoi * inv_rhoj)
-            fe = visc_ab * vr / r2
+            cv = over_rho_pair(mF, rhoi, rhoj, inv_rhoi, inv_rhoj, GATHER)
+            fe = friction_e(visc_ab, vr, r2)
             txx = sxx + stress_rho2[j, 0, 0]
             txy = sxy + stress_rho2[j, 0, 1]
             tyx = syx + stress_rho2[j, 1, 0]
             tyy = syy + stress_rho2[j, 1, 1]
-            fc0 = mF * (txx * dx0 + txy * dx1)
-            fc1 = mF * (tyx * dx0 + tyy * dx1)
-            ff0 = -(cv * (visc_a * dv0 + fe * dx0))
-            ff1 = -(cv * (visc_a * dv1 + fe * dx1))
+            fc0, ff0 = momentum_pair(mF, txx * dx0 + txy * dx1, cv, visc_a, fe, dv0, dx0)
+            fc1, ff1 = momentum_pair(mF, tyx * dx0 + tyy * dx1, cv, visc_a, fe, dv1, dx1)
             a0 += fc0 + ff0
             a1 += fc1 + ff1
-            dri += mF * vr * inv_rhoj
-            Fd0 = F * dx0
-            Fd1 = F * dx1
-            g00 += Fd0 * dv0
-            g01 += Fd0 * dv1
-            g10 += Fd1 * dv0
-            g11 += Fd1 * dv1
-            if with_virials:
-                c00 += dx0 * fc0
-                c01 += dx0 * fc1
-                c10 += dx1 * fc0
-                c11 += dx1 * fc1
-                e00 += dx0 * ff0
-                e01 += dx0 * ff1
-                e10 += dx1 * ff0
-                e11 += dx1 * ff1
+            dri += continuity_pair(mF * vr, rhoi, rhoj, inv_rhoj, GATHER)
+            g00 += gradient_pair(F, dx0, dv0)
+            g01 += gradient_pair(F, dx0, dv1)
+            g10 += gradient_pair(F, dx1, dv0)
+            g11 += gradient_pair(F, dx1, dv1)
+            if virials is not None:
+                c00 += virial_pair(dx0, fc0)
+                c01 += virial_pair(dx0, fc1)
+                c10 += virial_pair(dx1, fc0)
+                c11 += virial_pair(dx1, fc1)
+                e00 += virial_pair(dx0, ff0)
+                e01 += virial_pair(dx0, ff1)
+                e10 += virial_pair(dx1, ff0)
+                e11 += virial_pair(dx1, ff1)
+            if dEdt is not None:
+                ei += heating_pair(half_m, cv, visc_a, dv0 * dv0 + dv1 * dv1, fe, vr)
+                if with_conduction:
+                    ei -= conduction_pair(two_kappa_m, cv, thi, theta[j])
+            if dNdt is not None:
+                if with_diffusion:
+                    Fr = over_rho_pair(F, rhoi, rhoj, inv_rhoi, inv_rhoj, GATHER)
+                    ni -= number_flux_pair(diffusivity, Fr, tni, theta[j] * nhat[j], chi, chem[j])
         acc[i, 0] = a0
         acc[i, 1] = a1
-        drhodt[i] = -(rho[i] * dri)
-        d_inv = mass * inv_rhoi
+        drhodt[i] = continuity_row(rhoi, dri)
+        d_inv = volume_of(mass, rhoi, inv_rhoi, GATHER)
         gradv[i, 0, 0] = g00 * d_inv
         gradv[i, 0, 1] = g01 * d_inv
         gradv[i, 1, 0] = g10 * d_inv
         gradv[i, 1, 1] = g11 * d_inv
-        if with_virials:
-            virial_cons[0, 0] += half_m * c00
-            virial_cons[0, 1] += half_m * c01
-            virial_cons[1, 0] += half_m * c10
-            virial_cons[1, 1] += half_m * c11
-            virial_fric[0, 0] += half_m * e00
-            virial_fric[0, 1] += half_m * e01
-            virial_fric[1, 0] += half_m * e10
-            virial_fric[1, 1] += half_m * e11
+        if virials is not None:
+            virials[0, 0, 0] += half_m * c00
+            virials[0, 0, 1] += half_m * c01
+            virials[0, 1, 0] += half_m * c10
+            virials[0, 1, 1] += half_m * c11
+            virials[1, 0, 0] += half_m * e00
+            virials[1, 0, 1] += half_m * e01
+            virials[1, 1, 0] += half_m * e10
+            virials[1, 1, 1] += half_m * e11
+        if dEdt is not None:
+            dEdt[i] = ei - reversible_work(stress_rho2, gradv, i, mass, rhoi)
+        if dNdt is not None:
+            dNdt[i] = mass * ni
 
 
 @njit(cache=True, error_model="numpy")
-def _rates_gather_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
-                     rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric):
-    """compute_rates_gather for D = 3 with scalar locals (as compute_rates_3d), the same
-    arithmetic in the same order as _rates_gather_nd: bit-identical results."""
-    if virial_cons.shape[0] > 0 and virial_fric.shape[0] > 0:
-        _rates_gather_3d_body(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
-                              visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric, True)
-    else:
-        _rates_gather_3d_body(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
-                              visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric, False)
-
-
-@njit(inline="always", error_model="numpy")
-def _rates_gather_3d_body(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass,
-                          visc_a, visc_ab, acc, drhodt, gradv, virial_cons, virial_fric, with_virials):
-    if with_virials:
-        virial_cons[:, :] = 0.0
-        virial_fric[:, :] = 0.0
+def _rates_gather_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, visc_a,
+                     visc_ab, acc, drhodt, gradv, virials=None, theta=None, nhat=None, chem=None, conductivity=0.0,
+                     diffusivity=0.0, dEdt=None, dNdt=None):
+    """compute_rates_gather for D = 3 with scalar locals, the arithmetic and order of
+    _rates_gather_nd: bit-identical results."""
+    if virials is not None:
+        virials[:, :, :] = 0.0
     rc2 = rc * rc
     f0 = f_prefactor(kernel_id) * cw / rc2
     inv_rc = 1.0 / rc
+    with_conduction = conductivity != 0.0
+    with_diffusion = diffusivity != 0.0
+    two_kappa_m = 2.0 * conductivity * mass
     half_m = 0.5 * mass
     vc = np.zeros((3, 3))  # virial sums of row i (conservative, friction)
     vf = np.zeros((3, 3))
@@ -748,7 +1012,8 @@ def _rates_gather_3d_body(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, 
         vi0 = v[i, 0]
         vi1 = v[i, 1]
         vi2 = v[i, 2]
-        inv_rhoi = 1.0 / rho[i]
+        rhoi = rho[i]
+        inv_rhoi = 1.0 / rhoi
         s00 = stress_rho2[i, 0, 0]
         s01 = stress_rho2[i, 0, 1]
         s02 = stress_rho2[i, 0, 2]
@@ -758,6 +1023,14 @@ def _rates_gather_3d_body(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, 
         s20 = stress_rho2[i, 2, 0]
         s21 = stress_rho2[i, 2, 1]
         s22 = stress_rho2[i, 2, 2]
+        thi = 1.0
+        tni = 1.0
+        chi = 0.0
+        if dEdt is not None:
+            thi = theta[i]
+        if dNdt is not None:
+            tni = theta[i] * nhat[i]
+            chi = chem[i]
         a0 = 0.0
         a1 = 0.0
         a2 = 0.0
@@ -771,7 +1044,9 @@ def _rates_gather_3d_body(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, 
         g20 = 0.0
         g21 = 0.0
         g22 = 0.0
-        if with_virials:
+        ei = 0.0
+        ni = 0.0
+        if virials is not None:
             vc[:, :] = 0.0
             vf[:, :] = 0.0
         for k in range(nbr_start[i], nbr_start[i + 1]):
@@ -787,59 +1062,62 @@ def _rates_gather_3d_body(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, 
             dv1 = vi1 - v[j, 1]
             dv2 = vi2 - v[j, 2]
             vr = dv0 * dx0 + dv1 * dx1 + dv2 * dx2
-            inv_rhoj = 1.0 / rho[j]
+            rhoj = rho[j]
+            inv_rhoj = 1.0 / rhoj
             mF = mass * F
-            cv = mF * (inv_rhoi * inv_rhoj)
-            fe = visc_ab * vr / r2
-            dri += mF * vr * inv_rhoj
-            fc0 = mF * ((s00 + stress_rho2[j, 0, 0]) * dx0 + (s01 + stress_rho2[j, 0, 1]) * dx1
-                        + (s02 + stress_rho2[j, 0, 2]) * dx2)
-            fc1 = mF * ((s10 + stress_rho2[j, 1, 0]) * dx0 + (s11 + stress_rho2[j, 1, 1]) * dx1
-                        + (s12 + stress_rho2[j, 1, 2]) * dx2)
-            fc2 = mF * ((s20 + stress_rho2[j, 2, 0]) * dx0 + (s21 + stress_rho2[j, 2, 1]) * dx1
-                        + (s22 + stress_rho2[j, 2, 2]) * dx2)
-            ff0 = -(cv * (visc_a * dv0 + fe * dx0))
-            ff1 = -(cv * (visc_a * dv1 + fe * dx1))
-            ff2 = -(cv * (visc_a * dv2 + fe * dx2))
+            cv = over_rho_pair(mF, rhoi, rhoj, inv_rhoi, inv_rhoj, GATHER)
+            fe = friction_e(visc_ab, vr, r2)
+            dri += continuity_pair(mF * vr, rhoi, rhoj, inv_rhoj, GATHER)
+            fc0, ff0 = momentum_pair(mF, (s00 + stress_rho2[j, 0, 0]) * dx0 + (s01 + stress_rho2[j, 0, 1]) * dx1
+                                     + (s02 + stress_rho2[j, 0, 2]) * dx2, cv, visc_a, fe, dv0, dx0)
+            fc1, ff1 = momentum_pair(mF, (s10 + stress_rho2[j, 1, 0]) * dx0 + (s11 + stress_rho2[j, 1, 1]) * dx1
+                                     + (s12 + stress_rho2[j, 1, 2]) * dx2, cv, visc_a, fe, dv1, dx1)
+            fc2, ff2 = momentum_pair(mF, (s20 + stress_rho2[j, 2, 0]) * dx0 + (s21 + stress_rho2[j, 2, 1]) * dx1
+                                     + (s22 + stress_rho2[j, 2, 2]) * dx2, cv, visc_a, fe, dv2, dx2)
             a0 += fc0 + ff0
             a1 += fc1 + ff1
             a2 += fc2 + ff2
-            Fd0 = F * dx0
-            Fd1 = F * dx1
-            Fd2 = F * dx2
-            g00 += Fd0 * dv0
-            g01 += Fd0 * dv1
-            g02 += Fd0 * dv2
-            g10 += Fd1 * dv0
-            g11 += Fd1 * dv1
-            g12 += Fd1 * dv2
-            g20 += Fd2 * dv0
-            g21 += Fd2 * dv1
-            g22 += Fd2 * dv2
-            if with_virials:
-                vc[0, 0] += dx0 * fc0
-                vc[0, 1] += dx0 * fc1
-                vc[0, 2] += dx0 * fc2
-                vc[1, 0] += dx1 * fc0
-                vc[1, 1] += dx1 * fc1
-                vc[1, 2] += dx1 * fc2
-                vc[2, 0] += dx2 * fc0
-                vc[2, 1] += dx2 * fc1
-                vc[2, 2] += dx2 * fc2
-                vf[0, 0] += dx0 * ff0
-                vf[0, 1] += dx0 * ff1
-                vf[0, 2] += dx0 * ff2
-                vf[1, 0] += dx1 * ff0
-                vf[1, 1] += dx1 * ff1
-                vf[1, 2] += dx1 * ff2
-                vf[2, 0] += dx2 * ff0
-                vf[2, 1] += dx2 * ff1
-                vf[2, 2] += dx2 * ff2
+            g00 += gradient_pair(F, dx0, dv0)
+            g01 += gradient_pair(F, dx0, dv1)
+            g02 += gradient_pair(F, dx0, dv2)
+            g10 += gradient_pair(F, dx1, dv0)
+            g11 += gradient_pair(F, dx1, dv1)
+            g12 += gradient_pair(F, dx1, dv2)
+            g20 += gradient_pair(F, dx2, dv0)
+            g21 += gradient_pair(F, dx2, dv1)
+            g22 += gradient_pair(F, dx2, dv2)
+            if virials is not None:
+                vc[0, 0] += virial_pair(dx0, fc0)
+                vc[0, 1] += virial_pair(dx0, fc1)
+                vc[0, 2] += virial_pair(dx0, fc2)
+                vc[1, 0] += virial_pair(dx1, fc0)
+                vc[1, 1] += virial_pair(dx1, fc1)
+                vc[1, 2] += virial_pair(dx1, fc2)
+                vc[2, 0] += virial_pair(dx2, fc0)
+                vc[2, 1] += virial_pair(dx2, fc1)
+                vc[2, 2] += virial_pair(dx2, fc2)
+                vf[0, 0] += virial_pair(dx0, ff0)
+                vf[0, 1] += virial_pair(dx0, ff1)
+                vf[0, 2] += virial_pair(dx0, ff2)
+                vf[1, 0] += virial_pair(dx1, ff0)
+                vf[1, 1] += virial_pair(dx1, ff1)
+                vf[1, 2] += virial_pair(dx1, ff2)
+                vf[2, 0] += virial_pair(dx2, ff0)
+                vf[2, 1] += virial_pair(dx2, ff1)
+                vf[2, 2] += virial_pair(dx2, ff2)
+            if dEdt is not None:
+                ei += heating_pair(half_m, cv, visc_a, dv0 * dv0 + dv1 * dv1 + dv2 * dv2, fe, vr)
+                if with_conduction:
+                    ei -= conduction_pair(two_kappa_m, cv, thi, theta[j])
+            if dNdt is not None:
+                if with_diffusion:
+                    Fr = over_rho_pair(F, rhoi, rhoj, inv_rhoi, inv_rhoj, GATHER)
+                    ni -= number_flux_pair(diffusivity, Fr, tni, theta[j] * nhat[j], chi, chem[j])
         acc[i, 0] = a0
         acc[i, 1] = a1
         acc[i, 2] = a2
-        drhodt[i] = -(rho[i] * dri)
-        d_inv = mass * inv_rhoi
+        drhodt[i] = continuity_row(rhoi, dri)
+        d_inv = volume_of(mass, rhoi, inv_rhoi, GATHER)
         gradv[i, 0, 0] = g00 * d_inv
         gradv[i, 0, 1] = g01 * d_inv
         gradv[i, 0, 2] = g02 * d_inv
@@ -849,11 +1127,42 @@ def _rates_gather_3d_body(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, 
         gradv[i, 2, 0] = g20 * d_inv
         gradv[i, 2, 1] = g21 * d_inv
         gradv[i, 2, 2] = g22 * d_inv
-        if with_virials:
+        if virials is not None:
             for c in range(3):
                 for a in range(3):
-                    virial_cons[c, a] += half_m * vc[c, a]
-                    virial_fric[c, a] += half_m * vf[c, a]
+                    virials[0, c, a] += half_m * vc[c, a]
+                    virials[1, c, a] += half_m * vf[c, a]
+        if dEdt is not None:
+            dEdt[i] = ei - reversible_work(stress_rho2, gradv, i, mass, rhoi)
+        if dNdt is not None:
+            dNdt[i] = mass * ni
+
+
+# --- summation density (Eq. 1) ------------------------------------------------------------
+
+@njit(cache=True, error_model="numpy")
+def compute_density_sum(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho):
+    """Summation density (Eq. 1), half list: rho_i = m (W(0) + sum_j W(r_ij)) for owned rows."""
+    dim = x.shape[1]
+    rc2 = rc * rc
+    inv_rc = 1.0 / rc
+    for i in range(n_owned):
+        rho[i] = mass * cw
+    for i in range(n_owned):
+        s = 0.0
+        for k in range(nbr_start[i], nbr_start[i + 1]):
+            j = nbr_rows[k]
+            r2 = 0.0
+            for a in range(dim):
+                d = x[i, a] - x[j, a]
+                r2 += d * d
+            if r2 >= rc2:
+                continue
+            w = density_pair(mass, r2, inv_rc, cw, kernel_id)
+            s += w
+            if j < n_owned:
+                rho[j] += w
+        rho[i] += s
 
 
 @njit(cache=True, error_model="numpy")
@@ -873,8 +1182,41 @@ def compute_density_sum_gather(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_i
                 r2 += d * d
             if r2 >= rc2:
                 continue
-            s += mass * w_of_q(math.sqrt(r2) * inv_rc, cw, kernel_id)
+            s += density_pair(mass, r2, inv_rc, cw, kernel_id)
         rho[i] = s
+
+
+# --- concentration gradient (particle shifting) ----------------------------------------------
+
+@njit(cache=True, error_model="numpy")
+def compute_concentration_gradient(x, rho, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, out):
+    """grad C_i = sum_j V_j grad W(r_ij) = -sum_j (m/rho_j) F_ij x_ij for owned rows [L^-1], half list.
+
+    C_i = sum_j V_j W_ij is 1 for an ideal arrangement; its gradient points to
+    where particles crowd (used by particle shifting).
+    """
+    dim = x.shape[1]
+    rc2 = rc * rc
+    f0 = f_prefactor(kernel_id) * cw / rc2
+    inv_rc = 1.0 / rc
+    for i in range(n_owned):
+        for a in range(dim):
+            out[i, a] = 0.0
+    for i in range(n_owned):
+        for k in range(nbr_start[i], nbr_start[i + 1]):
+            j = nbr_rows[k]
+            r2 = 0.0
+            for a in range(dim):
+                d = x[i, a] - x[j, a]
+                r2 += d * d
+            if r2 >= rc2 or r2 == 0.0:
+                continue
+            F = pair_f(r2, inv_rc, f0, kernel_id)
+            for a in range(dim):
+                d = x[i, a] - x[j, a]
+                out[i, a] -= gradc_pair(mass, rho[j], F, d)
+                if j < n_owned:
+                    out[j, a] += gradc_pair(mass, rho[i], F, d)
 
 
 @njit(cache=True, error_model="numpy")
@@ -897,10 +1239,11 @@ def compute_concentration_gradient_gather(x, rho, n_owned, nbr_start, nbr_rows, 
             if r2 >= rc2 or r2 == 0.0:
                 continue
             F = pair_f(r2, inv_rc, f0, kernel_id)
-            vjF = mass / rho[j] * F
             for a in range(dim):
-                out[i, a] -= vjF * (x[i, a] - x[j, a])
+                out[i, a] -= gradc_pair(mass, rho[j], F, x[i, a] - x[j, a])
 
+
+# --- Brookshaw's Laplacian (conformation diffusion) --------------------------------------------
 
 @njit(cache=True, error_model="numpy")
 def pack_laplacian_rows(x, rho, field, columns, n_rows, rows):
@@ -943,19 +1286,18 @@ def compute_field_laplacian_2d3(rows, n_owned, nbr_start, nbr_rows, rc, cw, kern
             r2 = dx * dx + dy * dy
             if r2 >= rc2 or r2 == 0.0:
                 continue
-            F = 2.0 * mass * pair_f(r2, inv_rc, f0, kernel_id)
-            wi = F * rows[j, 2]
-            d0 = rows[j, 3] - fi0
-            d1 = rows[j, 4] - fi1
-            d2 = rows[j, 5] - fi2
-            s0 += wi * d0
-            s1 += wi * d1
-            s2 += wi * d2
+            F = pair_f(r2, inv_rc, f0, kernel_id)
+            inv_rhoj = rows[j, 2]
+            fj0 = rows[j, 3]
+            fj1 = rows[j, 4]
+            fj2 = rows[j, 5]
+            s0 += laplacian_pair(mass, F, inv_rhoj, fj0, fi0)
+            s1 += laplacian_pair(mass, F, inv_rhoj, fj1, fi1)
+            s2 += laplacian_pair(mass, F, inv_rhoj, fj2, fi2)
             if j < n_owned:
-                wj = F * inv_rhoi
-                out[j, 0] -= wj * d0
-                out[j, 1] -= wj * d1
-                out[j, 2] -= wj * d2
+                out[j, 0] -= laplacian_pair(mass, F, inv_rhoi, fj0, fi0)
+                out[j, 1] -= laplacian_pair(mass, F, inv_rhoi, fj1, fi1)
+                out[j, 2] -= laplacian_pair(mass, F, inv_rhoi, fj2, fi2)
         out[i, 0] = s0
         out[i, 1] = s1
         out[i, 2] = s2
@@ -985,15 +1327,14 @@ def compute_field_laplacian(rows, dim, n_owned, nbr_start, nbr_rows, rc, cw, ker
                 r2 += d * d
             if r2 >= rc2 or r2 == 0.0:
                 continue
-            F = 2.0 * mass * pair_f(r2, inv_rc, f0, kernel_id)
-            wi = F * rows[j, dim]
-            wj = F * rows[i, dim]
+            F = pair_f(r2, inv_rc, f0, kernel_id)
             owned_j = j < n_owned
             for c in range(n_comp):
-                diff = rows[j, dim + 1 + c] - rows[i, dim + 1 + c]
-                out[i, c] += wi * diff
+                fj = rows[j, dim + 1 + c]
+                fi = rows[i, dim + 1 + c]
+                out[i, c] += laplacian_pair(mass, F, rows[j, dim], fj, fi)
                 if owned_j:
-                    out[j, c] -= wj * diff
+                    out[j, c] -= laplacian_pair(mass, F, rows[i, dim], fj, fi)
 
 
 @njit(cache=True, error_model="numpy")
@@ -1014,6 +1355,6 @@ def compute_field_laplacian_gather(rows, dim, n_owned, nbr_start, nbr_rows, rc, 
                 r2 += d * d
             if r2 >= rc2 or r2 == 0.0:
                 continue
-            wi = 2.0 * mass * pair_f(r2, inv_rc, f0, kernel_id) * rows[j, dim]
+            F = pair_f(r2, inv_rc, f0, kernel_id)
             for c in range(n_comp):
-                out[i, c] += wi * (rows[j, dim + 1 + c] - rows[i, dim + 1 + c])
+                out[i, c] += laplacian_pair(mass, F, rows[j, dim], rows[j, dim + 1 + c], rows[i, dim + 1 + c])
