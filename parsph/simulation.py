@@ -34,7 +34,8 @@ from .version import __version__
 from .domain import LeesEdwardsBox, SlabDomain
 from .errors import CheckpointError, ConfigError, OutputError, RuntimeGuardError
 from .initial import make_initial
-from .kernels import dumbbells, forces, integrate, pairs
+from .kernels import conformation, dumbbells, forces, integrate, pairs
+from .models.constitutive import summary_theory
 from .kernels.sph import KERNEL_IDS, kernel_norm
 from .parallel.comm import make_comm, reproducible_sums
 from .state import ParticleState
@@ -159,7 +160,8 @@ class Simulation:
                 conf = init.get("conformation")
                 if conf is None:
                     zero = cfg["polymer"]["initial_Q"] == "zero"
-                    conf = np.broadcast_to((0.0 if zero else d.C2 ** 2) * np.eye(d.dim), (n_all, d.dim, d.dim))
+                    conf = np.broadcast_to((0.0 if zero else d.conformation_equilibrium) * np.eye(d.dim),
+                                           (n_all, d.dim, d.dim))
                 self.state.conf[:self.state.n_owned] = np.asarray(conf)[mine]
             self._fill_aux()
 
@@ -211,7 +213,7 @@ class Simulation:
         D = self.dim
         D2 = D * D
         if self.conformation:  # isothermal Hookean: tau = c
-            st.aux[:n, :D2] = st.conf[:n].reshape(n, D2)
+            conformation.conformation_stress(st.conf, n, d.constitutive_id, d.constitutive_parameter, st.aux)
             return
         if self._hookean_single and not self.full_model:
             integrate.outer_into(st.Q, n, st.aux)  # tau = Q Q (the paper's model, no scratch)
@@ -466,7 +468,8 @@ class Simulation:
             if self.conformation:
                 if self.conformation_diffusivity > 0.0:  # explicit Euler with lap(c^n), before the update of c^n
                     dumbbells.add_symmetric_rows(st.conf, self._lap_conf, n, self.dt * self.conformation_diffusivity)
-                dumbbells.update_conformation(st.conf, st.gradv, self.temperature(), n, self.dt, d.C2)
+                conformation.update_conformation(st.conf, st.gradv, self.temperature(), n, self.dt, d.C2,
+                                                 d.constitutive_id, d.constitutive_parameter)
             if step_strain:
                 jump = self.protocol.strain_jump(self.step, self.step + 1, self.dt)
                 if jump != 0.0:  # impulsive affine deformation of particles and dumbbells
@@ -564,8 +567,10 @@ class Simulation:
         D2 = D * D
         theta = self.temperature()
         phi = self._buffer("phi_obs", (n,))
-        if self.conformation:
-            tau = st.conf  # Hookean: the stress tensor is c itself
+        if self.conformation:  # the law's tau (c, or f c for FENE-P), as the momentum equation reads it
+            flat = self._buffer("tau_obs_flat", (n, D2))
+            conformation.conformation_stress(st.conf, n, d.constitutive_id, d.constitutive_parameter, flat)
+            tau = flat[:n].reshape(n, D, D)
         else:
             tau = self._buffer("tau_obs", (n, D, D))
             dumbbells.polymer_tensor(st.Q, n, d.spring_id, d.Q0sq, d.C2, theta, tau, phi)
@@ -985,8 +990,9 @@ class Simulation:
             return summary
         ts_data = {k: np.asarray(v) for k, v in rows.items()}
         if self.rank == 0:
+            law_theory = None if d.constitutive_id == 0 else summary_theory(cfg, self.dim, d.shear_rate, d.C2, d.C4)
             summary.update(analysis.steady_summary(ts_data, self.dim, d.shear_rate, d.C2, d.C4,
-                                                   o["steady_after"], o["block_time"]))
+                                                   o["steady_after"], o["block_time"], theory=law_theory))
             summary.update(analysis.noise_summary(ts_data, d, o["steady_after"], o["block_time"]))
             (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2))
         self.log(f"done: {self.step} steps in {format_duration(wall)} ({rate:.3g} particle-steps/s, "

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from parsph.errors import ConfigError
-from parsph.kernels import dumbbells
+from parsph.kernels import conformation, dumbbells
+from parsph.kernels.conformation import OLDROYD_B
 from parsph.simulation import Simulation
 from util import reduced_config
 
@@ -30,15 +31,15 @@ def test_update_is_the_second_moment_of_the_sample_update(dim):
     dumbbells.update_dumbbells_k(Q1, G[None], np.array([5], np.int64), np.ones(1), 1, dt, C2,
                                  dumbbells.HOOKEAN, np.inf, np.uint64(3), np.uint64(17), np.zeros(2, np.int64))
     conf = np.einsum("ka,kb->kab", Q0[0], Q0[0])
-    dumbbells.update_conformation(conf, np.broadcast_to(G, (K, dim, dim)).copy(), np.ones(K), K, dt, C2)
+    conformation.update_conformation(conf, np.broadcast_to(G, (K, dim, dim)).copy(), np.ones(K), K, dt, C2, OLDROYD_B, 0.0)
     X = np.einsum("ka,kb->kab", Q1[0], Q1[0]) - conf
     mean = X.mean(axis=0)
     se = X.std(axis=0, ddof=1) / np.sqrt(K)
     assert np.all(np.abs(mean) < 4 * se), (mean / se)
     # and the test can fail: a 44 % error in the noise variance (C2 20 % off) is many SE away
     conf_bad = np.einsum("ka,kb->kab", Q0[0], Q0[0])
-    dumbbells.update_conformation(conf_bad, np.broadcast_to(G, (K, dim, dim)).copy(), np.ones(K), K, dt,
-                                  C2 * 1.2)
+    conformation.update_conformation(conf_bad, np.broadcast_to(G, (K, dim, dim)).copy(), np.ones(K), K, dt,
+                                     C2 * 1.2, OLDROYD_B, 0.0)
     Xb = np.einsum("ka,kb->kab", Q1[0], Q1[0]) - conf_bad
     assert np.any(np.abs(Xb.mean(axis=0)) > 6 * se)
 
@@ -49,7 +50,7 @@ def test_equilibrium_is_a_fixed_point_and_steady_shear_is_oldroyd_b(dim):
     eq = np.broadcast_to(C2 ** 2 * np.eye(dim), (4, dim, dim)).copy()
     c = eq.copy()
     for _ in range(2000):
-        dumbbells.update_conformation(c, np.zeros((4, dim, dim)), np.ones(4), 4, dt, C2)
+        conformation.update_conformation(c, np.zeros((4, dim, dim)), np.ones(4), 4, dt, C2, OLDROYD_B, 0.0)
     assert np.allclose(c, eq, rtol=1e-12, atol=1e-15)
     # simple shear v_x = g y (gradv[y, x] = g), lambda_H = 1: c/C2^2 = [[1 + 2 g^2, g], [g, 1]]
     g = 3.0
@@ -57,7 +58,7 @@ def test_equilibrium_is_a_fixed_point_and_steady_shear_is_oldroyd_b(dim):
     G[0, 1, 0] = g
     c = C2 ** 2 * np.eye(dim)[None].copy()
     for _ in range(int(30 / dt)):
-        dumbbells.update_conformation(c, G, np.ones(1), 1, dt, C2)
+        conformation.update_conformation(c, G, np.ones(1), 1, dt, C2, OLDROYD_B, 0.0)
     ref = np.eye(dim)
     ref[0, 0] = 1 + 2 * g * g
     ref[0, 1] = ref[1, 0] = g

@@ -165,3 +165,52 @@ def test_resolved_constants_of_each_law():
     assert d.conformation_equilibrium == pytest.approx(d.C2 ** 2 * 20 / 22, rel=1e-15)
     d = config.resolve(config.load(assignments=base + ["polymer.constitutive=giesekus", "polymer.giesekus_alpha=0.3"]))
     assert (d.constitutive_id, d.constitutive_parameter) == (2, 0.3)
+
+
+def sph_steady_shear(law, wi, paper_resolution):
+    """A sheared box in the smooth discretisation with the conformation tensor of `law`: the steady
+    means of tau_xy, N1 and <Q^2>, the mean SPH shear rate the particles feel, and the run's constants."""
+    import tempfile
+
+    import h5py
+
+    from parsph import config
+    from parsph.simulation import Simulation
+    if paper_resolution:  # the paper's spacing, cutoff and constants in a 30 x 30 piece of its box
+        sets = ["box.lengths=[0.6, 0.6]", "sph.n_particles=900", "run.t_end=6", "output.steady_after=3"]
+    else:
+        n, rc = 400, math.sqrt(51 / (400 * math.pi))
+        sets = ["box.lengths=[1.0, 1.0]", f"sph.n_particles={n}", f"sph.cutoff={rc:.6f}", f"sph.skin={0.25 * rc:.6f}",
+                "fluid.input_units=reduced", "fluid.eta=0.01", "fluid.c_s=10", "polymer.C2=0.1", "polymer.C4=1.0",
+                "run.t_end=12", "output.steady_after=6"]
+    sets += [f"lees_edwards.shear_rate={wi}", "output.block_time=1", "run.progress_seconds=0",
+             "polymer.representation=conformation", f"polymer.constitutive={law}", "polymer.fene_b=50",
+             "polymer.giesekus_alpha=0.2"]
+    cfg = config.load_discretised(None, sets, "smooth")
+    with tempfile.TemporaryDirectory() as tmp:
+        sim = Simulation(cfg, out_dir=tmp, log=lambda *a: None)
+        summary = sim.run()
+        with h5py.File(f"{tmp}/timeseries.h5", "r") as f:
+            steady = f["time"][()] >= cfg["output"]["steady_after"]
+            tau = f["polymer_stress"][()][steady]
+            means = {"tau_xy": tau[:, 0, 1].mean(), "N1": (tau[:, 1, 1] - tau[:, 0, 0]).mean(),
+                     "Q2": f["Q2_mean"][()][steady].mean(), "rate": f["shear_rate_sph"][()][steady].mean()}
+    return means, cfg, sim.d, summary
+
+
+@pytest.mark.parametrize("law, wi, paper_resolution", [
+    ("fene_p", 0.1, False), ("fene_p", 1.0, False), ("fene_p", 10.0, True),
+    ("giesekus", 0.1, False), ("giesekus", 1.0, False), ("giesekus", 10.0, True)])
+def test_sph_steady_shear_follows_the_closed_form(law, wi, paper_resolution):
+    """Deterministic (no noise): the polymer stress equals the closed form at the SPH shear rate the
+    particles feel (it differs from the imposed one by the lattice's gradient factor, 0.998 here) to 1 %."""
+    m, cfg, d, summary = sph_steady_shear(law, wi, paper_resolution)
+    assert 0.99 < m["rate"] / wi < 1.0  # the gradient factor of the quiet sheared lattice
+    th = LAWS[law].steady_shear(cfg, m["rate"], d.C2, d.C3, 2)
+    # the pressure-tensor sign: polymer_stress = C3 1 - C4 tau, so -P_xy is the shear stress and
+    # P_yy - P_xx = C4 (tau_xx - tau_yy) the first normal stress difference
+    assert -m["tau_xy"] == pytest.approx(th["eta_p"] * m["rate"], rel=0.01)
+    assert m["N1"] == pytest.approx(th["psi_1"] * m["rate"] ** 2, rel=0.01)
+    assert m["Q2"] == pytest.approx(th["Q2"], rel=0.01)
+    # the run's own summary compares with the law's closed form (at the imposed rate)
+    assert summary["theory"]["eta_p"] == pytest.approx(LAWS[law].steady_shear(cfg, wi, d.C2, d.C3, 2)["eta_p"])

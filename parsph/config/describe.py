@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+from ..models.constitutive import LAWS
 from .lattice import max_ranks
 from .resolve import Derived
 
@@ -34,7 +35,7 @@ def describe(d: Derived) -> str:
         f"  shear rate {d.shear_rate:g}, dt = {d.dt:.5g} (limit {d.dt_limit:.4g}), {d.n_steps} steps, "
         f"time series every {d.timeseries_every} steps",
         f"  MPI: slabs along y, at most {max_ranks(d.lengths, d.cutoff, d.skin)} ranks (slab >= rc + skin)",
-        (f"  dumbbells: conformation tensor per particle (the K -> infinity limit), Hookean; "
+        (f"  dumbbells: conformation tensor per particle (the K -> infinity limit), {_law_name(d)}; "
          f"{d.dumbbells_per_particle} passive tracer sample(s) per particle"
          + (f"; conformation diffusivity D_c = {d.conformation_diffusivity:.4g} L0^2/lambda_H"
             if d.conformation_diffusivity > 0 else "") if d.conformation else
@@ -54,3 +55,12 @@ def describe(d: Derived) -> str:
         s.append(f"  SI: v0 = {d.si['v0']:.4g} m/s, zeta = {d.si['zeta']:.4g} kg/s, H = {d.si['H']:.4g} kg/s^2, "
                  f"n0 = {d.si['n0']:.4g} m^-3, eta_p = {d.si['eta_p_si']:.4g} Pa s, c_s = {d.si['c_s_si']:.4g} m/s")
     return "\n".join(s)
+
+
+def _law_name(d: Derived) -> str:
+    law = next(law for law in LAWS.values() if law.law_id == d.constitutive_id)
+    if law.name == "fene_p":
+        return f"FENE-P b = {d.fene_b:g}"
+    if law.name == "giesekus":
+        return f"Giesekus alpha = {d.constitutive_parameter:g}"
+    return "Oldroyd-B (Hookean)"

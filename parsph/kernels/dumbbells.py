@@ -347,60 +347,6 @@ def update_dumbbells_k(Q, gradv, gid, theta, n, dt, C2, spring_id, Q0sq, seed, s
 
 
 @njit(cache=True, error_model="numpy")
-def update_conformation(conf, gradv, theta, n, dt, C2):
-    """Advance the conformation tensors c_i = <Q Q> of rows [0, n) by one step: the exact second
-    moment of the Hookean sample update (update_dumbbells_k), i.e. its K -> infinity limit.
-
-    conf (n_rows, D, D) [L0^2]; gradv (n_rows, D, D) [1/lambda_H], (a, b) = d_a v_b, held fixed;
-    theta (n_rows,) = T_i/T0 [1]; dt [lambda_H]; C2 [1].
-    A sample moves as the row vector q <- q M with M = 1 + (dt/2) G + (dt/2)^2/2 G^2 (half-step
-    advection, G = gradv_i), then q <- e^{-dt/2} q + C2 sqrt(theta) sqrt(1 - e^{-dt}) xi, then q M
-    again. Its second moment therefore follows, exactly,
-        c <- M^T c M;  c <- e^{-dt} c + C2^2 theta (1 - e^{-dt}) 1;  c <- M^T c M,
-    a Strang scheme for dc/dt = G^T c + c G - (c - C2^2 theta 1) (Oldroyd-B, lambda_H = 1). The
-    equilibrium C2^2 1 is a fixed point for any dt, as the sample scheme keeps <Q^2> exactly.
-    """
-    dim = conf.shape[1]
-    h = 0.5 * dt
-    hh = 0.5 * h * h
-    decay, root = ou_coefficients(dt, 0.5, 1.0)
-    d2 = decay * decay
-    M = np.empty((dim, dim))
-    c = np.empty((dim, dim))
-    t = np.empty((dim, dim))
-    for i in range(n):
-        for a in range(dim):
-            for b in range(dim):
-                gg = 0.0
-                for e in range(dim):
-                    gg += gradv[i, a, e] * gradv[i, e, b]
-                M[a, b] = (1.0 if a == b else 0.0) + h * gradv[i, a, b] + hh * gg
-                c[a, b] = conf[i, a, b]
-        sig = (C2 * math.sqrt(theta[i])) * root
-        s2 = sig * sig
-        for half in range(2):
-            for a in range(dim):  # t = c M
-                for b in range(dim):
-                    acc = 0.0
-                    for e in range(dim):
-                        acc += c[a, e] * M[e, b]
-                    t[a, b] = acc
-            for a in range(dim):  # c = M^T t
-                for b in range(dim):
-                    acc = 0.0
-                    for e in range(dim):
-                        acc += M[e, a] * t[e, b]
-                    c[a, b] = acc
-            if half == 0:
-                for a in range(dim):
-                    for b in range(dim):
-                        c[a, b] = d2 * c[a, b] + (s2 if a == b else 0.0)
-        for a in range(dim):
-            for b in range(dim):
-                conf[i, a, b] = c[a, b]
-
-
-@njit(cache=True, error_model="numpy")
 def polymer_tensor(Q, n, spring_id, Q0sq, C2, theta, tau, phi):
     """Per-row sample averages over the K samples, rows [0, n).
 
