@@ -180,6 +180,94 @@ def laplacian_pair(mass, F, inv_rho_b, f_b, f_a):
     return 2.0 * mass * F * inv_rho_b * (f_b - f_a)
 
 
+# --- loop helpers (inlined): what every loop computes alike, outside the pair terms -----------
+
+@njit(inline="always")
+def kernel_constants(rc, cw, kernel_id):
+    """(rc^2, f0, 1/rc): the cut-off test and the constants of sph.pair_f."""
+    rc2 = rc * rc
+    return rc2, f_prefactor(kernel_id) * cw / rc2, 1.0 / rc
+
+
+@njit(inline="always")
+def distance2(x, i, j, dim):
+    """|x_i - x_j|^2 over the first dim columns of x."""
+    r2 = 0.0
+    for a in range(dim):
+        d = x[i, a] - x[j, a]
+        r2 += d * d
+    return r2
+
+
+@njit(inline="always")
+def compact_near_2d(X, nbr_rows, lo, hi, i, rc2, near_row, near_dx0, near_dx1, near_r2):
+    """The entries [lo, hi) of row i within rc (0 < r^2 < rc^2), X[:, 0:2] = (x, y), into the near_*
+    scratch in list order, without a branch (the cut-off test is unpredictable once particles are
+    disordered); returns their number."""
+    xi0 = X[i, 0]
+    xi1 = X[i, 1]
+    m = 0
+    for k in range(lo, hi):
+        j = nbr_rows[k]
+        dx0 = xi0 - X[j, 0]
+        dx1 = xi1 - X[j, 1]
+        r2 = dx0 * dx0 + dx1 * dx1
+        near_row[m] = j
+        near_dx0[m] = dx0
+        near_dx1[m] = dx1
+        near_r2[m] = r2
+        m += 1 if (r2 < rc2 and r2 > 0.0) else 0
+    return m
+
+
+@njit(inline="always")
+def pair_coefficients(r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, inv_rc, f0, kernel_id, mass, visc_ab, form):
+    """(F, m F, cv = m F/(rho_i rho_j), fe = friction_e) of a pair within rc, in the rounding of `form`."""
+    F = pair_f(r2, inv_rc, f0, kernel_id)
+    mF = mass * F
+    return F, mF, over_rho_pair(mF, rhoi, rhoj, inv_rhoi, inv_rhoj, form), friction_e(visc_ab, vr, r2)
+
+
+@njit(inline="always")
+def model_constants(conductivity, diffusivity, mass):
+    """(conduction on, diffusion on, 2 conductivity m, m/2) for the full model's terms."""
+    return conductivity != 0.0, diffusivity != 0.0, 2.0 * conductivity * mass, 0.5 * mass
+
+
+@njit(inline="always")
+def model_row(theta, nhat, chem, i, dEdt, dNdt):
+    """(theta_i, theta_i nhat_i, chem_i) as far as the computed terms need them (dEdt, dNdt not None)."""
+    thi = 1.0
+    tni = 1.0
+    chi = 0.0
+    if dEdt is not None:
+        thi = theta[i]
+    if dNdt is not None:
+        tni = theta[i] * nhat[i]
+        chi = chem[i]
+    return thi, tni, chi
+
+
+@njit(inline="always")
+def add_pair_virials(row, w, fc, ff):
+    """row[0, c, a] += w_c fc_a, row[1, c, a] += w_c ff_a: one pair's virials (w = x_ij, any weight folded in;
+    tuples of D scalars) into the row sums."""
+    for c in range(len(w)):
+        for a in range(len(w)):
+            row[0, c, a] += virial_pair(w[c], fc[a])
+            row[1, c, a] += virial_pair(w[c], ff[a])
+
+
+@njit(inline="always")
+def flush_virials(virials, row, weight):
+    """virials += weight * row, then row = 0 (a row's virial sums into the totals)."""
+    for s in range(2):
+        for c in range(row.shape[1]):
+            for a in range(row.shape[2]):
+                virials[s, c, a] += weight * row[s, c, a]
+                row[s, c, a] = 0.0
+
+
 # --- per-row inputs of the rate loops -----------------------------------------------------
 
 @njit(cache=True, error_model="numpy")
@@ -301,9 +389,7 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
     Columns of O and S: [a_x, a_y, drho/dt, sum F dx_a dv_b (00, 01, 10, 11)].
     virials (2, 2, 2) or None: the pair virials (module notes), summed per row and part.
     """
-    rc2 = rc * rc
-    f0 = f_prefactor(kernel_id) * cw / rc2
-    inv_rc = 1.0 / rc
+    rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
     if not resume:
         for i in range(n_owned):
             for c in range(8):
@@ -316,22 +402,11 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
     near_dx0 = np.empty(max_row_length)
     near_dx1 = np.empty(max_row_length)
     near_r2 = np.empty(max_row_length)
+    vrow = np.zeros((2, 2, 2))  # virial sums of row i: conservative, friction
     for i in range(n_owned):
         if begin[i] == end[i]:
             continue
-        xi0 = P[i, 0]
-        xi1 = P[i, 1]
-        m = 0
-        for k in range(begin[i], end[i]):
-            j = nbr_rows[k]
-            dx0 = xi0 - P[j, 0]
-            dx1 = xi1 - P[j, 1]
-            r2 = dx0 * dx0 + dx1 * dx1
-            near_row[m] = j
-            near_dx0[m] = dx0
-            near_dx1[m] = dx1
-            near_r2[m] = r2
-            m += 1 if (r2 < rc2 and r2 > 0.0) else 0  # branch-free compaction
+        m = compact_near_2d(P, nbr_rows, begin[i], end[i], i, rc2, near_row, near_dx0, near_dx1, near_r2)
         vi0 = P[i, 2]
         vi1 = P[i, 3]
         rhoi = P[i, 4]
@@ -346,22 +421,18 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
         g01 = S[i, 4]
         g10 = S[i, 5]
         g11 = S[i, 6]
-        c00 = c01 = c10 = c11 = 0.0  # virial sums of the row: conservative, friction
-        e00 = e01 = e10 = e11 = 0.0
         for q in range(m):
             j = near_row[q]
             dx0 = near_dx0[q]
             dx1 = near_dx1[q]
             r2 = near_r2[q]
-            F = pair_f(r2, inv_rc, f0, kernel_id)
             dv0 = vi0 - P[j, 2]
             dv1 = vi1 - P[j, 3]
             vr = dv0 * dx0 + dv1 * dx1
             rhoj = P[j, 4]
             inv_rhoj = 1.0 / rhoj
-            mF = mass * F
-            cv = over_rho_pair(mF, rhoi, rhoj, inv_rhoi, inv_rhoj, MUL)
-            fe = friction_e(visc_ab, vr, r2)
+            F, mF, cv, fe = pair_coefficients(r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, inv_rc, f0, kernel_id, mass,
+                                              visc_ab, MUL)
             txx = sxx + P[j, 5]
             txy = sxy + P[j, 6]
             tyy = syy + P[j, 7]
@@ -391,16 +462,7 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
                 O[j, 6] += h11
             if virials is not None:
                 h = 1.0 if j < n_owned else 0.5  # a pair with a ghost counts half (exact scaling)
-                w0 = h * dx0
-                w1 = h * dx1
-                c00 += virial_pair(w0, fc0)
-                c01 += virial_pair(w0, fc1)
-                c10 += virial_pair(w1, fc0)
-                c11 += virial_pair(w1, fc1)
-                e00 += virial_pair(w0, ff0)
-                e01 += virial_pair(w0, ff1)
-                e10 += virial_pair(w1, ff0)
-                e11 += virial_pair(w1, ff1)
+                add_pair_virials(vrow, (h * dx0, h * dx1), (fc0, fc1), (ff0, ff1))
         S[i, 0] = a0
         S[i, 1] = a1
         S[i, 2] = dri
@@ -409,14 +471,7 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
         S[i, 5] = g10
         S[i, 6] = g11
         if virials is not None:
-            virials[0, 0, 0] += mass * c00
-            virials[0, 0, 1] += mass * c01
-            virials[0, 1, 0] += mass * c10
-            virials[0, 1, 1] += mass * c11
-            virials[1, 0, 0] += mass * e00
-            virials[1, 0, 1] += mass * e01
-            virials[1, 1, 0] += mass * e10
-            virials[1, 1, 1] += mass * e11
+            flush_virials(virials, vrow, mass)
 
 
 @njit(cache=True, error_model="numpy")
@@ -440,9 +495,7 @@ def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
                      rc, cw, kernel_id, mass, visc_a, visc_ab, acc, drhodt, gradv, virials=None):
     """The half-list rates for D = 3 with scalar locals (MUL form; the stress taken as symmetric).
     virials (2, 3, 3) or None (module notes)."""
-    rc2 = rc * rc
-    f0 = f_prefactor(kernel_id) * cw / rc2
-    inv_rc = 1.0 / rc
+    rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
     if virials is not None:
         virials[:, :, :] = 0.0
     for i in range(n_owned):
@@ -452,8 +505,7 @@ def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
             for b in range(3):
                 gradv[i, a, b] = 0.0
     g = np.zeros((3, 3))  # gradient sums of row i (allocated once)
-    vc = np.zeros((3, 3))  # virial sums of row i (conservative, friction)
-    vf = np.zeros((3, 3))
+    vrow = np.zeros((2, 3, 3))  # virial sums of row i: conservative, friction
     for i in range(n_owned):
         xi0 = x[i, 0]
         xi1 = x[i, 1]
@@ -474,9 +526,6 @@ def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
         a2 = 0.0
         dri = 0.0
         g[:, :] = 0.0
-        if virials is not None:
-            vc[:, :] = 0.0
-            vf[:, :] = 0.0
         for k in range(nbr_start[i], nbr_start[i + 1]):
             j = nbr_rows[k]
             dx0 = xi0 - x[j, 0]
@@ -485,16 +534,14 @@ def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
             r2 = dx0 * dx0 + dx1 * dx1 + dx2 * dx2
             if r2 >= rc2 or r2 == 0.0:
                 continue
-            F = pair_f(r2, inv_rc, f0, kernel_id)
             dv0 = vi0 - v[j, 0]
             dv1 = vi1 - v[j, 1]
             dv2 = vi2 - v[j, 2]
             vr = dv0 * dx0 + dv1 * dx1 + dv2 * dx2
             rhoj = rho[j]
             inv_rhoj = 1.0 / rhoj
-            mF = mass * F
-            cv = over_rho_pair(mF, rhoi, rhoj, inv_rhoi, inv_rhoj, MUL)
-            fe = friction_e(visc_ab, vr, r2)
+            F, mF, cv, fe = pair_coefficients(r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, inv_rc, f0, kernel_id, mass,
+                                              visc_ab, MUL)
             txx = sxx + stress_rho2[j, 0, 0]
             txy = sxy + stress_rho2[j, 0, 1]
             txz = sxz + stress_rho2[j, 0, 2]
@@ -548,27 +595,7 @@ def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
                 gradv[j, 2, 2] += h22
             if virials is not None:
                 h = 1.0 if owned_j else 0.5  # a pair with a ghost counts half (exact scaling)
-                w0 = h * dx0
-                w1 = h * dx1
-                w2 = h * dx2
-                vc[0, 0] += virial_pair(w0, fc0)
-                vc[0, 1] += virial_pair(w0, fc1)
-                vc[0, 2] += virial_pair(w0, fc2)
-                vc[1, 0] += virial_pair(w1, fc0)
-                vc[1, 1] += virial_pair(w1, fc1)
-                vc[1, 2] += virial_pair(w1, fc2)
-                vc[2, 0] += virial_pair(w2, fc0)
-                vc[2, 1] += virial_pair(w2, fc1)
-                vc[2, 2] += virial_pair(w2, fc2)
-                vf[0, 0] += virial_pair(w0, ff0)
-                vf[0, 1] += virial_pair(w0, ff1)
-                vf[0, 2] += virial_pair(w0, ff2)
-                vf[1, 0] += virial_pair(w1, ff0)
-                vf[1, 1] += virial_pair(w1, ff1)
-                vf[1, 2] += virial_pair(w1, ff2)
-                vf[2, 0] += virial_pair(w2, ff0)
-                vf[2, 1] += virial_pair(w2, ff1)
-                vf[2, 2] += virial_pair(w2, ff2)
+                add_pair_virials(vrow, (h * dx0, h * dx1, h * dx2), (fc0, fc1, fc2), (ff0, ff1, ff2))
         acc[i, 0] += a0
         acc[i, 1] += a1
         acc[i, 2] += a2
@@ -576,9 +603,8 @@ def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
         for a in range(3):
             for b in range(3):
                 gradv[i, a, b] += g[a, b]
-                if virials is not None:
-                    virials[0, a, b] += mass * vc[a, b]
-                    virials[1, a, b] += mass * vf[a, b]
+        if virials is not None:
+            flush_virials(virials, vrow, mass)
     for i in range(n_owned):
         d_inv = volume_of(mass, rho[i], 0.0, MUL)
         for a in range(3):
@@ -602,13 +628,8 @@ def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, 
     dim = x.shape[1]
     if virials is not None:
         virials[:, :, :] = 0.0
-    rc2 = rc * rc
-    f0 = f_prefactor(kernel_id) * cw / rc2
-    inv_rc = 1.0 / rc
-    with_conduction = conductivity != 0.0
-    with_diffusion = diffusivity != 0.0
-    two_kappa_m = 2.0 * conductivity * mass
-    half_m = 0.5 * mass
+    rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
+    with_conduction, with_diffusion, two_kappa_m, half_m = model_constants(conductivity, diffusivity, mass)
     for i in range(n_owned):
         for a in range(dim):
             acc[i, a] = 0.0
@@ -625,14 +646,7 @@ def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, 
     gi = np.empty((dim, dim))
     for i in range(n_owned):
         rhoi = rho[i]
-        thi = 1.0
-        tni = 1.0
-        chi = 0.0
-        if dEdt is not None:
-            thi = theta[i]
-        if dNdt is not None:
-            tni = theta[i] * nhat[i]
-            chi = chem[i]
+        thi, tni, chi = model_row(theta, nhat, chem, i, dEdt, dNdt)
         for a in range(dim):
             ai[a] = 0.0
             for b in range(dim):
@@ -648,7 +662,6 @@ def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, 
                 r2 += dx[a] * dx[a]
             if r2 >= rc2 or r2 == 0.0:
                 continue
-            F = pair_f(r2, inv_rc, f0, kernel_id)
             vr = 0.0
             v2 = 0.0
             for a in range(dim):
@@ -657,9 +670,7 @@ def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, 
                 if dEdt is not None:
                     v2 += dv[a] * dv[a]
             rhoj = rho[j]
-            mF = mass * F
-            cv = over_rho_pair(mF, rhoi, rhoj, 0.0, 0.0, DIV)
-            fe = friction_e(visc_ab, vr, r2)
+            F, mF, cv, fe = pair_coefficients(r2, vr, rhoi, rhoj, 0.0, 0.0, inv_rc, f0, kernel_id, mass, visc_ab, DIV)
             owned_j = j < n_owned
             t = mF * vr
             drhoi += continuity_pair(t, rhoi, rhoj, 0.0, DIV)
@@ -766,36 +777,21 @@ def _rates_gather_nd(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
     dim = x.shape[1]
     if virials is not None:
         virials[:, :, :] = 0.0
-    rc2 = rc * rc
-    f0 = f_prefactor(kernel_id) * cw / rc2
-    inv_rc = 1.0 / rc
-    with_conduction = conductivity != 0.0
-    with_diffusion = diffusivity != 0.0
-    two_kappa_m = 2.0 * conductivity * mass
-    half_m = 0.5 * mass
+    rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
+    with_conduction, with_diffusion, two_kappa_m, half_m = model_constants(conductivity, diffusivity, mass)
     dx = np.empty(dim)
     dv = np.empty(dim)
     ai = np.empty(dim)
     gi = np.empty((dim, dim))
-    vc = np.empty((dim, dim))
-    vf = np.empty((dim, dim))
+    vrow = np.zeros((2, dim, dim))  # virial sums of row i: conservative, friction
     for i in range(n_owned):
         rhoi = rho[i]
         inv_rhoi = 1.0 / rhoi
-        thi = 1.0
-        tni = 1.0
-        chi = 0.0
-        if dEdt is not None:
-            thi = theta[i]
-        if dNdt is not None:
-            tni = theta[i] * nhat[i]
-            chi = chem[i]
+        thi, tni, chi = model_row(theta, nhat, chem, i, dEdt, dNdt)
         for a in range(dim):
             ai[a] = 0.0
             for b in range(dim):
                 gi[a, b] = 0.0
-                vc[a, b] = 0.0
-                vf[a, b] = 0.0
         dri = 0.0
         ei = 0.0
         ni = 0.0
@@ -807,7 +803,6 @@ def _rates_gather_nd(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
                 r2 += dx[a] * dx[a]
             if r2 >= rc2 or r2 == 0.0:
                 continue
-            F = pair_f(r2, inv_rc, f0, kernel_id)
             vr = 0.0
             v2 = 0.0
             for a in range(dim):
@@ -817,9 +812,8 @@ def _rates_gather_nd(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
                     v2 += dv[a] * dv[a]
             rhoj = rho[j]
             inv_rhoj = 1.0 / rhoj
-            mF = mass * F
-            cv = over_rho_pair(mF, rhoi, rhoj, inv_rhoi, inv_rhoj, GATHER)
-            fe = friction_e(visc_ab, vr, r2)
+            F, mF, cv, fe = pair_coefficients(r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, inv_rc, f0, kernel_id, mass,
+                                              visc_ab, GATHER)
             dri += continuity_pair(mF * vr, rhoi, rhoj, inv_rhoj, GATHER)
             for a in range(dim):
                 s = 0.0
@@ -830,8 +824,8 @@ def _rates_gather_nd(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
                 ai[a] += fc + ff
                 if virials is not None:
                     for c in range(dim):
-                        vc[c, a] += virial_pair(dx[c], fc)
-                        vf[c, a] += virial_pair(dx[c], ff)
+                        vrow[0, c, a] += virial_pair(dx[c], fc)
+                        vrow[1, c, a] += virial_pair(dx[c], ff)
             if dEdt is not None:
                 ei += heating_pair(half_m, cv, visc_a, v2, fe, vr)
                 if with_conduction:
@@ -846,9 +840,8 @@ def _rates_gather_nd(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
             acc[i, a] = ai[a]
             for b in range(dim):
                 gradv[i, a, b] = gi[a, b] * d_inv
-                if virials is not None:
-                    virials[0, a, b] += half_m * vc[a, b]
-                    virials[1, a, b] += half_m * vf[a, b]
+        if virials is not None:
+            flush_virials(virials, vrow, half_m)
         if dEdt is not None:
             dEdt[i] = ei - reversible_work(stress_rho2, gradv, i, mass, rhoi)
         if dNdt is not None:
@@ -864,13 +857,8 @@ def _rates_gather_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
     _rates_gather_nd: bit-identical results."""
     if virials is not None:
         virials[:, :, :] = 0.0
-    rc2 = rc * rc
-    f0 = f_prefactor(kernel_id) * cw / rc2
-    inv_rc = 1.0 / rc
-    with_conduction = conductivity != 0.0
-    with_diffusion = diffusivity != 0.0
-    two_kappa_m = 2.0 * conductivity * mass
-    half_m = 0.5 * mass
+    rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
+    with_conduction, with_diffusion, two_kappa_m, half_m = model_constants(conductivity, diffusivity, mass)
     longest = 0
     for i in range(n_owned):
         m = nbr_start[i + 1] - nbr_start[i]
@@ -880,20 +868,10 @@ def _rates_gather_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
     near_dx0 = np.empty(longest)
     near_dx1 = np.empty(longest)
     near_r2 = np.empty(longest)
+    vrow = np.zeros((2, 2, 2))  # virial sums of row i: conservative, friction
     for i in range(n_owned):
-        xi0 = x[i, 0]
-        xi1 = x[i, 1]
-        m = 0
-        for k in range(nbr_start[i], nbr_start[i + 1]):
-            j = nbr_rows[k]
-            dx0 = xi0 - x[j, 0]
-            dx1 = xi1 - x[j, 1]
-            r2 = dx0 * dx0 + dx1 * dx1
-            near_row[m] = j
-            near_dx0[m] = dx0
-            near_dx1[m] = dx1
-            near_r2[m] = r2
-            m += 1 if (r2 < rc2 and r2 > 0.0) else 0  # branch-free compaction, list order kept
+        m = compact_near_2d(x, nbr_rows, nbr_start[i], nbr_start[i + 1], i, rc2, near_row, near_dx0, near_dx1,
+                            near_r2)
         vi0 = v[i, 0]
         vi1 = v[i, 1]
         rhoi = rho[i]
@@ -902,14 +880,7 @@ def _rates_gather_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
         sxy = stress_rho2[i, 0, 1]
         syx = stress_rho2[i, 1, 0]
         syy = stress_rho2[i, 1, 1]
-        thi = 1.0
-        tni = 1.0
-        chi = 0.0
-        if dEdt is not None:
-            thi = theta[i]
-        if dNdt is not None:
-            tni = theta[i] * nhat[i]
-            chi = chem[i]
+        thi, tni, chi = model_row(theta, nhat, chem, i, dEdt, dNdt)
         a0 = 0.0
         a1 = 0.0
         dri = 0.0
@@ -917,8 +888,6 @@ def _rates_gather_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
         g01 = 0.0
         g10 = 0.0
         g11 = 0.0
-        c00 = c01 = c10 = c11 = 0.0  # virial sums of the row: conservative, friction
-        e00 = e01 = e10 = e11 = 0.0
         ei = 0.0
         ni = 0.0
         for q in range(m):
@@ -926,15 +895,13 @@ def _rates_gather_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
             dx0 = near_dx0[q]
             dx1 = near_dx1[q]
             r2 = near_r2[q]
-            F = pair_f(r2, inv_rc, f0, kernel_id)
             dv0 = vi0 - v[j, 0]
             dv1 = vi1 - v[j, 1]
             vr = dv0 * dx0 + dv1 * dx1
             rhoj = rho[j]
             inv_rhoj = 1.0 / rhoj
-            mF = mass * F
-            cv = over_rho_pair(mF, rhoi, rhoj, inv_rhoi, inv_rhoj, GATHER)
-            fe = friction_e(visc_ab, vr, r2)
+            F, mF, cv, fe = pair_coefficients(r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, inv_rc, f0, kernel_id, mass,
+                                              visc_ab, GATHER)
             txx = sxx + stress_rho2[j, 0, 0]
             txy = sxy + stress_rho2[j, 0, 1]
             tyx = syx + stress_rho2[j, 1, 0]
@@ -949,14 +916,7 @@ def _rates_gather_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
             g10 += gradient_pair(F, dx1, dv0)
             g11 += gradient_pair(F, dx1, dv1)
             if virials is not None:
-                c00 += virial_pair(dx0, fc0)
-                c01 += virial_pair(dx0, fc1)
-                c10 += virial_pair(dx1, fc0)
-                c11 += virial_pair(dx1, fc1)
-                e00 += virial_pair(dx0, ff0)
-                e01 += virial_pair(dx0, ff1)
-                e10 += virial_pair(dx1, ff0)
-                e11 += virial_pair(dx1, ff1)
+                add_pair_virials(vrow, (dx0, dx1), (fc0, fc1), (ff0, ff1))
             if dEdt is not None:
                 ei += heating_pair(half_m, cv, visc_a, dv0 * dv0 + dv1 * dv1, fe, vr)
                 if with_conduction:
@@ -974,14 +934,7 @@ def _rates_gather_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
         gradv[i, 1, 0] = g10 * d_inv
         gradv[i, 1, 1] = g11 * d_inv
         if virials is not None:
-            virials[0, 0, 0] += half_m * c00
-            virials[0, 0, 1] += half_m * c01
-            virials[0, 1, 0] += half_m * c10
-            virials[0, 1, 1] += half_m * c11
-            virials[1, 0, 0] += half_m * e00
-            virials[1, 0, 1] += half_m * e01
-            virials[1, 1, 0] += half_m * e10
-            virials[1, 1, 1] += half_m * e11
+            flush_virials(virials, vrow, half_m)
         if dEdt is not None:
             dEdt[i] = ei - reversible_work(stress_rho2, gradv, i, mass, rhoi)
         if dNdt is not None:
@@ -996,15 +949,9 @@ def _rates_gather_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
     _rates_gather_nd: bit-identical results."""
     if virials is not None:
         virials[:, :, :] = 0.0
-    rc2 = rc * rc
-    f0 = f_prefactor(kernel_id) * cw / rc2
-    inv_rc = 1.0 / rc
-    with_conduction = conductivity != 0.0
-    with_diffusion = diffusivity != 0.0
-    two_kappa_m = 2.0 * conductivity * mass
-    half_m = 0.5 * mass
-    vc = np.zeros((3, 3))  # virial sums of row i (conservative, friction)
-    vf = np.zeros((3, 3))
+    rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
+    with_conduction, with_diffusion, two_kappa_m, half_m = model_constants(conductivity, diffusivity, mass)
+    vrow = np.zeros((2, 3, 3))  # virial sums of row i: conservative, friction
     for i in range(n_owned):
         xi0 = x[i, 0]
         xi1 = x[i, 1]
@@ -1023,14 +970,7 @@ def _rates_gather_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
         s20 = stress_rho2[i, 2, 0]
         s21 = stress_rho2[i, 2, 1]
         s22 = stress_rho2[i, 2, 2]
-        thi = 1.0
-        tni = 1.0
-        chi = 0.0
-        if dEdt is not None:
-            thi = theta[i]
-        if dNdt is not None:
-            tni = theta[i] * nhat[i]
-            chi = chem[i]
+        thi, tni, chi = model_row(theta, nhat, chem, i, dEdt, dNdt)
         a0 = 0.0
         a1 = 0.0
         a2 = 0.0
@@ -1046,9 +986,6 @@ def _rates_gather_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
         g22 = 0.0
         ei = 0.0
         ni = 0.0
-        if virials is not None:
-            vc[:, :] = 0.0
-            vf[:, :] = 0.0
         for k in range(nbr_start[i], nbr_start[i + 1]):
             j = nbr_rows[k]
             dx0 = xi0 - x[j, 0]
@@ -1057,16 +994,14 @@ def _rates_gather_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
             r2 = dx0 * dx0 + dx1 * dx1 + dx2 * dx2
             if r2 >= rc2 or r2 == 0.0:
                 continue
-            F = pair_f(r2, inv_rc, f0, kernel_id)
             dv0 = vi0 - v[j, 0]
             dv1 = vi1 - v[j, 1]
             dv2 = vi2 - v[j, 2]
             vr = dv0 * dx0 + dv1 * dx1 + dv2 * dx2
             rhoj = rho[j]
             inv_rhoj = 1.0 / rhoj
-            mF = mass * F
-            cv = over_rho_pair(mF, rhoi, rhoj, inv_rhoi, inv_rhoj, GATHER)
-            fe = friction_e(visc_ab, vr, r2)
+            F, mF, cv, fe = pair_coefficients(r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, inv_rc, f0, kernel_id, mass,
+                                              visc_ab, GATHER)
             dri += continuity_pair(mF * vr, rhoi, rhoj, inv_rhoj, GATHER)
             fc0, ff0 = momentum_pair(mF, (s00 + stress_rho2[j, 0, 0]) * dx0 + (s01 + stress_rho2[j, 0, 1]) * dx1
                                      + (s02 + stress_rho2[j, 0, 2]) * dx2, cv, visc_a, fe, dv0, dx0)
@@ -1087,24 +1022,7 @@ def _rates_gather_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
             g21 += gradient_pair(F, dx2, dv1)
             g22 += gradient_pair(F, dx2, dv2)
             if virials is not None:
-                vc[0, 0] += virial_pair(dx0, fc0)
-                vc[0, 1] += virial_pair(dx0, fc1)
-                vc[0, 2] += virial_pair(dx0, fc2)
-                vc[1, 0] += virial_pair(dx1, fc0)
-                vc[1, 1] += virial_pair(dx1, fc1)
-                vc[1, 2] += virial_pair(dx1, fc2)
-                vc[2, 0] += virial_pair(dx2, fc0)
-                vc[2, 1] += virial_pair(dx2, fc1)
-                vc[2, 2] += virial_pair(dx2, fc2)
-                vf[0, 0] += virial_pair(dx0, ff0)
-                vf[0, 1] += virial_pair(dx0, ff1)
-                vf[0, 2] += virial_pair(dx0, ff2)
-                vf[1, 0] += virial_pair(dx1, ff0)
-                vf[1, 1] += virial_pair(dx1, ff1)
-                vf[1, 2] += virial_pair(dx1, ff2)
-                vf[2, 0] += virial_pair(dx2, ff0)
-                vf[2, 1] += virial_pair(dx2, ff1)
-                vf[2, 2] += virial_pair(dx2, ff2)
+                add_pair_virials(vrow, (dx0, dx1, dx2), (fc0, fc1, fc2), (ff0, ff1, ff2))
             if dEdt is not None:
                 ei += heating_pair(half_m, cv, visc_a, dv0 * dv0 + dv1 * dv1 + dv2 * dv2, fe, vr)
                 if with_conduction:
@@ -1128,10 +1046,7 @@ def _rates_gather_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
         gradv[i, 2, 1] = g21 * d_inv
         gradv[i, 2, 2] = g22 * d_inv
         if virials is not None:
-            for c in range(3):
-                for a in range(3):
-                    virials[0, c, a] += half_m * vc[c, a]
-                    virials[1, c, a] += half_m * vf[c, a]
+            flush_virials(virials, vrow, half_m)
         if dEdt is not None:
             dEdt[i] = ei - reversible_work(stress_rho2, gradv, i, mass, rhoi)
         if dNdt is not None:
@@ -1144,18 +1059,14 @@ def _rates_gather_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
 def compute_density_sum(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho):
     """Summation density (Eq. 1), half list: rho_i = m (W(0) + sum_j W(r_ij)) for owned rows."""
     dim = x.shape[1]
-    rc2 = rc * rc
-    inv_rc = 1.0 / rc
+    rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
     for i in range(n_owned):
         rho[i] = mass * cw
     for i in range(n_owned):
         s = 0.0
         for k in range(nbr_start[i], nbr_start[i + 1]):
             j = nbr_rows[k]
-            r2 = 0.0
-            for a in range(dim):
-                d = x[i, a] - x[j, a]
-                r2 += d * d
+            r2 = distance2(x, i, j, dim)
             if r2 >= rc2:
                 continue
             w = density_pair(mass, r2, inv_rc, cw, kernel_id)
@@ -1170,16 +1081,12 @@ def compute_density_sum_gather(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_i
     """compute_density_sum in gather form: rho_i = m W(0) + sum_j m W(r_ij), self term first,
     then the full list of row i in order; only rho[i] of owned rows is written."""
     dim = x.shape[1]
-    rc2 = rc * rc
-    inv_rc = 1.0 / rc
+    rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
     for i in range(n_owned):
         s = mass * cw
         for k in range(nbr_start[i], nbr_start[i + 1]):
             j = nbr_rows[k]
-            r2 = 0.0
-            for a in range(dim):
-                d = x[i, a] - x[j, a]
-                r2 += d * d
+            r2 = distance2(x, i, j, dim)
             if r2 >= rc2:
                 continue
             s += density_pair(mass, r2, inv_rc, cw, kernel_id)
@@ -1196,19 +1103,14 @@ def compute_concentration_gradient(x, rho, n_owned, nbr_start, nbr_rows, rc, cw,
     where particles crowd (used by particle shifting).
     """
     dim = x.shape[1]
-    rc2 = rc * rc
-    f0 = f_prefactor(kernel_id) * cw / rc2
-    inv_rc = 1.0 / rc
+    rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
     for i in range(n_owned):
         for a in range(dim):
             out[i, a] = 0.0
     for i in range(n_owned):
         for k in range(nbr_start[i], nbr_start[i + 1]):
             j = nbr_rows[k]
-            r2 = 0.0
-            for a in range(dim):
-                d = x[i, a] - x[j, a]
-                r2 += d * d
+            r2 = distance2(x, i, j, dim)
             if r2 >= rc2 or r2 == 0.0:
                 continue
             F = pair_f(r2, inv_rc, f0, kernel_id)
@@ -1224,18 +1126,13 @@ def compute_concentration_gradient_gather(x, rho, n_owned, nbr_start, nbr_rows, 
     """compute_concentration_gradient in gather form over a full list:
     out[i] = -sum_j (m/rho_j) F_ij x_ij, the terms of row i in list order [L^-1]."""
     dim = x.shape[1]
-    rc2 = rc * rc
-    f0 = f_prefactor(kernel_id) * cw / rc2
-    inv_rc = 1.0 / rc
+    rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
     for i in range(n_owned):
         for a in range(dim):
             out[i, a] = 0.0
         for k in range(nbr_start[i], nbr_start[i + 1]):
             j = nbr_rows[k]
-            r2 = 0.0
-            for a in range(dim):
-                d = x[i, a] - x[j, a]
-                r2 += d * d
+            r2 = distance2(x, i, j, dim)
             if r2 >= rc2 or r2 == 0.0:
                 continue
             F = pair_f(r2, inv_rc, f0, kernel_id)
@@ -1262,9 +1159,7 @@ def pack_laplacian_rows(x, rho, field, columns, n_rows, rows):
 def compute_field_laplacian_2d3(rows, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, out):
     """compute_field_laplacian for dim = 2 and three fields (a symmetric 2 x 2 tensor), with the
     row's sums in scalars: the same terms in the same order, so bitwise the same result."""
-    rc2 = rc * rc
-    f0 = f_prefactor(kernel_id) * cw / rc2
-    inv_rc = 1.0 / rc
+    rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
     for i in range(n_owned):
         out[i, 0] = 0.0
         out[i, 1] = 0.0
@@ -1312,19 +1207,14 @@ def compute_field_laplacian(rows, dim, n_owned, nbr_start, nbr_rows, rc, cw, ker
     volume-weighted total sum_i (m/rho_i) out_i is zero (a conserved quantity stays conserved).
     """
     n_comp = rows.shape[1] - dim - 1
-    rc2 = rc * rc
-    f0 = f_prefactor(kernel_id) * cw / rc2
-    inv_rc = 1.0 / rc
+    rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
     for i in range(n_owned):
         for c in range(n_comp):
             out[i, c] = 0.0
     for i in range(n_owned):
         for k in range(nbr_start[i], nbr_start[i + 1]):
             j = nbr_rows[k]
-            r2 = 0.0
-            for a in range(dim):
-                d = rows[i, a] - rows[j, a]
-                r2 += d * d
+            r2 = distance2(rows, i, j, dim)
             if r2 >= rc2 or r2 == 0.0:
                 continue
             F = pair_f(r2, inv_rc, f0, kernel_id)
@@ -1341,18 +1231,13 @@ def compute_field_laplacian(rows, dim, n_owned, nbr_start, nbr_rows, rc, cw, ker
 def compute_field_laplacian_gather(rows, dim, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, out):
     """compute_field_laplacian in gather form over a full list: the terms of row i in list order."""
     n_comp = rows.shape[1] - dim - 1
-    rc2 = rc * rc
-    f0 = f_prefactor(kernel_id) * cw / rc2
-    inv_rc = 1.0 / rc
+    rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
     for i in range(n_owned):
         for c in range(n_comp):
             out[i, c] = 0.0
         for k in range(nbr_start[i], nbr_start[i + 1]):
             j = nbr_rows[k]
-            r2 = 0.0
-            for a in range(dim):
-                d = rows[i, a] - rows[j, a]
-                r2 += d * d
+            r2 = distance2(rows, i, j, dim)
             if r2 >= rc2 or r2 == 0.0:
                 continue
             F = pair_f(r2, inv_rc, f0, kernel_id)
