@@ -105,7 +105,8 @@ def _run(args):
     from .errors import ConfigError
     from .io.runfolder import RunFolder
     from .parallel.comm import make_comm
-    from .simulation import EXIT_STOPPED, Simulation
+    from .runner import EXIT_STOPPED
+    from .simulation import Simulation
     comm = make_comm()
     folder = None
     try:

@@ -19,23 +19,17 @@ observables are reduced over ranks; rank 0 writes the time series and logs.
 With run.deterministic the pair sums run over full lists in particle-id order
 (gather kernels), so the state does not depend on the number of ranks.
 """
-import json
 import math
-import os
-import signal
 import time
-import uuid
 from pathlib import Path
 
 import numpy as np
 
-from . import analysis, config as config_mod
-from .version import __version__
+from . import config as config_mod
 from .domain import LeesEdwardsBox, SlabDomain
-from .errors import CheckpointError, ConfigError, OutputError, RuntimeGuardError
+from .errors import CheckpointError, ConfigError, RuntimeGuardError
 from .initial import make_initial
 from .kernels import conformation, dumbbells, forces, integrate, pairs
-from .models.constitutive import summary_theory
 from .kernels.sph import KERNEL_IDS, kernel_norm
 from .parallel.comm import make_comm, reproducible_sums
 from .state import ParticleState
@@ -43,11 +37,9 @@ from .state import ParticleState
 # configuration keys a restart may change (everything else is physics and must match the checkpoint)
 RESTART_MAY_CHANGE = {"run": ("t_end", "progress_seconds", "max_wall_hours"), "output": ("*",)}
 MODEL_SUMS = ("internal_energy", "temperature", "entropy", "dumbbell_number", "fene_acts")  # observables' order
-EXIT_STOPPED = 3  # exit code of a run stopped for resubmission (signal, STOP file, max_wall_hours)
 # a weakly compressible solvent stays within a few % of rho0 (|drho/rho| ~ Mach^2): a density outside
 # [1/DENSITY_GUARD, DENSITY_GUARD] rho0 means the SPH solution has broken down, finite or not
 DENSITY_GUARD = 5.0
-POLL_STEPS = 100  # steps between polls of signals, STOP file and wall clock (one small allreduce)
 
 
 class Simulation:
@@ -135,7 +127,7 @@ class Simulation:
         self.overwrite = overwrite
         self.new_timeseries = new_timeseries
         self.restart_path = Path(restart) if restart is not None else None
-        self._timeseries_position = (0, None)  # rows of timeseries.h5 on disk, step of the last (for checkpoints)
+        self.timeseries_position = (0, None)  # rows of timeseries.h5 on disk, step of the last (for checkpoints)
         self._started = False
         self._t_wall0 = time.monotonic()
         self.run_id = None
@@ -737,8 +729,8 @@ class Simulation:
                 "fene_counts": self.comm.allreduce_sum(self.fene_counts.astype(np.float64)),
                 "format_fields": ",".join(self.state.checkpoint_fields),
                 # the time series on disk when this checkpoint was written: a restart checks it is all there
-                "timeseries_rows": self._timeseries_position[0],
-                "timeseries_last_step": -1 if self._timeseries_position[1] is None else self._timeseries_position[1]}
+                "timeseries_rows": self.timeseries_position[0],
+                "timeseries_last_step": -1 if self.timeseries_position[1] is None else self.timeseries_position[1]}
 
     def write_checkpoint(self, folder):
         """Collective checkpoint into folder (atomic; refused for a state holding NaN or Inf)."""
@@ -790,7 +782,8 @@ class Simulation:
 
     # ------------------------------------------------------------------- run
     def run(self):
-        """Run to run.t_end with output, checkpoints, progress and the closing summary (collective).
+        """Run to run.t_end with output, checkpoints, progress and the closing summary (collective;
+        parsph/runner.py).
 
         Holds the run folder for its duration (io/runfolder.py: a second run into it is refused,
         a new run does not overwrite an earlier one unless `overwrite`). Returns the summary
@@ -799,265 +792,20 @@ class Simulation:
         summary["nothing_to_run"] is True for a restart already at run.t_end.
         """
         from .io.runfolder import RunFolder
+        from .runner import Runner
         folder = self.folder
         if folder is None:
             mode = "restart" if self.restart_attrs is not None else ("overwrite" if self.overwrite else "new")
             folder = RunFolder(self.out_dir, self.comm, mode)
         try:
-            return self._run(folder)
+            return Runner(self, folder).run()
         finally:
             if self.folder is None:
                 folder.release()
 
-    def _open_timeseries(self, toml_text):
-        """Rank 0: the time-series writer (new, or continued after the checkpoint); the kept rows.
-
-        A restart continues the folder's timeseries.h5 after checking it against the checkpoint
-        (io/timeseries.check_resumable). It starts a new one at the checkpoint step, with a
-        warning, when the folder is not the checkpoint's own and has none, or when asked
-        (new_timeseries; an existing file is renamed, not deleted). Raises before changing a file.
-        """
-        from .io.timeseries import TimeSeriesError, TimeSeriesWriter, check_resumable
-        d, out = self.d, self.out_dir
-        path = out / "timeseries.h5"
-        attrs = {k: (np.asarray(v) if isinstance(v, tuple) else v) for k, v in d.as_dict().items()
-                 if k != "si" and v is not None}
-        flush = self.cfg["output"]["flush_seconds"]
-        root = {"run_id": self.run_id, "n_ranks": self.comm.size}
-        warnings = []
-        if self.restart_attrs is not None:
-            a = self.restart_attrs
-            n_rows = int(a["timeseries_rows"]) if "timeseries_rows" in a else None
-            resume = {"step": self.step, "rows": n_rows, "run_id": self.run_id,
-                      "last_step": int(a.get("timeseries_last_step", -1))}
-            own_folder = self.restart_path is not None and \
-                self.restart_path.resolve().parent.parent == out.resolve()
-            start_new = self.new_timeseries or (not path.exists() and not own_folder)
-            if not start_new:
-                return TimeSeriesWriter(path, self.dim, toml_text, attrs, flush, resume=resume), warnings
-            if path.exists():
-                try:
-                    check_resumable(path, self.dim, self.step, n_rows, resume["last_step"], self.run_id)
-                    why = "it could have been continued"
-                except TimeSeriesError as e:
-                    why = e.reason
-                aside = _unused_name(out / f"timeseries.before_step_{self.step}.h5")
-                path.rename(aside)
-                warnings.append(f"--new-timeseries: {path.name} renamed to {aside.name} ({why})")
-            warnings.append(f"this restart starts a new time series at step {self.step} (t = {self.time:.6g}); "
-                            f"the rows before it are in the time series of the checkpoint's run "
-                            f"{self.run_id}")
-            root["first_step"] = self.step
-        return TimeSeriesWriter(path, self.dim, toml_text, attrs, flush, root_attrs=root), warnings
-
-    def _run(self, folder):
-        cfg, d, comm = self.cfg, self.d, self.comm
-        out = self.out_dir
-        restarted = self.restart_attrs is not None
-        if self.run_id is None:
-            self.run_id = comm.bcast(uuid.uuid4().hex if self.rank == 0 else None)
-        folder.set_run_id(self.run_id)
-        for w in folder.warnings:
-            self.log(f"parsph: warning: {w}")
-        if restarted and self.step >= d.n_steps:
-            self.log(f"parsph: nothing to run: the checkpoint is at step {self.step} (t = {self.time:.6g}), and "
-                     f"run.t_end = {cfg['run']['t_end']:g} is step {d.n_steps}; raise it to continue, e.g. "
-                     f"--set run.t_end={2 * max(cfg['run']['t_end'], self.time):g}. No file was changed.")
-            return {"stopped": None, "nothing_to_run": True, "steps": self.step}
-        toml_text = config_mod.to_toml(cfg)
-        ts = None
-        rows = {k: [] for k in ("time", "polymer_stress", "Q2_mean", "shear_rate_sph", "kinetic_energy_peculiar",
-                                "pressure_conservative")}
-        failure, new_series = None, False
-        if self.rank == 0:
-            try:
-                # the time series first: a refused restart must leave every file as it was
-                ts, warnings = self._open_timeseries(toml_text)
-                new_series = ts.kept is None
-                for w in warnings:
-                    self.log(f"parsph: warning: {w}")
-                if ts.kept is not None:
-                    for k in rows:
-                        rows[k] = list(ts.kept[k])
-                    self._timeseries_position = (ts.rows_on_disk, ts.last_row_step)
-                    self.log(f"  time series: {ts.rows_on_disk} rows up to step {self.step} kept"
-                             + (" (checked against the checkpoint: complete)" if ts.verified else
-                                " (a checkpoint of an older parsph: the row count could not be checked)"))
-                (out / "snapshots").mkdir(exist_ok=True)
-                (out / "config.resolved.toml").write_text(toml_text)
-            except CheckpointError as e:
-                failure = str(e)
-            except OSError as e:
-                failure = f"cannot write the run folder {out}: {e}"
-        failure, new_series = comm.bcast((failure, new_series))
-        if failure:
-            raise CheckpointError(failure)
-        ckpt_dir = out / "checkpoints"
-        self.log(f"parsph {__version__}: run folder {out}, {comm.size} rank{'s' if comm.size > 1 else ''}"
-                 f"{', deterministic pair sums' if self.deterministic else ''}")
-        self.log(f"  particle files (snapshots, checkpoints): {describe_io_backend(cfg['output']['io_backend'], comm.size)}")
-        if restarted:
-            self.log(f"  restarted at step {self.step} (t = {self.time:.6g}) from a checkpoint written on "
-                     f"{int(self.restart_attrs['n_ranks'])} rank(s)")
-        self.log(config_mod.describe(d))
-        self.log(config_mod.describe_solvent(cfg, d))
-        every = d.timeseries_every
-        o = cfg["output"]
-        snap_every = int(round(o["snapshot_every"] / self.dt)) if o["snapshot_every"] > 0 else 0
-        snap_steps = {int(round(t / self.dt)) for t in o["snapshot_times"]}
-        ckpt_every = o["checkpoint_every_steps"]
-        n_end = d.n_steps
+    def mark_wall_start(self):
+        """The time series' wall_seconds count from here (the start of the run)."""
         self._t_wall0 = time.monotonic()
-        t_compile = time.monotonic()
-        self.start()
-        self.log(f"  initial rates (includes numba compilation or cache load): {time.monotonic() - t_compile:.2f} s")
-
-        def output():
-            if self.step % every == 0 or self.step == n_end:
-                row = self.observables()
-                if ts is not None:
-                    ts.append(row)
-                    for k in rows:
-                        rows[k].append(row[k])
-            if self.step in snap_steps or (snap_every and self.step % snap_every == 0):
-                try:
-                    self.write_snapshot(out / "snapshots" / f"snap_{self.step:09d}.h5")
-                except OSError as e:  # collective: every rank raises
-                    raise OutputError(self._cannot_write(f"the snapshot at step {self.step}", e)) from None
-
-        if not restarted or new_series:
-            output()
-        prog = cfg["run"]["progress_seconds"]
-        t_last = time.monotonic()
-        t_loop0 = time.monotonic()
-        t_ckpt = time.monotonic()
-        step_loop0 = self.step
-        wanted = {*(range(every, n_end + 1, every)), *(s for s in snap_steps if 0 < s <= n_end)}
-        if snap_every:
-            wanted |= set(range(snap_every, n_end + 1, snap_every))
-        if ckpt_every:
-            wanted |= set(range(ckpt_every, n_end + 1, ckpt_every))
-        wanted.add(n_end)
-        stops = sorted(s for s in wanted if s > self.step)
-        stopper = _Stopper(out, comm, cfg["run"]["max_wall_hours"])
-        stopped = None
-        try:
-            for target in stops:
-                while self.step < target and stopped is None:
-                    self.advance(min(target - self.step, POLL_STEPS))
-                    stopped = stopper.poll()
-                self.check_state()
-                output()
-                wall_due = o["checkpoint_wall_hours"] > 0 and time.monotonic() - t_ckpt >= 3600 * o["checkpoint_wall_hours"]
-                if stopped or (ckpt_every and self.step % ckpt_every == 0) or comm.any(wall_due):
-                    self._checkpoint_after_flush(ts, ckpt_dir)
-                    t_ckpt = time.monotonic()
-                if stopped:
-                    break
-                now = time.monotonic()
-                if prog > 0 and now - t_last >= prog:
-                    t_last = now
-                    rate = (self.step - step_loop0) * d.n_particles / (now - t_loop0)
-                    left = (n_end - self.step) * d.n_particles / rate
-                    self.log(f"  step {self.step}/{n_end}  t = {self.time:.3f}/{n_end * self.dt:.3f}  "
-                             f"{rate:.3g} particle-steps/s  {format_duration(left)} left")
-            if stopped is None:
-                self._checkpoint_after_flush(ts, ckpt_dir)
-        except RuntimeGuardError:
-            self._diagnostic_snapshot()
-            raise
-        except OutputError:
-            # a full disk: no further HDF5 writes (HDF5 has been seen to crash on them after ENOSPC);
-            # the rows after the last checkpoint are computed again by the restart
-            ts = None
-            raise
-        finally:
-            stopper.restore()
-            unwritten = ts.flush() if ts is not None else None
-        if comm.bcast(unwritten):
-            raise OutputError(self._cannot_write(f"the last rows of {out / 'timeseries.h5'}", unwritten))
-        wall = time.monotonic() - t_loop0
-        rate = (self.step - step_loop0) * d.n_particles / max(wall, 1e-9)
-        fene = self.comm.allreduce_sum(self.fene_counts.astype(np.float64))  # [predictor reached Q0, updates]
-        summary = {"particle_steps_per_second": rate, "wall_seconds": wall, "steps": self.step,
-                   "fene_scheme_acts": int(fene[0]), "fene_sample_updates": int(fene[1]),
-                   "neighbour_rebuilds": self.domain.n_builds, "dt": self.dt, "n_ranks": comm.size,
-                   "lees_edwards_crossings": [self.domain.crossings_up, self.domain.crossings_down],
-                   "stopped": stopped}
-        if stopped:
-            self.log(f"stopped at step {self.step} (t = {self.time:.6g}): {stopped}; checkpoint written, "
-                     f"continue with --restart")
-            return summary
-        ts_data = {k: np.asarray(v) for k, v in rows.items()}
-        if self.rank == 0:
-            law_theory = None if d.constitutive_id == 0 else summary_theory(cfg, self.dim, d.shear_rate, d.C2, d.C4)
-            summary.update(analysis.steady_summary(ts_data, self.dim, d.shear_rate, d.C2, d.C4,
-                                                   o["steady_after"], o["block_time"], theory=law_theory))
-            summary.update(analysis.noise_summary(ts_data, d, o["steady_after"], o["block_time"]))
-            (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2))
-        self.log(f"done: {self.step} steps in {format_duration(wall)} ({rate:.3g} particle-steps/s, "
-                 f"{self.domain.n_builds} list rebuilds)")
-        if d.spring_id == dumbbells.FENE:
-            self.log(f"  FENE: the explicit predictor reached Q0 in {int(fene[0])} of {int(fene[1])} sample updates "
-                     f"(this run; the semi-implicit corrector kept |Q| < Q0)")
-        if self.rank == 0:
-            self.log(analysis.format_summary(summary))
-            if d.spring_id != dumbbells.HOOKEAN or self.protocol.kind != "steady":
-                self.log("  (the theory column is Hookean steady shear: for FENE springs compare with "
-                         "tools/fene_bd.py, for other protocols with parsph.theory.hookean_moments)")
-            noise = analysis.format_noise(summary)
-            if noise:
-                self.log(noise)
-        return summary
-
-    def _checkpoint_after_flush(self, ts, folder):
-        """Flush the time series, then write the checkpoint (collective): rows before checkpoints.
-
-        A checkpoint records the rows on disk, so a restart can check that none is lost; if
-        the rows cannot be written (a full disk), no checkpoint is written (the previous one
-        and its rows stay consistent) and the run stops with OutputError.
-        """
-        problem = None
-        if ts is not None:
-            problem = ts.flush()
-            self._timeseries_position = (ts.rows_on_disk, ts.last_row_step)
-        problem, self._timeseries_position = self.comm.bcast((problem, self._timeseries_position))
-        if problem:
-            raise OutputError(self._cannot_write(f"the time series before the checkpoint at step {self.step} "
-                                                 f"(so no checkpoint was written)", problem))
-        try:
-            return self.write_checkpoint(folder)
-        except OSError as e:  # collective: every rank raises
-            raise OutputError(self._cannot_write(f"the checkpoint at step {self.step}", e)) from None
-
-    def _cannot_write(self, what, why):
-        """The message of an OutputError: what failed and where the run can continue from."""
-        latest = self.out_dir / "checkpoints" / "LATEST"
-        last = latest.read_text().strip() if latest.is_file() else ""
-        where = (f"the last good checkpoint is checkpoints/{last}: make room and continue with --restart"
-                 if last else "no checkpoint exists yet: make room and run again")
-        return f"could not write {what} in {self.out_dir} ({why}); the run stops here, {where}"
-
-    def _diagnostic_snapshot(self):
-        """After a failed guard: write the state (as it is) to snapshots/diagnostic_<step>.h5 (collective)."""
-        path = self.out_dir / "snapshots" / f"diagnostic_{self.step:09d}.h5"
-        try:
-            self.write_snapshot(path)
-            self.log(f"parsph: diagnostic snapshot written to {path}")
-        except Exception as e:  # the guard's message matters more than this file
-            self.log(f"parsph: could not write the diagnostic snapshot {path}: {e}")
-
-
-def describe_io_backend(requested, n_ranks):
-    """Which writer the particle files will use, in words (printed at the start of a run)."""
-    from .io.particles import choose_backend
-    used = choose_backend(requested, n_ranks)
-    if used == "serial":
-        return "serial HDF5 (one rank)"
-    if used == "gather":
-        why = "requested" if requested == "gather" else "h5py has no MPI-IO"
-        return f"gather through rank 0 in pieces of <= 1 GiB ({why})"
-    return "parallel HDF5 (h5py mpio driver, one file, each rank its block)"
 
 
 def check_compatible(path, attrs, cfg, d):
@@ -1093,76 +841,3 @@ def check_compatible(path, attrs, cfg, d):
         raise CheckpointError(f"{path} does not match this configuration: " + "; ".join(diffs)
                               + f". Only {may} and the number of ranks may change on a restart; start a new "
                               "run for other changes")
-
-
-class _Stopper:
-    """SIGTERM/SIGUSR1, a STOP file in the run folder and run.max_wall_hours, polled collectively."""
-
-    def __init__(self, out_dir, comm, max_wall_hours):
-        self.comm = comm
-        self.stop_file = Path(out_dir) / "STOP"
-        self.deadline = time.monotonic() + 3600 * max_wall_hours if max_wall_hours > 0 else None
-        self.signalled = None
-        self.previous = {}
-        try:
-            for sig in (signal.SIGTERM, signal.SIGUSR1):
-                self.previous[sig] = signal.signal(sig, self._on_signal)
-        except ValueError:  # not the main thread (e.g. a test runner thread): no handlers
-            self.previous = {}
-
-    def _on_signal(self, signum, frame):
-        self.signalled = signal.Signals(signum).name
-
-    def restore(self):
-        for sig, handler in self.previous.items():
-            signal.signal(sig, handler)
-        self.previous = {}
-
-    def poll(self):
-        """None, or why to stop (the same answer on every rank)."""
-        reasons = []
-        if self.signalled:
-            reasons.append(f"received {self.signalled}")
-        if self.comm.rank == 0 and self.stop_file.exists():
-            reasons.append(f"found {self.stop_file}")
-            try:
-                self.stop_file.unlink()
-            except OSError:
-                pass
-        if self.deadline is not None and time.monotonic() >= self.deadline:
-            reasons.append("reached run.max_wall_hours")
-        stop = self.comm.any(bool(reasons))
-        if not stop:
-            return None
-        gathered = self.comm.gather(reasons)
-        text = "; ".join(sorted({r for rs in gathered for r in rs})) if self.comm.rank == 0 else None
-        return self.comm.bcast(text)
-
-
-def _unused_name(path):
-    """path, or path with .1, .2, ... before the suffix: a name no file has yet."""
-    k, candidate = 0, path
-    while candidate.exists():
-        k += 1
-        candidate = path.with_name(f"{path.stem}.{k}{path.suffix}")
-    return candidate
-
-
-def format_duration(sec):
-    """Seconds as 1h02m03s or 2m03s (progress lines of runs and sweeps)."""
-    sec = max(0, int(sec))
-    h, r = divmod(sec, 3600)
-    m, s = divmod(r, 60)
-    return f"{h}h{m:02d}m{s:02d}s" if h else f"{m}m{s:02d}s"
-
-
-def _jsonable(o):
-    if isinstance(o, dict):
-        return {k: _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    return o

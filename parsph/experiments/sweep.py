@@ -146,7 +146,7 @@ def child_env():
 # ----------------------------------------------------------------------------- running jobs
 def _fmt_time(sec):
     """parsph's duration format."""
-    from ..simulation import format_duration
+    from ..runner import format_duration
     return format_duration(sec)
 
 
