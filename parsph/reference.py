@@ -7,7 +7,7 @@ Sources, each read where it is defined, so a page cannot drift from the code:
   configuration.md  parsph.config: SCHEMA (every section and key: default, units, meaning,
                     choices), the SI and reduced input groups, the discretisation presets,
                     and what `python -m parsph check` prints for the defaults;
-                    RESTART_MAY_CHANGE of parsph/simulation.py (read from the source);
+                    RESTART_MAY_CHANGE of parsph/io/restart.py (read from the source);
   output.md         parsph.io.schema: TIMESERIES, SNAPSHOT, SNAPSHOT_OPTIONAL (name, units,
                     description, shape); the fields of parsph.config.Derived (the time
                     series' `parameters` group); the constants of parsph/io/particles.py
@@ -238,14 +238,14 @@ def _presets_section() -> list:
 
 
 def _restart_section() -> list:
-    may = module_constant("simulation.py", "RESTART_MAY_CHANGE")
+    may = module_constant("io/restart.py", "RESTART_MAY_CHANGE")
     keys = []
     for section, names in may.items():
         keys += [f"{section}.*" if n == "*" else f"{section}.{n}" for n in names]
     return ["## Keys a restart may change", "",
             "`--restart` with a CONFIG refuses any difference from the checkpoint's configuration except in "
             + ", ".join(_code(k) for k in keys) + " (and the number of ranks). Source: `RESTART_MAY_CHANGE` in "
-            "`parsph/simulation.py`; details in [reliability.md](reliability.md).", ""]
+            "`parsph/io/restart.py`; details in [reliability.md](reliability.md).", ""]
 
 
 def _check_section() -> list:

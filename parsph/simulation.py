@@ -27,15 +27,13 @@ import numpy as np
 
 from . import config as config_mod
 from .domain import LeesEdwardsBox, SlabDomain
-from .errors import CheckpointError, ConfigError, RuntimeGuardError
+from .errors import ConfigError, RuntimeGuardError
 from .initial import make_initial
 from .kernels import conformation, dumbbells, forces, integrate, pairs
 from .kernels.sph import KERNEL_IDS, kernel_norm
 from .parallel.comm import make_comm, reproducible_sums
 from .state import ParticleState
 
-# configuration keys a restart may change (everything else is physics and must match the checkpoint)
-RESTART_MAY_CHANGE = {"run": ("t_end", "progress_seconds", "max_wall_hours"), "output": ("*",)}
 MODEL_SUMS = ("internal_energy", "temperature", "entropy", "dumbbell_number", "fene_acts")  # observables' order
 # a weakly compressible solvent stays within a few % of rho0 (|drho/rho| ~ Mach^2): a density outside
 # [1/DENSITY_GUARD, DENSITY_GUARD] rho0 means the SPH solution has broken down, finite or not
@@ -749,12 +747,8 @@ class Simulation:
 
     def _load_checkpoint(self, path):
         """State, step and domain bookkeeping from a checkpoint (collective; CheckpointError if unusable)."""
-        from .io.checkpoint import read_checkpoint
-        # attributes first (every rank), to refuse a mismatch before reading the particles
-        _, attrs = read_checkpoint(path, self.comm.mpi, block="even", names=[])
-        check_compatible(path, attrs, self.cfg, self.d)
-        same_layout = int(attrs["n_ranks"]) == self.comm.size
-        fields, attrs = read_checkpoint(path, self.comm.mpi, block="own" if same_layout else "even")
+        from .io.restart import read_restart
+        fields, attrs = read_restart(path, self.comm.mpi, self.cfg, self.d)
         st = self.state
         n = len(fields["gid"])
         st.reserve(n)
@@ -806,38 +800,3 @@ class Simulation:
     def mark_wall_start(self):
         """The time series' wall_seconds count from here (the start of the run)."""
         self._t_wall0 = time.monotonic()
-
-
-def check_compatible(path, attrs, cfg, d):
-    """CheckpointError naming every physics setting in which the checkpoint differs from cfg."""
-    import tomllib
-    if not attrs.get("complete", False):
-        raise CheckpointError(f"{path} was not completely written: restart from an earlier checkpoint")
-    try:
-        saved = tomllib.loads(str(attrs["config"]))
-    except (KeyError, tomllib.TOMLDecodeError) as e:
-        raise CheckpointError(f"{path} holds no readable configuration ({e}): it is not a parsph checkpoint")
-    diffs = []
-    for section, keys in cfg.items():
-        allowed = RESTART_MAY_CHANGE.get(section, ())
-        if "*" in allowed:
-            continue
-        for key, value in keys.items():
-            if key in allowed:
-                continue
-            old = saved.get(section, {}).get(key, "<absent>")
-            if old != value and not (isinstance(old, (int, float)) and isinstance(value, (int, float))
-                                     and float(old) == float(value)):
-                diffs.append(f"{section}.{key} = {old!r} in the checkpoint, {value!r} now")
-    if int(attrs.get("dim", -1)) != d.dim and not any(s.startswith("box.dim") for s in diffs):
-        diffs.append(f"dimension {attrs.get('dim')} in the checkpoint, {d.dim} now")
-    if int(attrs.get("n_particles", -1)) != d.n_particles or int(attrs["rank_offsets"][-1]) != d.n_particles:
-        if not any(s.startswith("sph.n_particles") for s in diffs):
-            diffs.append(f"{int(attrs['rank_offsets'][-1])} particles in the checkpoint, {d.n_particles} now")
-    if abs(float(attrs.get("dt", d.dt)) - d.dt) > 1e-15 * d.dt and not any(s.startswith("run.dt") for s in diffs):
-        diffs.append(f"time step {float(attrs['dt'])!r} in the checkpoint, {d.dt!r} now")
-    if diffs:
-        may = ", ".join(f"{sec}.{k}" for sec, keys in RESTART_MAY_CHANGE.items() for k in keys)
-        raise CheckpointError(f"{path} does not match this configuration: " + "; ".join(diffs)
-                              + f". Only {may} and the number of ranks may change on a restart; start a new "
-                              "run for other changes")
