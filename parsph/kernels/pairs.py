@@ -221,11 +221,12 @@ def compact_near_2d(X, nbr_rows, lo, hi, i, rc2, near_row, near_dx0, near_dx1, n
 
 
 @njit(inline="always")
-def pair_coefficients(r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, inv_rc, f0, kernel_id, mass, visc_ab, form):
-    """(F, m F, cv = m F/(rho_i rho_j), fe = friction_e) of a pair within rc, in the rounding of `form`."""
-    F = pair_f(r2, inv_rc, f0, kernel_id)
+def pair_coefficients(F, r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, mass, visc_ab, form):
+    """(m F, cv = m F/(rho_i rho_j), fe = friction_e) of a pair within rc, in the rounding of `form`.
+    (F = sph.pair_f comes first in the loops: its square root then overlaps the velocity loads, 2 %
+    of the 2D pass, measured.)"""
     mF = mass * F
-    return F, mF, over_rho_pair(mF, rhoi, rhoj, inv_rhoi, inv_rhoj, form), friction_e(visc_ab, vr, r2)
+    return mF, over_rho_pair(mF, rhoi, rhoj, inv_rhoi, inv_rhoj, form), friction_e(visc_ab, vr, r2)
 
 
 @njit(inline="always")
@@ -426,13 +427,13 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
             dx0 = near_dx0[q]
             dx1 = near_dx1[q]
             r2 = near_r2[q]
+            F = pair_f(r2, inv_rc, f0, kernel_id)
             dv0 = vi0 - P[j, 2]
             dv1 = vi1 - P[j, 3]
             vr = dv0 * dx0 + dv1 * dx1
             rhoj = P[j, 4]
             inv_rhoj = 1.0 / rhoj
-            F, mF, cv, fe = pair_coefficients(r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, inv_rc, f0, kernel_id, mass,
-                                              visc_ab, MUL)
+            mF, cv, fe = pair_coefficients(F, r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, mass, visc_ab, MUL)
             txx = sxx + P[j, 5]
             txy = sxy + P[j, 6]
             tyy = syy + P[j, 7]
@@ -534,14 +535,14 @@ def compute_rates_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows,
             r2 = dx0 * dx0 + dx1 * dx1 + dx2 * dx2
             if r2 >= rc2 or r2 == 0.0:
                 continue
+            F = pair_f(r2, inv_rc, f0, kernel_id)
             dv0 = vi0 - v[j, 0]
             dv1 = vi1 - v[j, 1]
             dv2 = vi2 - v[j, 2]
             vr = dv0 * dx0 + dv1 * dx1 + dv2 * dx2
             rhoj = rho[j]
             inv_rhoj = 1.0 / rhoj
-            F, mF, cv, fe = pair_coefficients(r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, inv_rc, f0, kernel_id, mass,
-                                              visc_ab, MUL)
+            mF, cv, fe = pair_coefficients(F, r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, mass, visc_ab, MUL)
             txx = sxx + stress_rho2[j, 0, 0]
             txy = sxy + stress_rho2[j, 0, 1]
             txz = sxz + stress_rho2[j, 0, 2]
@@ -662,6 +663,7 @@ def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, 
                 r2 += dx[a] * dx[a]
             if r2 >= rc2 or r2 == 0.0:
                 continue
+            F = pair_f(r2, inv_rc, f0, kernel_id)
             vr = 0.0
             v2 = 0.0
             for a in range(dim):
@@ -670,7 +672,7 @@ def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, 
                 if dEdt is not None:
                     v2 += dv[a] * dv[a]
             rhoj = rho[j]
-            F, mF, cv, fe = pair_coefficients(r2, vr, rhoi, rhoj, 0.0, 0.0, inv_rc, f0, kernel_id, mass, visc_ab, DIV)
+            mF, cv, fe = pair_coefficients(F, r2, vr, rhoi, rhoj, 0.0, 0.0, mass, visc_ab, DIV)
             owned_j = j < n_owned
             t = mF * vr
             drhoi += continuity_pair(t, rhoi, rhoj, 0.0, DIV)
@@ -803,6 +805,7 @@ def _rates_gather_nd(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
                 r2 += dx[a] * dx[a]
             if r2 >= rc2 or r2 == 0.0:
                 continue
+            F = pair_f(r2, inv_rc, f0, kernel_id)
             vr = 0.0
             v2 = 0.0
             for a in range(dim):
@@ -812,8 +815,7 @@ def _rates_gather_nd(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
                     v2 += dv[a] * dv[a]
             rhoj = rho[j]
             inv_rhoj = 1.0 / rhoj
-            F, mF, cv, fe = pair_coefficients(r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, inv_rc, f0, kernel_id, mass,
-                                              visc_ab, GATHER)
+            mF, cv, fe = pair_coefficients(F, r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, mass, visc_ab, GATHER)
             dri += continuity_pair(mF * vr, rhoi, rhoj, inv_rhoj, GATHER)
             for a in range(dim):
                 s = 0.0
@@ -895,13 +897,13 @@ def _rates_gather_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
             dx0 = near_dx0[q]
             dx1 = near_dx1[q]
             r2 = near_r2[q]
+            F = pair_f(r2, inv_rc, f0, kernel_id)
             dv0 = vi0 - v[j, 0]
             dv1 = vi1 - v[j, 1]
             vr = dv0 * dx0 + dv1 * dx1
             rhoj = rho[j]
             inv_rhoj = 1.0 / rhoj
-            F, mF, cv, fe = pair_coefficients(r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, inv_rc, f0, kernel_id, mass,
-                                              visc_ab, GATHER)
+            mF, cv, fe = pair_coefficients(F, r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, mass, visc_ab, GATHER)
             txx = sxx + stress_rho2[j, 0, 0]
             txy = sxy + stress_rho2[j, 0, 1]
             tyx = syx + stress_rho2[j, 1, 0]
@@ -994,14 +996,14 @@ def _rates_gather_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
             r2 = dx0 * dx0 + dx1 * dx1 + dx2 * dx2
             if r2 >= rc2 or r2 == 0.0:
                 continue
+            F = pair_f(r2, inv_rc, f0, kernel_id)
             dv0 = vi0 - v[j, 0]
             dv1 = vi1 - v[j, 1]
             dv2 = vi2 - v[j, 2]
             vr = dv0 * dx0 + dv1 * dx1 + dv2 * dx2
             rhoj = rho[j]
             inv_rhoj = 1.0 / rhoj
-            F, mF, cv, fe = pair_coefficients(r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, inv_rc, f0, kernel_id, mass,
-                                              visc_ab, GATHER)
+            mF, cv, fe = pair_coefficients(F, r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, mass, visc_ab, GATHER)
             dri += continuity_pair(mF * vr, rhoi, rhoj, inv_rhoj, GATHER)
             fc0, ff0 = momentum_pair(mF, (s00 + stress_rho2[j, 0, 0]) * dx0 + (s01 + stress_rho2[j, 0, 1]) * dx1
                                      + (s02 + stress_rho2[j, 0, 2]) * dx2, cv, visc_a, fe, dv0, dx0)
