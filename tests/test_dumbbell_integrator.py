@@ -6,25 +6,26 @@ Tolerances: 4 block-average standard errors (blocks of 5 lambda_H, fixed seeds)
 plus 0.5 % for the O(dt^2) splitting error at dt = 0.01.
 """
 import numpy as np
-import pytest
 
 from parsph import analysis
-from parsph.kernels import integrate
+from parsph.kernels import dumbbells
 
 C2 = 0.3
 
 
 def steady_moments(gradv_ab, n=20000, dt=0.01, t_end=60.0, t_min=10.0, seed=3, dim=2):
-    Q = np.zeros((n, dim))
+    Qk = np.zeros((n, 1, dim))  # K = 1 sample per row
+    Q = Qk[:, 0, :]
     A = np.broadcast_to(np.asarray(gradv_ab, float), (n, dim, dim)).copy()
     gid = np.arange(n, dtype=np.int64)
-    kernel = integrate.update_dumbbells_2d if dim == 2 else integrate.update_dumbbells
+    ones, counts = np.ones(n), np.zeros(2, np.int64)
     t, rows = [], []
     step = 0
     every = int(round(0.5 / dt))
     while step * dt < t_end - 1e-9:
         for _ in range(every):
-            kernel(Q, A, gid, n, dt, 0.5, C2, np.uint64(seed), np.uint64(step))
+            dumbbells.update_dumbbells_k(Qk, A, gid, ones, n, dt, C2, dumbbells.HOOKEAN, np.inf,
+                                         np.uint64(seed), np.uint64(step), counts)
             step += 1
         t.append(step * dt)
         rows.append(np.einsum("ia,ib->ab", Q, Q) / n / C2 ** 2)

@@ -19,7 +19,8 @@ import pytest
 
 from parsph import initial
 from parsph.kernels import dumbbells as db
-from parsph.kernels import integrate, rng
+from parsph.kernels import rng
+from reference_dumbbells import hookean_step
 
 C2 = 0.3
 SEED = np.uint64(20240611)
@@ -56,8 +57,8 @@ def group_mean_se(per_group):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_hookean_k1_theta1_is_update_dumbbells_bitwise(dim):
-    """K = 1, theta = 1 reproduces integrate.update_dumbbells (and _2d in 2D) bit for bit.
+def test_hookean_k1_theta1_is_the_reference_scheme_bitwise(dim):
+    """K = 1, theta = 1 is the Strang/OU scheme written out in tests/reference_dumbbells.py, bit for bit.
 
     Random Q, random gradv (all components, O(1) so advection matters), scattered gids,
     10 steps; ghost rows beyond n are not touched.
@@ -67,8 +68,7 @@ def test_hookean_k1_theta1_is_update_dumbbells_bitwise(dim):
     Q = r.normal(scale=C2, size=(n_rows, dim))
     A = r.normal(scale=2.0, size=(n_rows, dim, dim))
     gid = r.permutation(20 * n_rows)[:n_rows].astype(np.int64)
-    refs = [integrate.update_dumbbells] + ([integrate.update_dumbbells_2d] if dim == 2 else [])
-    for ref in refs:
+    for ref in [hookean_step]:
         Qr = Q.copy()
         Qk = Q[:, None, :].copy()
         counts = np.zeros(2, np.int64)
@@ -81,7 +81,7 @@ def test_hookean_k1_theta1_is_update_dumbbells_bitwise(dim):
 
 
 def test_hookean_local_temperature_is_the_noise_amplitude_bitwise():
-    """theta_i = 2 on every row equals update_dumbbells with noise_amp = C2 sqrt(2), bitwise (3D)."""
+    """theta_i = 2 on every row equals the reference scheme with noise_amp = C2 sqrt(2), bitwise (3D)."""
     r = np.random.default_rng(11)
     n, dim = 300, 3
     Q = r.normal(scale=C2, size=(n, dim))
@@ -89,7 +89,7 @@ def test_hookean_local_temperature_is_the_noise_amplitude_bitwise():
     gid = np.arange(n, dtype=np.int64)
     Qk = Q[:, None, :].copy()
     for step in range(5):
-        integrate.update_dumbbells(Q, A, gid, n, 0.02, 0.5, C2 * np.sqrt(2.0), SEED, _u(step))
+        hookean_step(Q, A, gid, n, 0.02, 0.5, C2 * np.sqrt(2.0), SEED, _u(step))
         step_k(Qk, A, gid, np.full(n, 2.0), 0.02, step)
     assert np.array_equal(Qk[:, 0, :], Q)
 
@@ -422,7 +422,7 @@ def _fene_shear_response(dim, b, Wi, n, draw_seed, noise_seed, response):
 @pytest.mark.parametrize("b,dim", [(10, 2), (10, 3)])
 def test_fene_zero_shear_viscosity(b, dim):
     """Prescribed shear v_x = Wi y, i.e. gradv[1, 0] = d_y v_x = Wi = 0.1 (as in
-    integrate.update_dumbbells and tests/test_dumbbell_integrator.py):
+    tests/test_dumbbell_integrator.py):
     eta_p/C3 = <f Qx Qy>/(Wi C2^2) -> b/(b + D + 2) (V8).
 
     Control variate (V8): a Wi = 0 copy with the same initial draws and the same noise

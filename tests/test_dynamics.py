@@ -143,19 +143,6 @@ def test_equilibrium_Q2_within_standard_error():
     assert abs(mxy) < 3 * sexy + 1e-3
 
 
-def test_specialised_dumbbell_update_matches_generic():
-    from parsph.kernels import integrate
-    rng = np.random.default_rng(9)
-    n = 500
-    Q = rng.normal(size=(n, 2))
-    A = rng.normal(size=(n, 2, 2))
-    gid = np.arange(n, dtype=np.int64) * 7
-    Q1, Q2 = Q.copy(), Q.copy()
-    integrate.update_dumbbells(Q1, A, gid, n, 0.01, 0.5, 0.3, np.uint64(4), np.uint64(12))
-    integrate.update_dumbbells_2d(Q2, A, gid, n, 0.01, 0.5, 0.3, np.uint64(4), np.uint64(12))
-    assert np.allclose(Q1, Q2, rtol=1e-14, atol=1e-15)
-
-
 def test_pair_virial_matches_the_forces_of_the_rate_kernel():
     """Without ghosts, sum over pairs x_ij f_ij = sum_i x_i (m a_i): ties the virials to the specialised forces."""
     rng = np.random.default_rng(21)

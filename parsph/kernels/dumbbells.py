@@ -17,7 +17,7 @@ New spring laws get the next id and a branch in each dispatcher below.
 
 Random numbers. The deviates of sample alpha of particle gid at `step` come from the
 counter-based stream sample_key(seed, step, gid, alpha): for alpha = 0 this is
-exactly rng.stream_key(seed, step, gid) (so K = 1 reproduces integrate.update_dumbbells
+exactly rng.stream_key(seed, step, gid) (so K = 1 reproduces the one-sample scheme
 bitwise), for alpha > 0 one more splitmix64 round, splitmix64(stream_key ^ alpha).
 Nothing depends on storage order or rank count.
 """
@@ -135,7 +135,7 @@ def fene_corrector_length(r, Q0, c):
 
 @njit(cache=True, error_model="numpy")
 def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step):
-    """Hookean samples: integrate.update_dumbbells per sample (relax rate 1/2), noise C2 sqrt(theta_i)."""
+    """Hookean samples: the Strang/OU update per sample (relax rate 1/2), noise C2 sqrt(theta_i)."""
     n_k = Q.shape[1]
     dim = Q.shape[2]
     h = 0.5 * dt
@@ -143,7 +143,7 @@ def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step):
     decay, root = ou_coefficients(dt, 0.5, 1.0)  # sig = (C2 sqrt(theta)) root, as ou_coefficients forms it
     xi = np.empty(dim)
     if dim == 2:
-        # same arithmetic, in the same order, as integrate.update_dumbbells_2d
+        # the 2D form: scalar locals, the same arithmetic in the same order as the general loop
         for i in range(n):
             sig = (C2 * math.sqrt(theta[i])) * root
             a00 = gradv[i, 0, 0]
@@ -167,7 +167,7 @@ def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step):
                 Q[i, al, 0] = q0
                 Q[i, al, 1] = q1
         return
-    # same arithmetic, in the same order, as integrate.update_dumbbells
+    # advection h q.A + h^2/2 (q.A).A, OU step, advection (tests/reference_dumbbells.py writes it out)
     q = np.empty(dim)
     t1 = np.empty(dim)
     for i in range(n):
@@ -317,9 +317,9 @@ def update_dumbbells_k(Q, gradv, gid, theta, n, dt, C2, spring_id, Q0sq, seed, s
     (FENE only); seed, step: integers keying the deviates (sample_key); counts: int64,
     length >= 2.
 
-    HOOKEAN (0): per sample exactly integrate.update_dumbbells (Strang: advection dt/2,
+    HOOKEAN (0): per sample the Strang scheme (advection dt/2,
     exact Ornstein-Uhlenbeck step with relax rate 1/2 and amplitude C2 sqrt(theta_i),
-    advection dt/2); K = 1, theta = 1 reproduces update_dumbbells / update_dumbbells_2d
+    advection dt/2); K = 1, theta = 1 is the one-sample scheme of the paper's model
     bitwise.
     FENE (1): Oettinger's semi-implicit predictor-corrector (Stochastic Processes in
     Polymeric Fluids, 1996), dW = C2 sqrt(theta_i) sqrt(dt) xi for both stages:

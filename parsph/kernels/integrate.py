@@ -1,10 +1,11 @@
-"""Per-row updates of the time integrator (see parsph/integrator.py for the scheme)."""
+"""Per-row updates of the time integrator (the scheme: docs/physics.md#time-integration; the step:
+docs/architecture.md#one-step-simulationadvance): kick-drift-kick halves, the Ornstein-Uhlenbeck
+coefficients, the Lees-Edwards wrap, halo packing, the rebuild criterion, local sums, shifting."""
 import math
 
 import numpy as np
 from numba import njit
 
-from .rng import normals, stream_key
 
 
 @njit(cache=True, error_model="numpy")
@@ -52,75 +53,6 @@ def ou_coefficients(dt, relax_rate, noise_amp):
     if relax_rate > 0:
         return decay, noise_amp * math.sqrt((1.0 - decay * decay) / (2.0 * relax_rate))
     return decay, noise_amp * math.sqrt(dt)
-
-
-@njit(cache=True, error_model="numpy")
-def update_dumbbells(Q, gradv, gid, n, dt, relax_rate, noise_amp, seed, step):
-    """Advance Q by one step of dQ = Q.gradv dt - relax_rate Q dt + noise_amp dU.
-
-    Strang splitting with the velocity gradient held fixed over the step:
-    advection by dt/2 (second-order exponential), the exact Ornstein-Uhlenbeck
-    step over dt (no Euler-Maruyama variance bias), advection by dt/2.
-    Deviates are keyed by (seed, step, gid): independent of storage and ranks.
-    For the paper's model relax_rate = 1/2 and noise_amp = C2 (Eq. 59).
-    """
-    dim = Q.shape[1]
-    h = 0.5 * dt
-    hh = 0.5 * h * h
-    decay, sig = ou_coefficients(dt, relax_rate, noise_amp)
-    xi = np.empty(dim)
-    q = np.empty(dim)
-    t1 = np.empty(dim)
-    for i in range(n):
-        for a in range(dim):
-            q[a] = Q[i, a]
-        for half in range(2):
-            # q <- q + h q.A + h^2/2 (q.A).A
-            for b in range(dim):
-                s = 0.0
-                for a in range(dim):
-                    s += q[a] * gradv[i, a, b]
-                t1[b] = s
-            for b in range(dim):
-                s = 0.0
-                for a in range(dim):
-                    s += t1[a] * gradv[i, a, b]
-                q[b] += h * t1[b] + hh * s
-            if half == 0:
-                normals(stream_key(seed, step, gid[i]), xi)
-                for a in range(dim):
-                    q[a] = decay * q[a] + sig * xi[a]
-        for a in range(dim):
-            Q[i, a] = q[a]
-
-
-@njit(cache=True, error_model="numpy")
-def update_dumbbells_2d(Q, gradv, gid, n, dt, relax_rate, noise_amp, seed, step):
-    """update_dumbbells specialised to D = 2 (same arithmetic order, scalar locals)."""
-    h = 0.5 * dt
-    hh = 0.5 * h * h
-    decay, sig = ou_coefficients(dt, relax_rate, noise_amp)
-    xi = np.empty(2)
-    for i in range(n):
-        a00 = gradv[i, 0, 0]
-        a01 = gradv[i, 0, 1]
-        a10 = gradv[i, 1, 0]
-        a11 = gradv[i, 1, 1]
-        q0 = Q[i, 0]
-        q1 = Q[i, 1]
-        for half in range(2):
-            t0 = q0 * a00 + q1 * a10
-            t1 = q0 * a01 + q1 * a11
-            s0 = t0 * a00 + t1 * a10
-            s1 = t0 * a01 + t1 * a11
-            q0 += h * t0 + hh * s0
-            q1 += h * t1 + hh * s1
-            if half == 0:
-                normals(stream_key(seed, step, gid[i]), xi)
-                q0 = decay * q0 + sig * xi[0]
-                q1 = decay * q1 + sig * xi[1]
-        Q[i, 0] = q0
-        Q[i, 1] = q1
 
 
 @njit(cache=True, error_model="numpy")
