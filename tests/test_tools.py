@@ -371,3 +371,20 @@ def test_lattice_stability_command_line(capsys):
     assert "wendland_c2" in out and "largest growth rate:" in out and "note: T = 0.2 is short" in out
     assert ls.main(["--discretisation", "paper", "--grid", "2"]) == 2
     assert "sph.subtract_mean_stress = true" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["paper", "smooth"])
+def test_sweep_runs_get_exactly_the_sweeps_discretisation(name, tmp_path):
+    """The sweep applies its preset as --set items and its runs take none of their own: a run's
+    configuration is the sweep's printed preset, also for --discretisation paper (python -m parsph run
+    alone defaults to smooth)."""
+    sw = load_tool("sweep")
+    args = sw.build_parser().parse_args(["--rates", "1", "--discretisation", name, "--out", str(tmp_path)])
+    jobs, _, _ = sw.plan(args)
+    cmd = jobs[0].cmd
+    assert cmd[cmd.index("--discretisation") + 1] == "paper"
+    sets = [cmd[k + 1] for k, c in enumerate(cmd) if c == "--set"]
+    cfg = pconfig.load_discretised(None, sets, "paper")  # what the run loads
+    expected = "summation" if name == "smooth" else "continuity"
+    assert cfg["sph"]["density"] == expected
+    assert cfg["polymer"]["representation"] == ("conformation" if name == "smooth" else "samples")

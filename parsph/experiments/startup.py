@@ -334,7 +334,7 @@ def plan(a):
     jobs = []
     for k in range(a.replicas):
         folder = out / f"rep_{k:0{width}d}"
-        cmd = sweep.launch_prefix(1) + ([config_path] if config_path else []) + ["--out", str(folder)]
+        cmd = sweep.launch_prefix(1) + ([config_path] if config_path else []) + ["--out", str(folder)] + sweep.NO_PRESET
         for s in base + [f"run.seed={a.seed_base + k}"] + list(a.sets):
             cmd += ["--set", s]
         jobs.append(sweep.Job(k, cmd, folder, label=f"rep {k:0{width}d}"))

@@ -126,6 +126,10 @@ def progress_set(cfg, status_seconds):
     return [f"run.progress_seconds={max(1.0, 0.5 * status_seconds):g}"]
 
 
+# the runs of an experiment take no preset of their own: the experiment names its preset's keys with --set
+NO_PRESET = ["--discretisation", "paper"]
+
+
 def launch_prefix(np_):
     if np_ > 1:
         launcher = ["srun", "-n", str(np_)] if os.environ.get("SLURM_JOB_ID") else [str(MPIEXEC), "-n", str(np_)]
@@ -434,6 +438,8 @@ def plan(args):
     for r in rates:
         folder = out / f"gdot_{rate_label(r)}"
         cmd = launch_prefix(args.np_) + ([config_path] if config_path else []) + ["--out", str(folder)]
+        if args.restart is None or config_path:
+            cmd += NO_PRESET  # the sweep applies its preset itself, as the --set items it prints
         if args.restart is not None:
             cmd += ["--restart"] + ([str(Path(args.restart).resolve())] if args.restart != "LATEST" else [])
         else:
