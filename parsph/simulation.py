@@ -1,13 +1,13 @@
 """Simulation: wires state, boundaries, kernels, integrator and output.
 
-Time integration (one rate evaluation per step; PHYSICS.md, Eqs. 56-60):
+Time integration (one rate evaluation per step; Eqs. 56-60, docs/physics.md#time-integration):
   1. v <- v + dt/2 a^n;  x <- x + dt v;  rho <- rho + dt/2 drho^n        (kick-drift)
      the pair terms of the new step read the predicted v + dt/2 a^n and
      rho + dt/2 drho^n (velocity-Verlet with a DPD-style predictor, because
      the friction and continuity terms depend on v);
   2. Q <- Strang(Q; grad v^n): advection dt/2, exact OU step dt, advection dt/2,
      deviates keyed by (seed, step, gid) -- the exact OU step has no
-     Euler-Maruyama variance bias (VALIDATION.md V1);
+     Euler-Maruyama variance bias (docs/validation.md#dumbbells);
   3. ghosts refreshed, or the list rebuilt when the displacement relative to the
      imposed shear could have brought a new pair within rc (domain.must_rebuild);
   4. rates a, drho, grad v at the new positions;  v <- v + dt/2 a;  rho <- rho + dt/2 drho.

@@ -65,7 +65,7 @@ def test_sph_gradient_of_linear_field():
         M = (mass / rho[i]) * np.einsum("j,ja,jb->ab", F, d, d)
         assert np.allclose(grad[i], M @ G, rtol=1e-12, atol=1e-13)
         assert np.allclose(M, np.eye(2) * M[0, 0], atol=1e-12)
-    # the square-lattice factor of VALIDATION.md for rc = 4 spacings, with d_i the summation
+    # the square-lattice factor (docs/validation.md#conventions) for rc = 4 spacings, with d_i the summation
     # density (self term included): M = 1.0023
     q = np.minimum(r / rc, 1.0)
     d_sum = np.sum(cw * (1 + 3 * q) * (1 - q) ** 3)

@@ -8,7 +8,7 @@
   its pair terms are bitwise (anti)symmetric;
 - on a square lattice, conduction and diffusion are the SPH Laplacian: k^2 R(k) (sph.kernel_factors).
 
-All quantities in the reduced units of PHYSICS.md 2 (rho0 = 1).
+All quantities in the reduced units of docs/physics.md#units-and-notation (rho0 = 1).
 """
 import functools
 import math

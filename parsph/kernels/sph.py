@@ -113,7 +113,7 @@ def lucy_f(r, rc, cw):
 
 
 def kernel_factors(dim, rc, k, n_quad=4000, kernel="lucy"):
-    """Continuum-kernel factors for a Fourier mode along one axis (VALIDATION.md).
+    """Continuum-kernel factors for a Fourier mode along one axis (docs/validation.md#conventions).
 
     R(k) = 2 int F(x) (1 - cos k x_y) dx / k^2   (Laplacian-type operators)
     G(k) = int F(x) x_y sin(k x_y) dx / k        (the SPH gradient)
