@@ -1,6 +1,7 @@
 """Pair kernels: every SPH pair term of the model, written once, and the neighbour loops that sum them.
 
-Isothermal model (paper Eqs. 56-60) and the full model (Eqs. 42-43, 50, 53 as corrected in PHYSICS.md 3):
+Isothermal model (paper Eqs. 56-60) and the full model (Eqs. 42-43, 50, 53 as corrected in
+docs/physics.md#eqs-53-55-the-diffusion-of-dumbbells):
 momentum (pressure + polymer stress, friction), continuity, SPH velocity gradient, and optionally the
 pair virials, the internal energy (reversible work, viscous heating, conduction) and the dumbbell number
 (diffusive flux); besides, the summation density (Eq. 1), the concentration gradient (particle shifting)
@@ -73,7 +74,8 @@ def over_rho_pair(value, rhoi, rhoj, inv_rhoi, inv_rhoj, form):
 
 @njit(inline="always")
 def friction_e(visc_ab, vr, r2):
-    """a b (x_ij.v_ij)/r^2: the factor of the central friction a b (e.v_ij) e times r (PHYSICS.md 4)."""
+    """a b (x_ij.v_ij)/r^2: the factor of the central friction a b (e.v_ij) e times r
+    (docs/physics.md#friction-in-d-dimensions)."""
     return visc_ab * vr / r2
 
 
@@ -150,7 +152,8 @@ def reversible_work(stress_rho2, gradv, i, mass, rho_i):
 
 @njit(inline="always")
 def number_flux_pair(diffusivity, Fr, tn_a, tn_b, chem_a, chem_b):
-    """Dumbbell-number flux from row a to row b (Eq. 53, PHYSICS.md 3), in units of m [1/T]:
+    """Dumbbell-number flux from row a to row b (Eq. 53, docs/physics.md#dumbbell-number-diffusion), in units
+    of m [1/T]:
     D F/(rho_a rho_b) (theta_a nhat_a + theta_b nhat_b) (chem_a - chem_b), Fr = F/(rho_a rho_b)
     (over_rho_pair), tn = theta nhat, chem = mu^d/(kB T); row a loses it, row b gains it."""
     return diffusivity * Fr * (tn_a + tn_b) * (chem_a - chem_b)
@@ -324,7 +327,7 @@ def compute_stress_rho2_full(rho, aux, n_rows, pressure_coef, ideal, pressure_of
 # --- rate loops: common arguments and outputs ---------------------------------------------
 # Inputs (all rows, owned + ghost): x [L], v [L/T] (predicted velocities), rho [M L^-D],
 # stress_rho2 (n, D, D) Pi_i/rho_i^2; rc [L], cw [L^-D], kernel_id, mass m [M], visc_a, visc_ab the
-# friction coefficients a and a*b of PHYSICS.md 4.
+# friction coefficients a and a*b (docs/physics.md#friction-in-d-dimensions).
 # Outputs, owned rows only:
 #   acc[i]    = sum_j m (S_i + S_j).omega_ij - sum_j m F/(rho_i rho_j) [a v_ij + a b (e.v_ij) e]   [L T^-2]
 #   drhodt[i] = -rho_i sum_j (m/rho_j) v_ij.omega_ij                                              [M L^-D T^-1]
