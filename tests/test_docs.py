@@ -59,7 +59,6 @@ def _tracked_files():
     return [p for p in out.decode().split("\0") if p]
 
 
-@pytest.mark.xfail(strict=False, reason="code comments still cite them; being removed")
 def test_no_tracked_file_outside_docs_cites_the_private_notes():
     me = Path(__file__).resolve().relative_to(ROOT).as_posix()
     found = []
