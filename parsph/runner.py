@@ -238,6 +238,8 @@ class Runner:
         self.snapshots = SnapshotOutput(sim)
         self.checkpoints = CheckpointOutput(sim, self.timeseries)
         self.progress = ProgressOutput(sim)
+        # the rate evaluation of an observed step also sums the pair virials (no second pass on output steps)
+        sim.virials_at = self.timeseries.due
 
     def run(self):
         sim, comm = self.sim, self.sim.comm

@@ -80,7 +80,7 @@ class Simulation:
                                 and not d.conformation)
         # polymer.representation = 'conformation': c_i = <Q Q> carries the stress, Q are passive tracers
         self.conformation = d.conformation
-        # full model: energy equation and/or dumbbell diffusion (kernels/full_pairs.py)
+        # full model: energy equation and/or dumbbell diffusion (flags of the pairs.py loops)
         self.full_model = d.non_isothermal or d.diffusion
         self.spring_term = bool(cfg["polymer"]["diffusion_spring_term"]) and d.diffusion
         self.fene_counts = np.zeros(2, np.int64)  # [explicit predictor reached Q0, sample updates] (this rank)
@@ -104,7 +104,6 @@ class Simulation:
         self._rows_in = np.empty((0, 8))   # packed-row scratch of the 2D rate kernel
         self._rows_out = np.empty((0, 8))
         self._rows_self = np.empty((0, 8))
-        self._no_virials = np.zeros((0, 0))  # (0, 0) virial arrays: the gather kernel skips them in the step
         self.deterministic = bool(cfg["run"]["deterministic"])
         steady = self.protocol.kind == "steady"
         self.box = LeesEdwardsBox(d.lengths, d.shear_rate if steady else self.protocol, d.dt)
