@@ -237,7 +237,7 @@ class Runner:
         self.timeseries = TimeSeriesOutput(sim)
         self.snapshots = SnapshotOutput(sim)
         self.checkpoints = CheckpointOutput(sim, self.timeseries)
-        self.progress = ProgressOutput(sim)
+        self.progress = None  # made when the loop starts: it measures the speed from there
         # the rate evaluation of an observed step also sums the pair virials (no second pass on output steps)
         sim.virials_at = self.timeseries.due
 

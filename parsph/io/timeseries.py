@@ -38,14 +38,13 @@ class TimeSeriesWriter:
     """Rank 0's writer of timeseries.h5 (the other ranks contribute through reductions).
 
     resume: a dict (step, rows, last_step, run_id) of the checkpoint to continue from
-    (`rows`/`last_step` None for checkpoints of parsph versions that did not record them);
-    the legacy `resume_step` is the same with only the step. `kept` then holds the rows
+    (`rows`/`last_step` None for checkpoints of parsph versions that did not record them).
+    `kept` then holds the rows
     kept (a dict of arrays, for the closing summary) and `verified` says whether their
     count was checked against the checkpoint.
     """
 
-    def __init__(self, path, dim, config_toml, derived_attrs, flush_seconds=10.0, resume_step=None,
-                 root_attrs=None, resume=None):
+    def __init__(self, path, dim, config_toml, derived_attrs, flush_seconds=10.0, root_attrs=None, resume=None):
         self.path = path
         self.flush_seconds = flush_seconds
         self.rows = []
@@ -53,8 +52,6 @@ class TimeSeriesWriter:
         self._warned = False
         self.verified = False
         self.last_row_step = None
-        if resume is None and resume_step is not None:
-            resume = {"step": int(resume_step)}
         if resume is not None:
             self.kept = self._resume(dim, resume)
             self.rows_on_disk = len(self.kept["step"])

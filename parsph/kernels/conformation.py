@@ -43,6 +43,7 @@ def update_conformation(conf, gradv, theta, n, dt, C2, law, parameter):
     M = np.empty((dim, dim))
     c = np.empty((dim, dim))
     t = np.empty((dim, dim))
+    work = np.empty((dim, dim))  # scratch of the FENE-P and Giesekus relaxations
     for i in range(n):
         for a in range(dim):
             for b in range(dim):
@@ -72,9 +73,9 @@ def update_conformation(conf, gradv, theta, n, dt, C2, law, parameter):
                         for b in range(dim):
                             c[a, b] = d2 * c[a, b] + (s2 if a == b else 0.0)
                 elif law == FENE_P:
-                    _relax_fene_p(c, dt, C2 * C2 * theta[i], parameter)
+                    _relax_fene_p(c, work, dt, C2 * C2 * theta[i], parameter)
                 elif law == GIESEKUS:
-                    _relax_giesekus(c, t, dt, C2 * C2 * theta[i], parameter)
+                    _relax_giesekus(c, t, work, dt, C2 * C2 * theta[i], parameter)
                 else:
                     raise ValueError("update_conformation: unknown constitutive law")
         for a in range(dim):
@@ -101,16 +102,17 @@ def _relax_linear(c, c0, f, dt, s):
 
 
 @njit(cache=True)
-def _relax_fene_p(c, dt, s, Q0sq):
-    """dc/dt = -f(c) c + s 1 over dt: the exact linear step with f taken at the predicted midpoint."""
-    c0 = c.copy()
+def _relax_fene_p(c, c0, dt, s, Q0sq):
+    """dc/dt = -f(c) c + s 1 over dt: the exact linear step with f taken at the predicted midpoint
+    (c0: D x D scratch, holds c at the start)."""
+    c0[:, :] = c
     _relax_linear(c, c0, peterlin(c0, Q0sq), 0.5 * dt, s)  # predictor: c at dt/2
     _relax_linear(c, c0, peterlin(c, Q0sq), dt, s)         # the step with f at the midpoint
 
 
 @njit(cache=True)
-def _relax_giesekus(c, work, dt, s, alpha):
-    """d <- e^{-dt} d A^{-1}, A = 1 + (alpha/s)(1 - e^{-dt}) d, d = c - s 1 (work: D x D scratch)."""
+def _relax_giesekus(c, work, inv, dt, s, alpha):
+    """d <- e^{-dt} d A^{-1}, A = 1 + (alpha/s)(1 - e^{-dt}) d, d = c - s 1 (work, inv: D x D scratch)."""
     dim = c.shape[0]
     e = math.exp(-dt)
     k = alpha / s * (1.0 - e)
@@ -118,7 +120,7 @@ def _relax_giesekus(c, work, dt, s, alpha):
         for b in range(dim):
             c[a, b] -= s if a == b else 0.0            # c holds d
             work[a, b] = (1.0 if a == b else 0.0) + k * c[a, b]
-    inv = _inverse(work)
+    _inverse(work, inv)
     for a in range(dim):  # work = e d A^{-1}
         for b in range(dim):
             acc = 0.0
@@ -131,17 +133,16 @@ def _relax_giesekus(c, work, dt, s, alpha):
 
 
 @njit(cache=True)
-def _inverse(A):
-    """Inverse of a 2 x 2 or 3 x 3 matrix (cofactors)."""
+def _inverse(A, out):
+    """out = the inverse of the 2 x 2 or 3 x 3 matrix A (cofactors)."""
     dim = A.shape[0]
-    out = np.empty((dim, dim))
     if dim == 2:
         det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
         out[0, 0] = A[1, 1] / det
         out[0, 1] = -A[0, 1] / det
         out[1, 0] = -A[1, 0] / det
         out[1, 1] = A[0, 0] / det
-        return out
+        return
     for a in range(3):
         for b in range(3):
             # cofactor of (b, a): the adjugate's (a, b)
@@ -152,7 +153,6 @@ def _inverse(A):
     for a in range(3):
         for b in range(3):
             out[a, b] /= det
-    return out
 
 
 @njit(cache=True, error_model="numpy")
@@ -160,7 +160,7 @@ def conformation_stress(conf, n, law, parameter, aux):
     """aux[i, :D*D] = tau_i of rows [0, n): c (Oldroyd-B, Giesekus) or f(c) c (FENE-P)."""
     dim = conf.shape[1]
     for i in range(n):
-        f = peterlin(conf[i], parameter) if law == FENE_P else 1.0
+        f = peterlin(conf[i], parameter) if law == FENE_P else 1.0  # 1.0 * c is c, bit for bit
         for a in range(dim):
             for b in range(dim):
-                aux[i, a * dim + b] = f * conf[i, a, b] if law == FENE_P else conf[i, a, b]
+                aux[i, a * dim + b] = f * conf[i, a, b]

@@ -37,7 +37,9 @@ class OldroydB:
 
     def steady_shear(self, cfg, rate, C2, C3, dim):
         """eta_p, Psi_1, Psi_2 and <Q^2> = tr c of steady shear at `rate` (1/lambda_H)."""
-        return {"eta_p": C3, "psi_1": 2.0 * C3, "psi_2": 0.0, "Q2": C2 ** 2 * (dim + 2.0 * rate ** 2)}
+        from ..analysis import hookean_theory
+        th = hookean_theory(dim, rate, C2, C3 / C2 ** 2)
+        return {"eta_p": th["eta_p"], "psi_1": th["psi_1"], "psi_2": 0.0, "Q2": th["Q2_ratio"] * th["Q2_eq"]}
 
 
 class FeneP:
@@ -106,7 +108,7 @@ class Giesekus:
         alpha = cfg["polymer"]["giesekus_alpha"]
         x = 16.0 * alpha * (1.0 - alpha) * rate ** 2
         if x < 1e-12:  # Oldroyd-B to first order in alpha: Psi_2 = -alpha C3
-            return {"eta_p": C3, "psi_1": 2.0 * C3, "psi_2": -alpha * C3, "Q2": C2 ** 2 * (dim + 2.0 * rate ** 2)}
+            return dict(LAWS["oldroyd_b"].steady_shear(cfg, rate, C2, C3, dim), psi_2=-alpha * C3)
         lam = math.sqrt((math.sqrt(1.0 + x) - 1.0) / (0.5 * x))
         g = (1.0 - lam) / (1.0 + (1.0 - 2.0 * alpha) * lam)
         psi_1 = 2.0 * C3 * g * (1.0 - alpha * g) / (alpha * rate ** 2 * (1.0 - g))
