@@ -35,19 +35,23 @@ PARTICLE_FIELDS = ("gid", "x", "v", "v_pred", "Q", "rho", "rho_pred", "acc", "dr
 ENERGY_FIELDS = ("E", "E_pred", "dEdt")        # only with the energy equation (energy.model = non_isothermal)
 NUMBER_FIELDS = ("Nd", "Nd_pred", "dNddt")     # only with polymer diffusion
 CONFORMATION_FIELDS = ("conf",)                # only with polymer.representation = 'conformation'
+OPTIONAL_FIELDS = ENERGY_FIELDS + NUMBER_FIELDS + CONFORMATION_FIELDS
 
 
 class ParticleState:
-    def __init__(self, dim, capacity=16, dumbbells_per_particle=1, aux_width=None, energy=True, dumbbell_number=True,
-                 conformation=False):
-        """energy, dumbbell_number, conformation: whether E_i, N_i^d, c_i evolve; their fields are allocated,
-        moved and checkpointed only then (self.fields, self.checkpoint_fields), so the paper's model pays nothing."""
+    def __init__(self, dim, capacity=16, dumbbells_per_particle=1, aux_width=None,
+                 optional_fields=ENERGY_FIELDS + NUMBER_FIELDS):
+        """optional_fields: the fields of OPTIONAL_FIELDS the models evolve (models.Models.fields); only they
+        are allocated, moved and checkpointed (self.fields, self.checkpoint_fields), so the paper's model
+        pays nothing for the others."""
         self.dim = dim
         self.K = int(dumbbells_per_particle)
         self.aux_width = dim * dim if aux_width is None else int(aux_width)
-        skip = ((() if energy else ENERGY_FIELDS) + (() if dumbbell_number else NUMBER_FIELDS)
-                + (() if conformation else CONFORMATION_FIELDS))
-        self.fields = tuple(f for f in PARTICLE_FIELDS if f not in skip)
+        unknown = set(optional_fields) - set(OPTIONAL_FIELDS)
+        if unknown:
+            raise ValueError(f"ParticleState: unknown optional fields {sorted(unknown)}")
+        self.fields = tuple(f for f in PARTICLE_FIELDS if f not in OPTIONAL_FIELDS or f in optional_fields)
+        self._scratch = {}
         # a checkpoint also holds the positions of the last list build (the rebuild criterion and the
         # restart's reconstruction of that build read them)
         self.checkpoint_fields = self.fields + ("x_build",)
@@ -86,6 +90,22 @@ class ParticleState:
         """Make room for n_rows rows (owned + ghost), growing by 1.5x."""
         if n_rows > self.capacity:
             self._alloc(max(n_rows, int(self.capacity * 1.5) + 1))
+
+    def scratch(self, name, shape):
+        """Scratch array `name` of at least shape[0] rows (kept, and grown with the state: not reallocated
+        every step); its contents are whatever the last user left."""
+        buf = self._scratch.get(name)
+        if buf is None or buf.shape[0] < shape[0] or buf.shape[1:] != tuple(shape[1:]):
+            buf = np.zeros((max(shape[0], self.capacity),) + tuple(shape[1:]))
+            self._scratch[name] = buf
+        return buf
+
+    def ones(self, n):
+        """n ones, read-only (T/T0 of the isothermal model, N^d without diffusion), not allocated per step."""
+        ones = self._scratch.get("ones")
+        if ones is None or ones.shape[0] < n:
+            ones = self._scratch["ones"] = np.ones(max(n, self.capacity))
+        return ones[:n]
 
     @property
     def n_total(self):

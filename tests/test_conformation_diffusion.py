@@ -44,9 +44,9 @@ def _laplacian(sim, field, gather=False, specialised=False):
     else:
         start, nbr = dom.nbr_start, dom.nbr_rows
     if specialised:  # the 2D, three-field pass of the step
-        pairs.compute_field_laplacian_2d3(rows, n, start, nbr, d.cutoff, sim.cw, sim.kernel_id, d.mass, out)
+        pairs.compute_field_laplacian_2d3(rows, n, start, nbr, d.cutoff, sim.rates.cw, sim.rates.kernel_id, d.mass, out)
     else:
-        kernel(rows, sim.dim, n, start, nbr, d.cutoff, sim.cw, sim.kernel_id, d.mass, out)
+        kernel(rows, sim.dim, n, start, nbr, d.cutoff, sim.rates.cw, sim.rates.kernel_id, d.mass, out)
     return out
 
 
@@ -168,7 +168,7 @@ def test_decomposition_independence_with_conformation_diffusion(comm):
         st = sim.state
         n = st.n_owned
         st.conf[:n, 0, 0] *= 1 + 0.2 * np.sin(2 * np.pi * st.x[:n, 0]) * np.cos(4 * np.pi * st.x[:n, 1])
-        sim._fill_aux()
+        sim.rates.fill_aux()
         sim.advance(150)
     fields = ("x", "v", "conf", "rho", "acc")
     a, b = gather_state(ref, fields), gather_state(par, fields)

@@ -91,7 +91,7 @@ def test_specialised_rate_kernels_match_generic(dim):
     st.rho_pred[:n] = st.rho[:n]
     sim.start()
     args = (st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, sim.domain.nbr_start, sim.domain.nbr_rows,
-            sim.d.cutoff, sim.cw, sim.kernel_id, sim.d.mass, 0.3, 0.2)
+            sim.d.cutoff, sim.rates.cw, sim.rates.kernel_id, sim.d.mass, 0.3, 0.2)
     outs = [(np.zeros((n, dim)), np.zeros(n), np.zeros((n, dim, dim))) for _ in range(2)]
     pairs.compute_rates(*args, *outs[0], np.zeros((2, dim, dim)))
     if dim == 2:

@@ -54,7 +54,7 @@ def test_forces_do_not_depend_on_a_uniform_stress():
         n = sim.state.n_owned
         rng = np.random.default_rng(3)
         sim.state.x[:n] += rng.normal(scale=0.05 * sim.d.spacing[0], size=(n, 2))
-        sim._started = False
+        sim.stepper.started = False
         sim.start()
         accs.append(sim.state.acc[:n].copy())
     assert np.abs(accs[0]).max() > 0
@@ -67,7 +67,7 @@ def peculiar_ke_growth(extra, steps=1500):
     n = sim.state.n_owned
     rng = np.random.default_rng(5)
     sim.state.x[:n] += rng.normal(scale=1e-6 * sim.d.spacing[0], size=(n, 2))
-    sim._started = False
+    sim.stepper.started = False
     sim.advance(steps)
     return sim.observables()["kinetic_energy_peculiar"]
 
@@ -89,7 +89,7 @@ def test_momentum_conserved_with_mean_stress():
     rng = np.random.default_rng(9)
     sim.state.v[:n] += rng.normal(scale=0.05, size=(n, 2))
     sim.state.v[:n] -= sim.state.v[:n].mean(axis=0)
-    sim._started = False
+    sim.stepper.started = False
     p0 = sim.observables()["momentum"]
     sim.advance(1000)
     p1 = sim.observables()["momentum"]

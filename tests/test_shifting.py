@@ -11,8 +11,8 @@ def concentration_spread(sim):
     st, d, dom = sim.state, sim.d, sim.domain
     n = st.n_owned
     g = np.zeros((n, sim.dim))
-    pairs.compute_concentration_gradient(st.x, st.rho_pred, n, dom.nbr_start, dom.nbr_rows, d.cutoff, sim.cw,
-                                         sim.kernel_id, d.mass, g)
+    pairs.compute_concentration_gradient(st.x, st.rho_pred, n, dom.nbr_start, dom.nbr_rows, d.cutoff, sim.rates.cw,
+                                         sim.rates.kernel_id, d.mass, g)
     return float(np.sqrt((g * g).sum(axis=1)).mean() * d.cutoff)
 
 

@@ -37,7 +37,7 @@ def observed_run(dim, extra, hook, comm=None, blocks=3):
     rows, by_step = [], []
     for _ in range(blocks):
         sim.advance(EVERY)
-        by_step.append(sim._virials_step == sim.step)
+        by_step.append(sim.rates.virials_step == sim.step)
         rows.append(sim.observables())
     return sim, rows, by_step
 

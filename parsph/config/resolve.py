@@ -12,9 +12,10 @@ import math
 
 from ..errors import ConfigError
 from ..models.constitutive import law_of
+from ..models.springs import spring_of
 from . import units
 from .lattice import _check_particles, _fmt, _neighbours, _short, lattice_shape
-from .schema import MAX_OUTPUTS, MAX_PARTICLES, MAX_STEPS, SCHEMA, SPRING_IDS
+from .schema import MAX_OUTPUTS, MAX_PARTICLES, MAX_STEPS, SCHEMA
 from .timestep import automatic_limits, describe_limits, refused_limits
 
 
@@ -170,8 +171,8 @@ def _polymer(cfg, n, C2, dim):
     if n * K > MAX_PARTICLES:
         raise ConfigError(f"polymer.dumbbells_per_particle = {K} with {n} particles is {n * K:.3g} sample "
                           f"dumbbells, more than any machine can hold: at most 2^53 = {MAX_PARTICLES} in all")
-    if po["spring"] == "fene" and po["fene_b"] <= 0:
-        raise ConfigError(f"polymer.fene_b = {po['fene_b']}: the FENE extensibility b must be positive (e.g. 50)")
+    spring = spring_of(cfg)
+    spring.check(cfg)
     conformation = po["representation"] == "conformation"
     if conformation:
         other = [f"{k} = {v!r}" for k, v, ok in (
@@ -201,10 +202,10 @@ def _polymer(cfg, n, C2, dim):
         raise ConfigError(f"polymer.diffusivity = {po['diffusivity']}: must be >= 0 (0 = Eq. 54, C2^2/4)")
     diffusivity = (po["diffusivity"] if po["diffusivity"] > 0 else 0.25 * C2 ** 2) if po["diffusion"] else 0.0
     return {"dumbbells_per_particle": K, "conformation": conformation, "conformation_diffusivity": conf_diffusivity,
-            "spring_id": SPRING_IDS[po["spring"]], "constitutive_id": law.law_id,
+            "spring_id": spring.spring_id, "constitutive_id": law.law_id,
             "constitutive_parameter": law.parameter(cfg, C2), "conformation_equilibrium": law.equilibrium(cfg, C2, dim),
             "fene_b": po["fene_b"],
-            "Q0sq": po["fene_b"] * C2 ** 2 if po["spring"] == "fene" else math.inf,
+            "Q0sq": spring.max_extension2(cfg, C2),
             "diffusion": po["diffusion"], "diffusivity": diffusivity}
 
 
@@ -249,11 +250,7 @@ def _time_step(cfg, box, rc, c_s, C5, viscosity, polymer, energy, max_rate):
         raise ConfigError(f"run.dt = {dt:.4g} exceeds the stability limit {dt_limit:.4g} "
                           f"({describe_limits(refused)}; docs/configuration.md, time step): "
                           f"use run.dt <= {dt_limit:.4g} or run.dt = 0 for automatic")
-    if cfg["polymer"]["spring"] == "fene" and dt * max(max_rate, 1.0) > 0.1:
-        # the semi-implicit FENE step stays bounded but loses the stretched state when dt gdot ~ 0.2
-        # (measured at Wi = 20, b = 50: unstable at dt = 0.02, converged at dt = 0.01)
-        raise ConfigError(f"run.dt = {dt:.4g} is too large for FENE springs at shear rate {max_rate:g}: "
-                          f"use run.dt <= {0.1 / max(max_rate, 1.0):.4g}")
+    spring_of(cfg).check_time_step(dt, max_rate)
     return {"dt": dt, "dt_limit": dt_limit, "automatic": automatic}
 
 

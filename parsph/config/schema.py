@@ -12,6 +12,7 @@ import copy
 import dataclasses
 
 from ..models.constitutive import LAWS
+from ..models.springs import SPRING_IDS, SPRINGS
 
 K_BOLTZMANN = 1.380649e-23  # [J/K]
 
@@ -103,8 +104,8 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "C4": P(188.50, float, "rho0 v0^2 / L0^2", "n0 H L0^2 / (rho0 v0^2), polymer stress coefficient (reduced)"),
         "stress_feedback": P(True, bool, "-",
                              "polymer stress acts on the fluid (the model); false = passive dumbbells advected by the flow (a diagnostic)"),
-        "spring": P("hookean", str, "-", "spring law: 'hookean' (Eq. 59) or 'fene' (F = -H Q/(1 - Q^2/Q0^2))",
-                    ("hookean", "fene")),
+        "spring": P("hookean", str, "-", "spring law: " + " or ".join(s.description for s in SPRINGS.values()),
+                    tuple(SPRINGS)),
         "fene_b": P(50.0, float, "1", "FENE extensibility b = H Q0^2/(kB T0), so Q0^2 = b C2^2 (spring = 'fene', or constitutive = 'fene_p')"),
         "dumbbells_per_particle": P(1, int, "1",
                                     "K sample dumbbells per fluid particle (Secs. II-V, CONNFESSIT-like), each "
@@ -197,7 +198,6 @@ SI_POLYMER = ("lambda_H", "bead_radius", "N_d")
 REDUCED_POLYMER = ("C2", "C4")
 SI_ENERGY = ("c_v", "conductivity")
 REDUCED_ENERGY = ("c_v_reduced", "conductivity_reduced")
-SPRING_IDS = {"hookean": 0, "fene": 1}  # kernels/dumbbells.py dispatches on these
 
 
 def defaults() -> dict:

@@ -20,6 +20,26 @@ def read_restart(path, comm, cfg, d):
     return read_checkpoint(path, comm, block="own" if same_layout else "even")
 
 
+def restore_state(path, comm, cfg, d, state, domain):
+    """Read checkpoint `path` into state and the domain's bookkeeping (collective; CheckpointError if
+    unusable); returns its attrs. When it was written after the first list build, that build is
+    reconstructed (domain.reconstruct), so the run continues bitwise."""
+    fields, attrs = read_restart(path, comm.mpi, cfg, d)
+    n = len(fields["gid"])
+    state.reserve(n)
+    state.n_owned = n
+    state.n_ghost = 0
+    for f in state.checkpoint_fields:
+        getattr(state, f)[:n] = fields[f]
+    domain.n_builds = int(attrs["n_builds"])
+    domain.crossings_up = int(attrs["crossings_up"])
+    domain.crossings_down = int(attrs["crossings_down"])
+    step_build = int(attrs["step_build"])
+    if step_build >= 0:  # else written before the first step's list existed: the run starts afresh
+        domain.reconstruct(state, step_build, int(attrs["step"]))
+    return attrs
+
+
 def check_compatible(path, attrs, cfg, d):
     """CheckpointError naming every physics setting in which the checkpoint differs from cfg."""
     import tomllib

@@ -59,6 +59,22 @@ class RunFolderError(ParsphError):
     """The run folder cannot be used: held by another run, holding another run's files, not writable."""
 
 
+def require_room(comm, path, local_bytes):
+    """OSError(ENOSPC), on every rank, when the disk of `path` has no room for a file of the ranks'
+    local_bytes together (with a margin for HDF5's metadata); comm: a parallel.comm object (a collective).
+
+    Checked before HDF5 starts: an HDF5 write that runs out of space mid-file has been seen to leave
+    the library in a state where a later close or garbage collection crashes the process.
+    """
+    import numpy as np
+    need = 1.1 * float(comm.allreduce_sum(np.array([float(local_bytes)]))[0]) + (1 << 20)
+    free = free_bytes(Path(path).parent) if comm.rank == 0 else None
+    free = comm.bcast(free)
+    if free is not None and free < need:
+        raise OSError(errno.ENOSPC, f"No space left on device: {Path(path).name} needs about "
+                                    f"{need / 2**20:.1f} MiB, {free / 2**20:.1f} MiB are free")
+
+
 def _holder_record(run_id=None):
     return {"host": socket.gethostname(), "pid": os.getpid(),
             "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "run_id": run_id}

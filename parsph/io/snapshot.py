@@ -27,6 +27,34 @@ def write_snapshot(path, comm, fields, attrs, backend="auto"):
     return write_particle_file(path, comm, fields, meta, dataset_attrs=ds_attrs, backend=backend)
 
 
+def write_sorted_snapshot(path, comm, fields, n_particles, attrs, backend="auto"):
+    """Collective snapshot of every rank's rows (any order): the rows are routed to ranks by id range
+    (parallel.comm.route) and sorted there, so the file is sorted by id whatever the decomposition.
+
+    comm: a parallel.comm object; fields: this rank's SNAPSHOT arrays (id first); n_particles: the
+    global count. Refused with OSError(ENOSPC) before HDF5 starts when the disk has no room."""
+    from .runfolder import require_room
+    n = len(fields["id"])
+    names = list(fields)
+    shapes = {k: fields[k].shape[1:] for k in names}
+    widths = {k: int(np.prod(shapes[k], dtype=np.int64)) for k in names}  # explicit: n may be 0
+    cols = [fields["id"].view(np.float64).reshape(n, 1)] + [fields[k].reshape(n, widths[k]) for k in names[1:]]
+    packed = np.hstack(cols)
+    P = comm.size
+    dest = np.minimum((fields["id"] * P) // max(1, n_particles), P - 1).astype(np.int64)
+    got = comm.route(packed, dest)
+    order = np.argsort(np.ascontiguousarray(got[:, 0]).view(np.int64), kind="stable")
+    got = got[order]
+    m = got.shape[0]
+    out = {"id": np.ascontiguousarray(got[:, 0]).view(np.int64).copy()}
+    col = 1
+    for k in names[1:]:
+        out[k] = got[:, col:col + widths[k]].reshape((m,) + shapes[k]).copy()
+        col += widths[k]
+    require_room(comm, path, sum(a.nbytes for a in out.values()))
+    return write_snapshot(path, comm.mpi, out, attrs, backend=backend)
+
+
 def read_snapshot(path, comm=None):
     """All rows of a snapshot, sorted by id, plus 'attrs' (serial read when comm is None).
 

@@ -1,0 +1,118 @@
+"""The polymer of each fluid particle: K sample dumbbells with a spring law, or the conformation tensor
+with a constitutive law (polymer.representation).
+
+A representation declares the particle fields it adds and its snapshot fields, updates itself once per
+step from the SPH velocity gradient (hooks of the step), writes its stress tau into the first D*D aux
+columns that the pair terms read (`fill_stress`), and gives the per-particle tau and potential phi that
+the time series sums. Spring laws: models/springs.py; constitutive laws: models/constitutive.py.
+
+Reduced units: Q in L0, c and tau in L0^2 (the stress is -C4 nhat tau + C3 theta nhat 1), phi in kB T.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..kernels import conformation, dumbbells, integrate
+from ..state import CONFORMATION_FIELDS
+
+
+class SampleDumbbells:
+    """K stochastic dumbbells Q per particle (K = 1, Hookean: the paper's Sec. VI model); tau = (1/K)
+    sum_k f(Q_k) Q_k Q_k, with deviates keyed by (seed, step, gid, sample)."""
+    name = "samples"
+    fields = ()
+    snapshot_fields = ()
+    carries_conformation = False
+
+    def __init__(self, d, spring, seed, plain_aux):
+        """plain_aux: the aux row is tau alone (isothermal, no number diffusion), so that the
+        paper's model can write Q Q straight into it."""
+        self.d = d
+        self.spring = spring
+        self.spring_id = d.spring_id
+        self.K = d.dumbbells_per_particle
+        self.seed = np.uint64(seed)
+        self.counts = np.zeros(2, np.int64)  # [explicit predictor reached Q0, sample updates] (this rank)
+        # the paper's model (Hookean, one Q per particle, plain aux): tau = Q Q, no scratch
+        self.outer_product = spring.name == "hookean" and self.K == 1 and plain_aux
+
+    def update(self, state, n, dt, step, theta, rates):
+        """Q^n -> Q^{n+1} with grad v^n (kernels/dumbbells.py; the exact OU step for Hookean springs)."""
+        dumbbells.update_dumbbells_k(state.Q, state.gradv, state.gid, theta, n, dt, self.d.C2, self.spring_id,
+                                     self.d.Q0sq, self.seed, np.uint64(step), self.counts)
+
+    def strain(self, state, n, jump):
+        """A step strain: Q moved with the particles by integrate.strain_particles; nothing more."""
+
+    def tensor(self, state, n, theta, tau, phi):
+        """tau (n, D, D) and phi (n,) of the owned rows into the given arrays."""
+        dumbbells.polymer_tensor(state.Q, n, self.spring_id, self.d.Q0sq, self.d.C2, theta, tau, phi)
+        return tau
+
+    def fill_stress(self, state, n, theta, scratch):
+        """tau of the owned rows into aux[:, :D*D]; returns phi (n,) or None where it is not computed."""
+        if self.outer_product:
+            integrate.outer_into(state.Q, n, state.aux)
+            return None
+        D = self.d.dim
+        tau = scratch("tau", (n, D, D))
+        phi = scratch("phi", (n,))
+        dumbbells.polymer_tensor(state.Q, n, self.spring_id, self.d.Q0sq, self.d.C2, theta, tau, phi)
+        state.aux[:n, :D * D] = tau[:n].reshape(n, D * D)
+        return phi
+
+    def moment_sums(self, state, n):
+        """None: the time series' QQ_mean is that of the samples (integrate.local_sums)."""
+        return None
+
+
+class ConformationTensor(SampleDumbbells):
+    """c_i = <Q Q> of the particle's dumbbells by its closed moment equation (the K -> infinity limit of
+    Hookean samples, or FENE-P, Giesekus); optional diffusion D_c lap(c). The K samples ride along as
+    passive tracers (snapshots)."""
+    name = "conformation"
+    fields = CONFORMATION_FIELDS
+    snapshot_fields = ("conformation",)
+    carries_conformation = True
+
+    def __init__(self, d, spring, seed, law):
+        super().__init__(d, spring, seed, plain_aux=True)
+        self.law = law
+        self.law_id = d.constitutive_id
+        self.law_parameter = d.constitutive_parameter
+        self.diffusivity = d.conformation_diffusivity
+
+    def update(self, state, n, dt, step, theta, rates):
+        super().update(state, n, dt, step, theta, rates)  # the tracers
+        if self.diffusivity > 0.0:  # explicit Euler with lap(c^n), before the update of c^n
+            dumbbells.add_symmetric_rows(state.conf, rates.conformation_laplacian, n, dt * self.diffusivity)
+        conformation.update_conformation(state.conf, state.gradv, theta, n, dt, self.d.C2, self.law_id,
+                                         self.law_parameter)
+
+    def strain(self, state, n, jump):
+        """c <- F c F^T, F = 1 + jump e_x e_y."""
+        F = np.eye(self.d.dim)
+        F[0, 1] = jump
+        state.conf[:n] = np.einsum("ab,ibc,dc->iad", F, state.conf[:n], F)
+
+    def tensor(self, state, n, theta, tau, phi):
+        """The law's tau (c, or f c for FENE-P), as the momentum equation reads it; phi is not used."""
+        D = self.d.dim
+        flat = tau.reshape(tau.shape[0], D * D)
+        conformation.conformation_stress(state.conf, n, self.law_id, self.law_parameter, flat)
+        return tau
+
+    def fill_stress(self, state, n, theta, scratch):
+        conformation.conformation_stress(state.conf, n, self.law_id, self.law_parameter, state.aux)
+        return None
+
+    def moment_sums(self, state, n):
+        """sum_i c_i (D, D): the time series' QQ_mean and Q2_mean are those of c, not of the tracers."""
+        return state.conf[:n].sum(axis=0)
+
+
+def polymer_of(d, cfg, spring, law, plain_aux):
+    seed = cfg["run"]["seed"]
+    if d.conformation:
+        return ConformationTensor(d, spring, seed, law)
+    return SampleDumbbells(d, spring, seed, plain_aux)

@@ -1,0 +1,260 @@
+"""The rate evaluation of a step: the pair passes over the neighbour list of one rank.
+
+Rates.evaluate(step) gives acc, drho/dt, grad v (and dE/dt, dN^d/dt) of the owned rows at the current
+positions and predicted fields, in this order: the summation density (sph.density = 'summation') and
+its halo refresh; the box-mean stress (sph.subtract_mean_stress, a collective); Pi/rho^2 of every row
+(Eq. 60); the pair pass (kernels/pairs.py: the 2D half list in packed rows in two parts, owned and
+ghost entries, so that a halo refresh can travel meanwhile; the 3D or full-model half list; the
+gather loops in deterministic mode); the body forces; the conformation Laplacian (D_c > 0).
+The pair virials ride in the pass of an observed step (virials_at).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import RuntimeGuardError
+from .kernels import integrate, pairs
+from .kernels.sph import KERNEL_IDS, kernel_norm
+from .parallel.comm import reproducible_sums
+
+
+class Rates:
+    """Pair passes of one configuration on the ranks' slabs (state, domain, models given)."""
+
+    def __init__(self, d, cfg, state, domain, models, comm):
+        self.d, self.state, self.domain, self.models, self.comm = d, state, domain, models, comm
+        self.dim = d.dim
+        self.deterministic = bool(cfg["run"]["deterministic"])
+        self.evolve_rho = cfg["sph"]["density"] == "continuity"
+        # polymer stress (C4) and osmotic pressure (C3) in the momentum equation; 0 and 0 leave the
+        # dumbbells passive (polymer.stress_feedback = false: advected by the flow, no force on it)
+        feedback = cfg['polymer']['stress_feedback']
+        self.C4_momentum = d.C4 if feedback else 0.0
+        self.C3_momentum = d.C3 if feedback else 0.0
+        self.kernel_id = KERNEL_IDS[cfg['sph']['kernel']]
+        self.cw = kernel_norm(cfg['sph']['kernel'], d.dim, d.cutoff)
+        self.full_model = models.extended_aux  # the pair loops with the energy and number terms
+        self.shifting = cfg["sph"]["shifting"]
+        # sph.subtract_mean_stress: the box mean of Pi is taken out of the momentum equation;
+        # <rho> and <tau> of the last rate evaluation, and the stress kernel's constants from them
+        self.subtract_mean_stress = bool(cfg["sph"]["subtract_mean_stress"])
+        self._rho_mean = 0.0
+        self._tau_mean = np.zeros(d.dim * d.dim)
+        self._pressure_const = self.C3_momentum - d.pressure_offset
+        self._grad_c = np.zeros((0, d.dim))
+        # polymer.conformation_diffusivity: lap(c) of the owned rows at the last rate evaluation
+        self.conformation_diffusivity = d.conformation_diffusivity
+        # the independent components of the symmetric c (aux columns) and their packed rows
+        self._conf_columns = np.array([a * d.dim + b for a in range(d.dim) for b in range(a, d.dim)], np.int64)
+        self.conformation_laplacian = np.zeros((0, len(self._conf_columns)))
+        self._lap_rows = np.zeros((0, d.dim + 1 + len(self._conf_columns)))
+        self._rows_in = np.empty((0, 8))   # packed-row scratch of the 2D rate kernel
+        self._rows_out = np.empty((0, 8))
+        self._rows_self = np.empty((0, 8))
+        # the 2D half-list pass in packed rows (paper's model and smooth preset); else _pair_pass
+        self.packed_2d = d.dim == 2 and not self.deterministic and not self.full_model
+        self.virials = np.zeros((2, d.dim, d.dim))  # conservative and friction pair virials of virials_step
+        self.virials_step = None  # the step whose rate evaluation left its virials in self.virials
+
+    def fill_aux(self):
+        """aux of the owned rows (what their ghosts carry): the models' stress, temperature, number."""
+        self.models.fill_aux(self.state, self.state.scratch)
+
+    def evaluate(self, step, halo=None, observed=False):
+        """acc, drho/dt, grad v (and dE/dt, dN^d/dt) of the owned rows at the current state.
+
+        halo: a ghost refresh posted by domain.update_start (the overlapped step), received by the 2D
+        pass between its owned and ghost parts; None when the ghosts are current.
+        observed: also sum the pair virials into self.virials (not with particle shifting: it moves
+        the particles after the rates, and the virials are taken after it).
+        """
+        st, d, dom = self.state, self.d, self.domain
+        if not self.evolve_rho:
+            density = pairs.compute_density_sum_gather if self.deterministic else pairs.compute_density_sum
+            density(st.x, st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, st.rho)
+            st.rho_pred[:st.n_owned] = st.rho[:st.n_owned]
+            dom.refresh_density(st)
+        observed = observed and self.shifting == 0.0
+        virials = self.virials if observed else None
+        if self.full_model:
+            self._rates_full(virials)
+        else:
+            self._rates_isothermal(step, halo, virials)
+        self.virials_step = step if observed else None
+        for force in self.models.forcing:
+            force.add_acceleration(st, st.n_owned)
+        if self.conformation_diffusivity > 0.0:
+            self.laplacian()
+
+    def laplacian(self):
+        """lap(c) of the owned rows from the current positions, densities and ghost conformations (aux)."""
+        st, d, dom = self.state, self.d, self.domain
+        if self.conformation_laplacian.shape[0] < st.capacity:
+            self.conformation_laplacian = np.zeros((st.capacity, self.conformation_laplacian.shape[1]))
+            self._lap_rows = np.zeros((st.capacity, self._lap_rows.shape[1]))
+        pairs.pack_laplacian_rows(st.x, st.rho_pred, st.aux, self._conf_columns, st.n_total, self._lap_rows)
+        args = (st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass,
+                self.conformation_laplacian)
+        if self.deterministic:
+            pairs.compute_field_laplacian_gather(self._lap_rows, self.dim, *args)
+        elif self.dim == 2:
+            pairs.compute_field_laplacian_2d3(self._lap_rows, *args)
+        else:
+            pairs.compute_field_laplacian(self._lap_rows, self.dim, *args)
+
+    def stress(self):
+        """Pi/rho^2 of every row (owned and ghost) from rho_pred and aux; full model: also theta, nhat, chem."""
+        st, d = self.state, self.d
+        nt = st.n_total
+        if not self.full_model:
+            self._stress_isothermal(0, nt)
+            return None
+        theta = st.scratch("theta_rows", (nt,))
+        nhat = st.scratch("nhat_rows", (nt,))
+        chem = st.scratch("chem_rows", (nt,))
+        pairs.compute_stress_rho2_full(st.rho_pred, st.aux, nt, d.C5, d.ideal_pressure, d.pressure_offset,
+                                       self.C3_momentum, self.C4_momentum, d.particle_number_density,
+                                       st.stress_rho2, theta, nhat, chem)
+        return theta, nhat, chem
+
+    def _stress_isothermal(self, lo, hi):
+        """Pi/rho^2 (Eq. 60) of rows [lo, hi) from rho_pred and aux (isothermal model)."""
+        st, d = self.state, self.d
+        pairs.compute_stress_rho2(st.rho_pred[lo:], st.aux[lo:], hi - lo, d.C5, self._pressure_const,
+                                  self.C4_momentum, self._tau_mean, st.stress_rho2[lo:])
+
+    def _update_mean_stress(self, step):
+        """<rho> and <tau> over all particles (a collective; deterministic mode: bitwise the same on any
+        decomposition).
+
+        With these, Pi_i - <Pi> = c_s^2 (rho_i - <rho>) 1 - C4 (tau_i - <tau>): the osmotic C3 and
+        any pressure offset drop out.
+        """
+        st, d = self.state, self.d
+        n, D2 = st.n_owned, self.dim * self.dim
+        if self.deterministic:  # bitwise the same on any decomposition (integer limbs; 8 % of a 4e4 2D step)
+            cols = st.scratch("mean_stress_columns", (n, 1 + D2))
+            cols[:n, 0] = st.rho_pred[:n]
+            cols[:n, 1:] = st.aux[:n, :D2]
+            try:
+                mean = reproducible_sums(self.comm, cols, n) / d.n_particles
+            except ValueError as err:  # raised on every rank alike
+                raise RuntimeGuardError(f"mean stress at step {step} (t = {step * d.dt:.4g}): {err} of density "
+                                        f"or polymer stress: the SPH solution has broken down; reduce run.dt "
+                                        f"(now {d.dt:.4g}) or the shear rate") from None
+        else:  # a float sum: the same to round-off (the run's NaN guard catches a broken state)
+            local = np.empty(1 + D2)
+            local[0] = st.rho_pred[:n].sum()
+            local[1:] = st.aux[:n, :D2].sum(axis=0)
+            mean = self.comm.allreduce_sum(local) / d.n_particles
+        self._rho_mean = mean[0]
+        self._tau_mean[:] = mean[1:]
+        self._pressure_const = -d.C5 * mean[0]
+
+    def left_out_stress(self):
+        """The box-mean stress <Pi> that the momentum equation left out (sph.subtract_mean_stress), else 0."""
+        if not self.subtract_mean_stress:
+            return 0.0
+        d, D = self.d, self.dim
+        return ((d.C5 * self._rho_mean + self.C3_momentum - d.pressure_offset) * np.eye(D)
+                - self.C4_momentum * self._tau_mean.reshape(D, D))
+
+    def _rates_full(self, virials=None):
+        st, d = self.state, self.d
+        theta, nhat, chem = self.stress()
+        self._pair_pass(st.acc, st.drhodt, st.gradv, virials, theta, nhat, chem,
+                        st.dEdt if d.non_isothermal else None, st.dNddt if d.diffusion else None)
+
+    def _rates_isothermal(self, step, halo=None, virials=None):
+        if self.subtract_mean_stress:
+            self._update_mean_stress(step)
+        if self.packed_2d:
+            self._rates_2d(step, halo, virials)
+            return
+        assert halo is None, "only the 2D half-list pass receives the halo between its parts"
+        self.stress()
+        st = self.state
+        self._pair_pass(st.acc, st.drhodt, st.gradv, virials)
+
+    def _pair_pass(self, acc, drhodt, gradv, virials, theta=None, nhat=None, chem=None, dEdt=None, dNdt=None):
+        """The rate loop of this configuration over the current list and rate inputs, into the given outputs
+        (None: not computed), except the 2D isothermal half-list pass (_rates_2d): deterministic mode the
+        gather loop, else the half list, any D with the full model, D = 3 for the isothermal one."""
+        st, d, dom = self.state, self.d, self.domain
+        args = (st.x, st.v_pred, st.rho_pred, st.stress_rho2, st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff,
+                self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, acc, drhodt, gradv, virials)
+        if self.deterministic:
+            pairs.compute_rates_gather(*args, theta, nhat, chem, d.conductivity, d.diffusivity, dEdt, dNdt)
+        elif self.full_model:
+            pairs.compute_rates(*args, theta, nhat, chem, d.conductivity, d.diffusivity, dEdt, dNdt)
+        else:
+            pairs.compute_rates_3d(*args)
+
+    def _rates_2d(self, step, halo, virials=None):
+        """The 2D rates of the paper's model in two parts: owned entries, then (halo in) ghost entries.
+
+        halo: a refresh posted by domain.update_start, received between the parts,
+        or None when the ghosts are current. Either way the sums are bitwise those
+        of one pass (pairs.pair_pass_2d).
+        """
+        st, d = self.state, self.d
+        n = st.n_owned
+        self._grow_rows_2d()
+        self._stress_isothermal(0, n)
+        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, n, self._rows_in)
+        self._pass_2d(False, virials)
+        if halo is not None:
+            self.domain.update_finish(st, halo, step)
+        nt = st.n_total
+        self._stress_isothermal(n, nt)
+        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, nt, self._rows_in)
+        self._pass_2d(True, virials)
+        pairs.finish_rates_2d(self._rows_out, self._rows_self, st.rho_pred, d.mass, n, st.acc, st.drhodt,
+                              st.gradv)
+
+    def _grow_rows_2d(self):
+        st = self.state
+        if self._rows_in.shape[0] < st.capacity:  # grows with the state, not at every rebuild
+            self._rows_in = np.empty((st.capacity, 8))
+            self._rows_out = np.empty((st.capacity, 8))
+            self._rows_self = np.empty((st.capacity, 8))
+
+    def _pass_2d(self, ghosts, virials):
+        """pair_pass_2d over the owned entries of every row (ghosts False: the sums start from zero), or over
+        its ghost entries (True: they continue)."""
+        st, d, dom = self.state, self.d, self.domain
+        n = st.n_owned
+        start, split = dom.nbr_start, dom.nbr_split
+        begin, end = (split[:n], start[1:n + 1]) if ghosts else (start[:n], split[:n])
+        pairs.pair_pass_2d(self._rows_in, self._rows_out, self._rows_self, dom.nbr_rows, begin, end, n, ghosts,
+                           d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length,
+                           virials)
+
+    def pair_virials(self):
+        """The pair virials of the current list and rate inputs (x, v_pred, rho_pred and Pi/rho^2 of the last
+        rate evaluation), by the pass the step runs (so the same sums as a step that summed them); the
+        integrator's acc, drhodt, gradv are left alone."""
+        st = self.state
+        n, D = st.n_owned, self.dim
+        virials = self.virials
+        if self.packed_2d:
+            self._grow_rows_2d()
+            pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, st.n_total, self._rows_in)
+            self._pass_2d(False, virials)
+            self._pass_2d(True, virials)
+        else:
+            self._pair_pass(st.scratch("acc_obs", (n, D)), st.scratch("drhodt_obs", (n,)),
+                            st.scratch("gradv_obs", (n, D, D)), virials)
+        return virials
+
+    def shift(self):
+        """Particle shifting (sph.shifting > 0): nudge owned rows away from crowded places."""
+        st, d, dom = self.state, self.d, self.domain
+        n = st.n_owned
+        if self._grad_c.shape[0] < n:
+            self._grad_c = np.zeros((st.capacity, self.dim))
+        grad_c = (pairs.compute_concentration_gradient_gather if self.deterministic
+                  else pairs.compute_concentration_gradient)
+        grad_c(st.x, st.rho_pred, n, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass,
+               self._grad_c)
+        integrate.shift_particles(st.x, st.v, st.gradv, self._grad_c, n, self.shifting, d.cutoff)
