@@ -131,4 +131,4 @@ def test_decomposition_independence_with_mean_stress(density, comm):
     fields = ("x", "v", "Q", "rho", "acc")
     a, b = gather_state(ref, fields), gather_state(par, fields)
     assert all(np.array_equal(a[f], b[f]) for f in fields)
-    assert np.array_equal(ref._tau_mean, par._tau_mean) and np.abs(ref._tau_mean).max() > 0
+    assert np.array_equal(ref.rates._tau_mean, par.rates._tau_mean) and np.abs(ref.rates._tau_mean).max() > 0

@@ -295,7 +295,7 @@ def _output_cadence(cfg, dt, t_end, n_steps):
                               f"({MAX_STEPS} steps): use at most run.t_end = {t_end:g}")
     ts_every = max(1, int(round(out["timeseries_every"] / dt)))
     # the run lists every output step, and keeps every time-series row, in memory: bound their number
-    snap_every = int(round(out["snapshot_every"] / dt))  # as Simulation.run counts them (0 = none)
+    snap_every = int(round(out["snapshot_every"] / dt))  # as the runner counts them (0 = none)
     ckpt_every = out["checkpoint_every_steps"]
     for key, every, what in (("output.timeseries_every", ts_every, "time-series rows"),
                              ("output.snapshot_every", snap_every, "snapshots"),

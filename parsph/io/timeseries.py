@@ -5,7 +5,7 @@ read it while the run goes on (at most flush_seconds of rows are not yet on
 disk). The writer opens it without HDF5 file locking: with locking, a reader
 that keeps the file open (h5py, HDFView) would make the next append fail.
 A flush that fails keeps its rows and is retried at the next flush; before a
-checkpoint the run flushes and checks (Simulation.run): the rows up to a
+checkpoint the run flushes and checks (runner.py): the rows up to a
 checkpoint are on disk before the checkpoint exists, and the checkpoint records
 how many there are (`timeseries_rows`) and the step of the last one.
 
