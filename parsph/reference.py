@@ -276,18 +276,6 @@ def _timeseries_shape(name: str) -> str:
 
 def output_markdown() -> str:
     """docs/output.md: the datasets of timeseries.h5 and of snapshots, and the checkpoint layout."""
-    reserved = module_constant("io/particles.py", "RESERVED_ATTRS")
-    digests = module_constant("io/particles.py", "DIGESTS")
-    algorithm = module_constant("io/particles.py", "DIGEST_ALGORITHM")
-    version = module_constant("io/checkpoint.py", "CHECKPOINT_VERSION")
-    parameters = [f.name for f in dataclasses.fields(config.Derived) if f.name != "si"]
-    fields = module_constant("state.py", "PARTICLE_FIELDS")
-    optional_groups = [(module_constant("state.py", "ENERGY_FIELDS"), "with the energy equation"),
-                       (module_constant("state.py", "NUMBER_FIELDS"), "with polymer diffusion"),
-                       (module_constant("state.py", "CONFORMATION_FIELDS"),
-                        "with the conformation tensor (`polymer.representation = \"conformation\"`)")]
-    optional = {f for group, _ in optional_groups for f in group}
-    ckpt_attrs = method_dict_keys("simulation.py", "Simulation", "checkpoint_attrs")
     out = [NOTICE, "", "# Output reference", ""]
     out += [
         "What a run writes into its run folder `DIR` (`python -m parsph run --out DIR`), dataset by dataset. "
@@ -300,6 +288,16 @@ def output_markdown() -> str:
         f"Sources: `parsph/io/schema.py` (schema version {schema.SCHEMA_VERSION}), "
         "`parsph/io/particles.py`, `parsph/io/checkpoint.py`.",
         "",
+    ]
+    out += _timeseries_section()
+    out += _snapshot_section()
+    out += _particle_file_section()
+    return "\n".join(out).rstrip("\n") + "\n"
+
+
+def _timeseries_section():
+    parameters = [f.name for f in dataclasses.fields(config.Derived) if f.name != "si"]
+    out = [
         "## Time series",
         "",
         "`DIR/timeseries.h5`: one row every `output.timeseries_every` (the rows are buffered and appended every "
@@ -321,6 +319,12 @@ def output_markdown() -> str:
         "`first_step` when a restart started a new series. The group `parameters` holds, as attributes, "
         "the derived constants of the run: " + ", ".join(_code(p) for p in parameters) + ".",
         "",
+    ]
+    return out
+
+
+def _snapshot_section():
+    out = [
         "## Snapshots",
         "",
         "`DIR/snapshots/snap_<step>.h5`, written at `output.snapshot_every` and at each of "
@@ -339,6 +343,23 @@ def output_markdown() -> str:
         "Root attributes: `schema` (`\"parsph.snapshot\"`), `schema_version`, `parsph_version`, `step`, "
         "`time`, `strain`, `le_offset`, `config`, `run_id`.",
         "",
+    ]
+    return out
+
+
+def _particle_file_section():
+    reserved = module_constant("io/particles.py", "RESERVED_ATTRS")
+    digests = module_constant("io/particles.py", "DIGESTS")
+    algorithm = module_constant("io/particles.py", "DIGEST_ALGORITHM")
+    version = module_constant("io/checkpoint.py", "CHECKPOINT_VERSION")
+    fields = module_constant("state.py", "PARTICLE_FIELDS")
+    optional_groups = [(module_constant("state.py", "ENERGY_FIELDS"), "with the energy equation"),
+                       (module_constant("state.py", "NUMBER_FIELDS"), "with polymer diffusion"),
+                       (module_constant("state.py", "CONFORMATION_FIELDS"),
+                        "with the conformation tensor (`polymer.representation = \"conformation\"`)")]
+    optional = {f for group, _ in optional_groups for f in group}
+    ckpt_attrs = method_dict_keys("simulation.py", "Simulation", "checkpoint_attrs")
+    out = [
         "## Particle files (snapshots and checkpoints)",
         "",
         "Snapshots and checkpoints are written by all ranks into one HDF5 file, each rank its block of "
@@ -375,7 +396,7 @@ def output_markdown() -> str:
         "list rebuilds, Lees-Edwards crossings, FENE scheme counts).",
         "",
     ]
-    return "\n".join(out).rstrip("\n") + "\n"
+    return out
 
 
 # ----------------------------------------------------------------------------- pages

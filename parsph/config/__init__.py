@@ -17,7 +17,8 @@ from .presets import (DISCRETISATIONS, PRESETS, SMOOTH_CONFORMATION_DIFFUSIVITY,
                       discretisation_assignments, load_discretised, preset_values)
 from .resolve import Derived, resolve, shear_protocol
 from .schema import (INT_RANGES, K_BOLTZMANN, MAX_OUTPUTS, MAX_PARTICLES, MAX_STEPS, REDUCED_ENERGY, REDUCED_FLUID,
-                     REDUCED_POLYMER, SCHEMA, SI_ENERGY, SI_FLUID, SI_POLYMER, SPRING_IDS, Param, defaults)
+                     REDUCED_POLYMER, SCHEMA, SI_ENERGY, SI_FLUID, SI_POLYMER, Param, defaults)
+from ..models.springs import SPRING_IDS
 from .timestep import TIME_STEP_LIMITS
 
 __all__ = ["ConfigError", "Derived", "DISCRETISATIONS", "INT_RANGES", "K_BOLTZMANN", "MAX_OUTPUTS", "MAX_PARTICLES",

@@ -12,6 +12,9 @@ import math
 
 from ..errors import ConfigError
 from ..models.constitutive import law_of
+from ..models.number import check_number
+from ..models.polymer import check_polymer
+from ..models.solvent import check_solvent
 from ..models.springs import spring_of
 from . import units
 from .lattice import _check_particles, _fmt, _neighbours, _short, lattice_shape
@@ -68,6 +71,7 @@ class Derived:
     max_shear_rate: float
     dt: float
     dt_limit: float
+    dt_limits: str  # the names of the limits of config/timestep.py that apply (finite), comma-separated
     n_steps: int
     timeseries_every: int
     si: dict
@@ -105,7 +109,8 @@ def _resolve(cfg: dict) -> Derived:
                    **viscosity, c_s=c_s, C1=5.0 * eta / 3.0, C2=C2, C3=C3,
                    pressure_offset=cfg["fluid"]["pressure_offset"], C4=C4, C5=C5, eta_p=C3, psi_1=2.0 * C3,
                    Q2_eq=d * C2 ** 2, shear_rate=protocol.shear_rate, **polymer, **energy,
-                   max_shear_rate=protocol.max_shear_rate(), dt=step["dt"], dt_limit=step["dt_limit"], **run, si=si)
+                   max_shear_rate=protocol.max_shear_rate(), dt=step["dt"], dt_limit=step["dt_limit"],
+                   dt_limits=",".join(k for k, v in step["automatic"].items() if math.isfinite(v)), **run, si=si)
 
 
 def _box(cfg):
@@ -165,41 +170,16 @@ def _viscosity(cfg, dim, eta, zeta_b, src):
 def _polymer(cfg, n, C2, dim):
     """Dumbbells: samples or conformation tensor, spring law, conformation and number diffusion."""
     po, en, sph = cfg["polymer"], cfg["energy"], cfg["sph"]
+    check_polymer(cfg, n, MAX_PARTICLES)
+    spring, law = spring_of(cfg), law_of(cfg)
     K = po["dumbbells_per_particle"]
-    if K < 1:
-        raise ConfigError(f"polymer.dumbbells_per_particle = {K}: use at least 1 (1 = the model of Sec. VI)")
-    if n * K > MAX_PARTICLES:
-        raise ConfigError(f"polymer.dumbbells_per_particle = {K} with {n} particles is {n * K:.3g} sample "
-                          f"dumbbells, more than any machine can hold: at most 2^53 = {MAX_PARTICLES} in all")
-    spring = spring_of(cfg)
-    spring.check(cfg)
     conformation = po["representation"] == "conformation"
-    if conformation:
-        other = [f"{k} = {v!r}" for k, v, ok in (
-            ("polymer.spring", po["spring"], po["spring"] == "hookean"),
-            ("energy.model", en["model"], en["model"] == "isothermal"),
-            ("polymer.diffusion", po["diffusion"], not po["diffusion"])) if not ok]
-        if other:
-            raise ConfigError(f"polymer.representation = 'conformation' is the Hookean isothermal model without "
-                              f"diffusion (its closed moment equation); {', '.join(other)} needs "
-                              f"representation = 'samples'")
-    law = law_of(cfg)
-    if law.name != "oldroyd_b" and not conformation:
-        raise ConfigError(f"polymer.constitutive = {law.name!r} is a law of the conformation tensor: set "
-                          "polymer.representation = 'conformation' (sample dumbbells follow polymer.spring)")
-    law.check(cfg)
     conf_diffusivity = po["conformation_diffusivity"]
-    if conf_diffusivity < 0:
-        raise ConfigError(f"polymer.conformation_diffusivity = {conf_diffusivity}: must be >= 0 (0 = off)")
-    if conf_diffusivity > 0 and not conformation:
-        raise ConfigError(f"polymer.conformation_diffusivity = {conf_diffusivity} acts on the conformation tensor: "
-                          "set polymer.representation = 'conformation', or the diffusivity to 0")
     if sph["subtract_mean_stress"] and (en["model"] != "isothermal" or po["diffusion"]):
         raise ConfigError("sph.subtract_mean_stress = true is implemented for the isothermal model without "
                           "diffusion (the energy equation needs the work of the whole stress): set it to false, "
                           "or energy.model = 'isothermal' and polymer.diffusion = false")
-    if po["diffusivity"] < 0:
-        raise ConfigError(f"polymer.diffusivity = {po['diffusivity']}: must be >= 0 (0 = Eq. 54, C2^2/4)")
+    check_number(cfg)
     diffusivity = (po["diffusivity"] if po["diffusivity"] > 0 else 0.25 * C2 ** 2) if po["diffusion"] else 0.0
     return {"dumbbells_per_particle": K, "conformation": conformation, "conformation_diffusivity": conf_diffusivity,
             "spring_id": spring.spring_id, "constitutive_id": law.law_id,
@@ -211,21 +191,11 @@ def _polymer(cfg, n, C2, dim):
 
 def _energy(cfg, si):
     """The energy equation (non-isothermal model) and its solvent pressure law."""
-    en, fl = cfg["energy"], cfg["fluid"]
+    en = cfg["energy"]
     non_iso = en["model"] == "non_isothermal"
     c_v, kappa = units.energy_constants(cfg, si, strict=non_iso)
-    if non_iso:
-        if c_v <= 0:
-            raise ConfigError(f"energy.c_v = {c_v}: the specific heat must be positive")
-        if kappa < 0:
-            raise ConfigError(f"energy.conductivity = {kappa}: must be >= 0")
-        if en["initial_temperature"] <= 0:
-            raise ConfigError(f"energy.initial_temperature = {en['initial_temperature']}: must be positive [T0]")
+    check_solvent(cfg, c_v, kappa)
     ideal = non_iso and en["pressure"] == "ideal"
-    if ideal and fl["pressure_offset"] != 0:
-        # T = E/(m c_v) and the entropy assume P = rho R T: an offset would put P0 dV into E
-        raise ConfigError(f"fluid.pressure_offset = {fl['pressure_offset']} with energy.pressure = 'ideal': the ideal "
-                          "solvent has P = rho R T; set the offset to 0, or use energy.pressure = 'isothermal'")
     return {"non_isothermal": non_iso, "ideal_pressure": ideal, "c_v": c_v, "conductivity": kappa if non_iso else 0.0,
             "initial_temperature": en["initial_temperature"] if non_iso else 1.0,
             "particle_number_density": non_iso or cfg["polymer"]["diffusion"]}

@@ -12,7 +12,7 @@ import copy
 import dataclasses
 
 from ..models.constitutive import LAWS
-from ..models.springs import SPRING_IDS, SPRINGS
+from ..models.springs import SPRINGS
 
 K_BOLTZMANN = 1.380649e-23  # [J/K]
 

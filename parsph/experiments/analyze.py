@@ -174,6 +174,16 @@ def analyse_run(folder, steady_after=None, block_time=None):
         rec["note"] = (rec.get("note", "") + "; " if rec.get("note") else "") + \
             f"no data after steady_after = {t_min:g} yet (t = {t[-1]:.4g})"
         return rec
+    _add_steady_statistics(rec, ts, par, t_min, bt)
+    rec["acceptance"] = acceptance(rec)
+    rec["verdict"] = verdict(rec["acceptance"])
+    return rec
+
+
+def _add_steady_statistics(rec, ts, par, t_min, bt):
+    """The block means of the steady window (t >= t_min, blocks of bt), the solvent noise and the
+    start-up bias of that window into rec."""
+    t, dim, gdot, C2, C3, C4 = ts["time"], rec["dim"], rec["gdot"], rec["C2"], rec["C3"], rec["C4"]
     s = analysis.steady_summary(ts, dim, gdot, C2, C4, t_min, bt)
     for q in ("tau_xy", "N1", "eta_p", "psi_1", "Q2_ratio", "shear_rate_sph"):
         if q in s:
@@ -200,9 +210,6 @@ def analyse_run(folder, steady_after=None, block_time=None):
                 (f"the start-up transient is not over at t = {t0:.3g}: the Hookean start-up alone makes this window "
                  f"{100 * rec['startup_bias']['eta_p']:+.1f} % in eta_p, {100 * rec['startup_bias']['psi_1']:+.1f} % "
                  f"in Psi_1 (use a later --steady-after)")
-    rec["acceptance"] = acceptance(rec)
-    rec["verdict"] = verdict(rec["acceptance"])
-    return rec
 
 
 def _rate_from_name(name):

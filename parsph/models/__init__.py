@@ -45,6 +45,11 @@ class Models:
         return self.solvent.fields + self.number.fields + self.polymer.fields
 
     @property
+    def dt_limits(self):
+        """Names of the time-step limits (config/timestep.TIME_STEP_LIMITS) that the models bring."""
+        return tuple(dict.fromkeys(self.solvent.dt_limits + self.number.dt_limits + self.polymer.dt_limits))
+
+    @property
     def aux_width(self):
         D2 = self.d.dim ** 2
         return D2 + 3 if self.extended_aux else D2

@@ -5,6 +5,7 @@ Reduced units: N^d in N0 = n0 m/rho0 (1 = uniform), D_p in L0^2/lambda_H.
 """
 from __future__ import annotations
 
+from ..errors import ConfigError
 from ..kernels import integrate
 from ..state import NUMBER_FIELDS
 
@@ -49,6 +50,13 @@ class NumberDiffusion(UniformNumber):
 
     def second_half(self, state, n, dt):
         integrate.second_half_scalar(state.Nd, state.dNddt, n, dt)
+
+
+def check_number(cfg):
+    """The refusals of the number diffusion (ConfigError)."""
+    po = cfg["polymer"]
+    if po["diffusivity"] < 0:
+        raise ConfigError(f"polymer.diffusivity = {po['diffusivity']}: must be >= 0 (0 = Eq. 54, C2^2/4)")
 
 
 def number_of(d, cfg):

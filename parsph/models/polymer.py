@@ -12,8 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..kernels import conformation, dumbbells, integrate
 from ..state import CONFORMATION_FIELDS
+from .constitutive import law_of
+from .springs import spring_of
 
 
 class SampleDumbbells:
@@ -21,6 +24,7 @@ class SampleDumbbells:
     sum_k f(Q_k) Q_k Q_k, with deviates keyed by (seed, step, gid, sample)."""
     name = "samples"
     fields = ()
+    dt_limits = ("relaxation",)
     snapshot_fields = ()
     carries_conformation = False
 
@@ -81,6 +85,8 @@ class ConformationTensor(SampleDumbbells):
         self.law_id = d.constitutive_id
         self.law_parameter = d.constitutive_parameter
         self.diffusivity = d.conformation_diffusivity
+        if self.diffusivity > 0.0:
+            self.dt_limits = ("relaxation", "conformation diffusion")
 
     def update(self, state, n, dt, step, theta, rates):
         super().update(state, n, dt, step, theta, rates)  # the tracers
@@ -109,6 +115,40 @@ class ConformationTensor(SampleDumbbells):
     def moment_sums(self, state, n):
         """sum_i c_i (D, D): the time series' QQ_mean and Q2_mean are those of c, not of the tracers."""
         return state.conf[:n].sum(axis=0)
+
+
+def check_polymer(cfg, n_particles, max_samples):
+    """The refusals of the polymer representation, its spring and constitutive laws (ConfigError)."""
+    po, en = cfg["polymer"], cfg["energy"]
+    K = po["dumbbells_per_particle"]
+    if K < 1:
+        raise ConfigError(f"polymer.dumbbells_per_particle = {K}: use at least 1 (1 = the model of Sec. VI)")
+    if n_particles * K > max_samples:
+        raise ConfigError(f"polymer.dumbbells_per_particle = {K} with {n_particles} particles is "
+                          f"{n_particles * K:.3g} sample dumbbells, more than any machine can hold: at most "
+                          f"2^53 = {max_samples} in all")
+    spring_of(cfg).check(cfg)
+    conformation = po["representation"] == "conformation"
+    if conformation:
+        other = [f"{k} = {v!r}" for k, v, ok in (
+            ("polymer.spring", po["spring"], po["spring"] == "hookean"),
+            ("energy.model", en["model"], en["model"] == "isothermal"),
+            ("polymer.diffusion", po["diffusion"], not po["diffusion"])) if not ok]
+        if other:
+            raise ConfigError(f"polymer.representation = 'conformation' is the Hookean isothermal model without "
+                              f"diffusion (its closed moment equation); {', '.join(other)} needs "
+                              f"representation = 'samples'")
+    law = law_of(cfg)
+    if law.name != "oldroyd_b" and not conformation:
+        raise ConfigError(f"polymer.constitutive = {law.name!r} is a law of the conformation tensor: set "
+                          "polymer.representation = 'conformation' (sample dumbbells follow polymer.spring)")
+    law.check(cfg)
+    conf_diffusivity = po["conformation_diffusivity"]
+    if conf_diffusivity < 0:
+        raise ConfigError(f"polymer.conformation_diffusivity = {conf_diffusivity}: must be >= 0 (0 = off)")
+    if conf_diffusivity > 0 and not conformation:
+        raise ConfigError(f"polymer.conformation_diffusivity = {conf_diffusivity} acts on the conformation tensor: "
+                          "set polymer.representation = 'conformation', or the diffusivity to 0")
 
 
 def polymer_of(d, cfg, spring, law, plain_aux):

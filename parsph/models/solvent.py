@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..kernels import integrate
 from ..state import ENERGY_FIELDS
 
@@ -46,8 +47,11 @@ class NonIsothermalSolvent(IsothermalSolvent):
     name = "non_isothermal"
     fields = ENERGY_FIELDS
     aux_columns = ("theta",)
-    dt_limits = ("acoustic", "viscous", "heat")
     evolves_energy = True
+
+    @property
+    def dt_limits(self):
+        return ("acoustic", "viscous", "heat") if self.d.conductivity > 0 else ("acoustic", "viscous")
 
     def temperature(self, state, n):
         return state.E[:n] / (self.d.mass * self.d.c_v)
@@ -72,6 +76,23 @@ class NonIsothermalSolvent(IsothermalSolvent):
             return 0.0
         return float(d.mass * np.sum(d.c_v * np.log(theta) - d.C5 * np.log(state.rho[:n])
                                      + d.C3 * Nd * (1.0 - np.log(nhat) - phi[:n])))
+
+
+def check_solvent(cfg, c_v, conductivity):
+    """The refusals of the solvent model (ConfigError); c_v and conductivity in reduced units."""
+    en, fl = cfg["energy"], cfg["fluid"]
+    if en["model"] == "non_isothermal":
+        if c_v <= 0:
+            raise ConfigError(f"energy.c_v = {c_v}: the specific heat must be positive")
+        if conductivity < 0:
+            raise ConfigError(f"energy.conductivity = {conductivity}: must be >= 0")
+        if en["initial_temperature"] <= 0:
+            raise ConfigError(f"energy.initial_temperature = {en['initial_temperature']}: must be positive [T0]")
+        if en["pressure"] == "ideal" and fl["pressure_offset"] != 0:
+            # T = E/(m c_v) and the entropy assume P = rho R T: an offset would put P0 dV into E
+            raise ConfigError(f"fluid.pressure_offset = {fl['pressure_offset']} with energy.pressure = 'ideal': the "
+                              "ideal solvent has P = rho R T; set the offset to 0, or use energy.pressure = "
+                              "'isothermal'")
 
 
 def solvent_of(d):
