@@ -290,7 +290,12 @@ class Runner:
                 failure = str(e)
             except OSError as e:
                 failure = f"cannot write the run folder {sim.out_dir}: {e}"
+            except Exception as e:  # a bug: every rank must stop, not wait for rank 0 at the bcast
+                failure = e
         failure, self.timeseries.new_series = sim.comm.bcast((failure, self.timeseries.new_series))
+        if isinstance(failure, Exception):
+            raise RuntimeError(f"opening the time series failed on rank 0: {type(failure).__name__}: "
+                               f"{failure}") from (failure if sim.comm.rank == 0 else None)
         if failure:
             raise CheckpointError(failure)
 
