@@ -239,7 +239,7 @@ class Runner:
         self.checkpoints = CheckpointOutput(sim, self.timeseries)
         self.progress = None  # made when the loop starts: it measures the speed from there
         # the rate evaluation of an observed step also sums the pair virials (no second pass on output steps)
-        sim.virials_at = self.timeseries.due
+        sim.stepper.virials_at = self.timeseries.due
 
     def run(self):
         sim, comm = self.sim, self.sim.comm

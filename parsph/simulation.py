@@ -118,23 +118,6 @@ class Simulation:
         return self.step * self.dt
 
     @property
-    def virials_at(self):
-        return self.stepper.virials_at
-
-    @virials_at.setter
-    def virials_at(self, predicate):
-        """predicate(step) True when the time series observes `step` (its rate pass then sums the virials)."""
-        self.stepper.virials_at = predicate
-
-    @property
-    def overlap(self):
-        return self.stepper.overlap
-
-    @overlap.setter
-    def overlap(self, value):
-        self.stepper.overlap = value
-
-    @property
     def fene_counts(self):
         """[FENE predictor reached Q0, sample updates] on this rank."""
         return self.models.polymer.counts

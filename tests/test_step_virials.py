@@ -1,4 +1,4 @@
-"""Pair virials summed by the step: on the steps that Simulation.virials_at names (the run loop's output
+"""Pair virials summed by the step: on the steps that Stepper.virials_at names (the run loop's output
 steps) the rate evaluation also sums the pair virials, and observables() reads them instead of a pass of
 its own. Both ways run the same loop over the same inputs, so the time-series rows are bitwise the same,
 and summing the virials changes nothing else of the step."""
@@ -33,7 +33,7 @@ def observed_run(dim, extra, hook, comm=None, blocks=3):
     cfg = reduced_config(n_side=20 if dim == 2 else 9, dim=dim, shear_rate=2.0, C2=0.3, C4=3.0, extra=extra)
     sim = Simulation(cfg, comm=comm, **quiet)
     if hook:
-        sim.virials_at = lambda s: s % EVERY == 0
+        sim.stepper.virials_at = lambda s: s % EVERY == 0
     rows, by_step = [], []
     for _ in range(blocks):
         sim.advance(EVERY)

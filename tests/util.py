@@ -92,14 +92,14 @@ def two_particle_systems(rng, K, dim, rc):
 
 
 def overlapped_and_blocking(cfg, chunks, comm=None):
-    """The same run twice, with the overlapped step and with the blocking step (sim.overlap), each
-    advanced by advance(c) for c in chunks. Returns ((overlapped, blocking), the default sim.overlap)."""
+    """The same run twice, with the overlapped step and with the blocking step (sim.stepper.overlap), each
+    advanced by advance(c) for c in chunks. Returns ((overlapped, blocking), the default sim.stepper.overlap)."""
     from parsph.simulation import Simulation
     runs, default = [], []
     for overlap in (True, False):
         sim = Simulation(cfg, comm=comm, log=lambda *a: None)
-        default.append(sim.overlap)
-        sim.overlap = overlap
+        default.append(sim.stepper.overlap)
+        sim.stepper.overlap = overlap
         for c in chunks:
             sim.advance(c)
         runs.append(sim)
