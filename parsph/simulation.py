@@ -246,8 +246,8 @@ class Simulation:
         self._virials_step = self.step if observed else None
         if self.body_force_id:
             forces.add_body_force(st.x, st.acc, st.n_owned, self.body_force_id, self.body_force, d.lengths[1])
-        if self.conformation_diffusivity > 0.0:
-            self._conformation_laplacian()
+        if self.conformation_diffusivity > 0.0 and (self.full_model or self.dim != 2 or self.deterministic):
+            self._conformation_laplacian()  # else _rates_2d summed it with the rates
 
     def _virials_buffer(self):
         """(2, D, D): the conservative and friction pair virials of the last pass that summed them."""
@@ -261,6 +261,7 @@ class Simulation:
         st, d, dom = self.state, self.d, self.domain
         if self._lap_conf.shape[0] < st.capacity:
             self._lap_conf = np.zeros((st.capacity, self._lap_conf.shape[1]))
+        if self._lap_rows.shape[0] < st.capacity:  # (_grow_rows_2d grows _lap_conf alone)
             self._lap_rows = np.zeros((st.capacity, self._lap_rows.shape[1]))
         pairs.pack_laplacian_rows(st.x, st.rho_pred, st.aux, self._conf_columns, st.n_total, self._lap_rows)
         args = (st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, self._lap_conf)
@@ -369,26 +370,31 @@ class Simulation:
         st, d = self.state, self.d
         n = st.n_owned
         self._grow_rows_2d()
+        # conformation diffusion: lap(c) from the same x, rho_pred and aux, in the same pass (bitwise)
+        field, lap = (st.aux, self._lap_conf) if self.conformation_diffusivity > 0.0 else (None, None)
         self._stress_isothermal(0, n)
-        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, n, self._rows_in)
-        self._pass_2d(False, virials)
+        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, n, self._rows_in, field)
+        self._pass_2d(False, virials, lap)
         if halo is not None:
             self.domain.update_finish(st, halo, self.step)
         nt = st.n_total
         self._stress_isothermal(n, nt)
-        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, nt, self._rows_in)
-        self._pass_2d(True, virials)
+        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, nt, self._rows_in, field)
+        self._pass_2d(True, virials, lap)
         pairs.finish_rates_2d(self._rows_out, self._rows_self, st.rho_pred, d.mass, n, st.acc, st.drhodt,
                               st.gradv)
 
     def _grow_rows_2d(self):
         st = self.state
         if self._rows_in.shape[0] < st.capacity:  # grows with the state, not at every rebuild
-            self._rows_in = np.empty((st.capacity, 8))
+            self._rows_in = np.empty((st.capacity, 11 if self.conformation_diffusivity > 0.0 else 8))
+            lap = np.zeros((st.capacity, self._lap_conf.shape[1]))
+            lap[:self._lap_conf.shape[0]] = self._lap_conf  # the next step still reads lap(c)
+            self._lap_conf = lap
             self._rows_out = np.empty((st.capacity, 8))
             self._rows_self = np.empty((st.capacity, 8))
 
-    def _pass_2d(self, ghosts, virials):
+    def _pass_2d(self, ghosts, virials, lap=None):
         """pair_pass_2d over the owned entries of every row (ghosts False: the sums start from zero), or over
         its ghost entries (True: they continue)."""
         st, d, dom = self.state, self.d, self.domain
@@ -397,7 +403,7 @@ class Simulation:
         begin, end = (split[:n], start[1:n + 1]) if ghosts else (start[:n], split[:n])
         pairs.pair_pass_2d(self._rows_in, self._rows_out, self._rows_self, dom.nbr_rows, begin, end, n, ghosts,
                            d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length,
-                           virials)
+                           virials, lap)
 
     def _pair_virials(self):
         """The pair virials of the current list and rate inputs (x, v_pred, rho_pred and Pi/rho^2 of the last

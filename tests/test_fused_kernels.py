@@ -1,0 +1,95 @@
+"""The step's fast 2D loops against the plain loops they replace: bitwise the same sums.
+
+- pairs._density_sum_2d (what compute_density_sum runs for D = 2: compacted rows, vectorised W)
+  against the plain loop _density_sum_nd;
+- the conformation Laplacian summed inside pairs.pair_pass_2d (lap=...) against
+  compute_field_laplacian_2d3, in one part and in the step's two parts (owned entries, then ghost
+  entries), and the rates of the fused pass against the pass without it;
+- Simulation: the lap(c) the 2D step leaves against a separate _conformation_laplacian.
+"""
+import numpy as np
+import pytest
+
+from parsph import config
+from parsph.kernels import pairs
+from parsph.simulation import Simulation
+
+quiet = dict(log=lambda *a: None)
+
+
+def _smooth_sim(n_side=24, steps=60, shear_rate=10.0):
+    """A sheared, disordered smooth-preset box (conformation tensor, summation density, Wendland, D_c)."""
+    rc = np.sqrt(51 / (n_side ** 2 * np.pi))
+    sets = [f"sph.n_particles={n_side ** 2}", f"sph.cutoff={rc:.6f}", f"sph.skin={0.25 * rc:.6f}",
+            "run.dt=0.0015", "run.t_end=10", "run.progress_seconds=0", "output.checkpoint_wall_hours=0",
+            f"lees_edwards.shear_rate={shear_rate}"]
+    sim = Simulation(config.load_discretised(None, sets, "smooth"), **quiet)
+    sim.advance(steps)
+    return sim
+
+
+@pytest.mark.parametrize("kernel_id", [0, 1])
+def test_density_2d_is_the_plain_loop_bitwise(kernel_id):
+    sim = _smooth_sim()
+    st, d, dom = sim.state, sim.d, sim.domain
+    # coincident particles (r = 0 counts in the summation density) and entries beyond rc both occur
+    x = st.x.copy()
+    x[5] = x[dom.nbr_rows[dom.nbr_start[5]]]
+    out = {}
+    for name, kernel in (("2d", pairs._density_sum_2d), ("nd", pairs._density_sum_nd),
+                         ("public", pairs.compute_density_sum)):
+        rho = np.full(st.capacity, np.nan)
+        kernel(x, st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff, sim.cw, kernel_id, d.mass, rho)
+        out[name] = rho[:st.n_owned]
+    assert np.all(np.isfinite(out["nd"]))
+    assert np.array_equal(out["2d"], out["nd"])
+    assert np.array_equal(out["public"], out["nd"])
+
+
+def _rows(sim, field):
+    st = sim.state
+    P = np.zeros((st.n_total, 11))
+    pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, st.n_total, P, field)
+    return P
+
+
+@pytest.mark.parametrize("split", [False, True])
+def test_laplacian_in_the_pair_pass_is_the_laplacian_pass_bitwise(split):
+    sim = _smooth_sim()
+    st, d, dom = sim.state, sim.d, sim.domain
+    n, nt = st.n_owned, st.n_total
+    rng = np.random.default_rng(3)
+    field = st.aux.copy()
+    field[:nt] += rng.normal(size=(nt, 4)) * 0.1  # a rough field: every term matters
+    field[:nt, 2] = field[:nt, 1]
+    # reference: the separate Laplacian pass
+    lap_rows = np.zeros((nt, 6))
+    pairs.pack_laplacian_rows(st.x, st.rho_pred, field, np.array([0, 1, 3]), nt, lap_rows)
+    ref = np.zeros((n, 3))
+    pairs.compute_field_laplacian_2d3(lap_rows, n, dom.nbr_start, dom.nbr_rows, d.cutoff, sim.cw, sim.kernel_id,
+                                      d.mass, ref)
+    P = _rows(sim, field)
+    outs = {}
+    for with_lap in (False, True):
+        O = np.zeros((n, 8))
+        S = np.zeros((n, 8))
+        lap = np.full((n, 3), np.nan) if with_lap else None
+        args = (d.cutoff, sim.cw, sim.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length, None, lap)
+        if split:  # the step's two parts
+            pairs.pair_pass_2d(P, O, S, dom.nbr_rows, dom.nbr_start[:n], dom.nbr_split[:n], n, False, *args)
+            pairs.pair_pass_2d(P, O, S, dom.nbr_rows, dom.nbr_split[:n], dom.nbr_start[1:n + 1], n, True, *args)
+        else:
+            pairs.pair_pass_2d(P, O, S, dom.nbr_rows, dom.nbr_start[:n], dom.nbr_start[1:n + 1], n, False, *args)
+        outs[with_lap] = (O, S, lap)
+    assert np.array_equal(outs[True][2], ref)
+    assert np.array_equal(outs[True][0], outs[False][0]) and np.array_equal(outs[True][1], outs[False][1])
+    assert np.any(ref != 0.0)
+
+
+def test_step_laplacian_is_the_separate_pass_bitwise():
+    sim = _smooth_sim(steps=40)
+    sim._rates()
+    fused = sim._lap_conf[:sim.state.n_owned].copy()
+    sim._conformation_laplacian()
+    assert np.array_equal(fused, sim._lap_conf[:sim.state.n_owned])
+    assert np.any(fused != 0.0)
