@@ -224,6 +224,30 @@ def compact_near_2d(X, nbr_rows, lo, hi, i, rc2, near_row, near_dx0, near_dx1, n
 
 
 @njit(inline="always")
+def compact_near_rows_2d(P, nbr_rows, lo, hi, i, rc2, near_row, near_dx0, near_dx1, near_r2, near_dv0, near_dv1):
+    """compact_near_2d over packed rows (pack_rows_2d: P[:, 0:4] = x, y, v_x, v_y), with the velocity
+    differences v_ij too (the same cache line as x_j): the inputs of the row's vectorised loop."""
+    xi0 = P[i, 0]
+    xi1 = P[i, 1]
+    vi0 = P[i, 2]
+    vi1 = P[i, 3]
+    m = 0
+    for k in range(lo, hi):
+        j = nbr_rows[k]
+        dx0 = xi0 - P[j, 0]
+        dx1 = xi1 - P[j, 1]
+        r2 = dx0 * dx0 + dx1 * dx1
+        near_row[m] = j
+        near_dx0[m] = dx0
+        near_dx1[m] = dx1
+        near_r2[m] = r2
+        near_dv0[m] = vi0 - P[j, 2]
+        near_dv1[m] = vi1 - P[j, 3]
+        m += 1 if (r2 < rc2 and r2 > 0.0) else 0
+    return m
+
+
+@njit(inline="always")
 def pair_coefficients(F, r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, mass, visc_ab, form):
     """(m F, cv = m F/(rho_i rho_j), fe = friction_e) of a pair within rc, in the rounding of `form`.
     (F = sph.pair_f comes first in the loops: its square root then overlaps the velocity loads, 2 %
@@ -356,8 +380,11 @@ def compute_stress_rho2_full(rho, aux, n_rows, pressure_coef, ideal, pressure_of
 #   [x, y, v_x, v_y, rho, S_xx, S_xy, S_yy] and the Newton's-third-law sums go to rows_out
 #   (>= n_owned, 8): a neighbour costs one cache line to read and one to update;
 # - the list entries within rc are first compacted without a branch (the cut-off test is
-#   unpredictable once particles are disordered), then the pair terms run over them.
-# Together about 30 % faster than the plain form at 4e4 particles (measured side by side).
+#   unpredictable once particles are disordered), with x_ij, r^2 and v_ij, then the pair terms run
+#   over them.
+# Together about 30 % faster than the plain form at 4e4 particles (measured side by side); the square
+# root of F and the division of friction_e, computed in a vectorised loop over the compacted row
+# before the sums, another 20 % (bitwise the same values: the same IEEE operations per pair).
 # A step is pack_rows_2d + pair_pass_2d + finish_rates_2d (Simulation._rates_2d); a parallel
 # step makes the first two in two parts, owned entries and then ghost entries, with bitwise
 # the result of one pass. The stress is taken as symmetric (S_yx = S_xy).
@@ -423,13 +450,25 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
     near_dx0 = np.empty(max_row_length)
     near_dx1 = np.empty(max_row_length)
     near_r2 = np.empty(max_row_length)
+    near_dv0 = np.empty(max_row_length)
+    near_dv1 = np.empty(max_row_length)
+    near_F = np.empty(max_row_length)
+    near_vr = np.empty(max_row_length)
+    near_fe = np.empty(max_row_length)
     vrow = np.zeros((2, 2, 2))  # virial sums of row i: conservative, friction
     for i in range(n_owned):
         if begin[i] == end[i]:
             continue
-        m = compact_near_2d(P, nbr_rows, begin[i], end[i], i, rc2, near_row, near_dx0, near_dx1, near_r2)
-        vi0 = P[i, 2]
-        vi1 = P[i, 3]
+        m = compact_near_rows_2d(P, nbr_rows, begin[i], end[i], i, rc2, near_row, near_dx0, near_dx1, near_r2,
+                                 near_dv0, near_dv1)
+        # the square roots and divisions of the row's pairs (F, friction_e) in a loop over contiguous
+        # scratch, which vectorises: the same operations on the same operands, so the same values
+        for q in range(m):
+            r2 = near_r2[q]
+            vr = near_dv0[q] * near_dx0[q] + near_dv1[q] * near_dx1[q]
+            near_F[q] = pair_f(r2, inv_rc, f0, kernel_id)
+            near_vr[q] = vr
+            near_fe[q] = friction_e(visc_ab, vr, r2)
         rhoi = P[i, 4]
         inv_rhoi = 1.0 / rhoi
         sxx = P[i, 5]
@@ -454,14 +493,15 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
             j = near_row[q]
             dx0 = near_dx0[q]
             dx1 = near_dx1[q]
-            r2 = near_r2[q]
-            F = pair_f(r2, inv_rc, f0, kernel_id)
-            dv0 = vi0 - P[j, 2]
-            dv1 = vi1 - P[j, 3]
-            vr = dv0 * dx0 + dv1 * dx1
+            F = near_F[q]
+            dv0 = near_dv0[q]
+            dv1 = near_dv1[q]
+            vr = near_vr[q]
+            fe = near_fe[q]
             rhoj = P[j, 4]
             inv_rhoj = 1.0 / rhoj
-            mF, cv, fe = pair_coefficients(F, r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, mass, visc_ab, MUL)
+            mF = mass * F  # pair_coefficients, with fe from the vectorised loop
+            cv = over_rho_pair(mF, rhoi, rhoj, inv_rhoi, inv_rhoj, MUL)
             txx = sxx + P[j, 5]
             txy = sxy + P[j, 6]
             tyy = syy + P[j, 7]
