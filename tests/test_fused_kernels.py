@@ -17,6 +17,12 @@ from parsph.simulation import Simulation
 quiet = dict(log=lambda *a: None)
 
 
+def same_bits(a, b):
+    """a and b hold the same float64 bit patterns (np.array_equal would let -0.0 == 0.0 pass)."""
+    a, b = np.ascontiguousarray(a), np.ascontiguousarray(b)
+    return a.shape == b.shape and np.array_equal(a.view(np.uint64), b.view(np.uint64))
+
+
 def _smooth_sim(n_side=24, steps=60, shear_rate=10.0):
     """A sheared, disordered smooth-preset box (conformation tensor, summation density, Wendland, D_c)."""
     rc = np.sqrt(51 / (n_side ** 2 * np.pi))
@@ -42,8 +48,8 @@ def test_density_2d_is_the_plain_loop_bitwise(kernel_id):
         kernel(x, st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff, sim.cw, kernel_id, d.mass, rho)
         out[name] = rho[:st.n_owned]
     assert np.all(np.isfinite(out["nd"]))
-    assert np.array_equal(out["2d"], out["nd"])
-    assert np.array_equal(out["public"], out["nd"])
+    assert same_bits(out["2d"], out["nd"])
+    assert same_bits(out["public"], out["nd"])
 
 
 def _rows(sim, field):
@@ -81,8 +87,8 @@ def test_laplacian_in_the_pair_pass_is_the_laplacian_pass_bitwise(split):
         else:
             pairs.pair_pass_2d(P, O, S, dom.nbr_rows, dom.nbr_start[:n], dom.nbr_start[1:n + 1], n, False, *args)
         outs[with_lap] = (O, S, lap)
-    assert np.array_equal(outs[True][2], ref)
-    assert np.array_equal(outs[True][0], outs[False][0]) and np.array_equal(outs[True][1], outs[False][1])
+    assert same_bits(outs[True][2], ref)
+    assert same_bits(outs[True][0], outs[False][0]) and same_bits(outs[True][1], outs[False][1])
     assert np.any(ref != 0.0)
 
 
@@ -91,5 +97,29 @@ def test_step_laplacian_is_the_separate_pass_bitwise():
     sim._rates()
     fused = sim._lap_conf[:sim.state.n_owned].copy()
     sim._conformation_laplacian()
-    assert np.array_equal(fused, sim._lap_conf[:sim.state.n_owned])
+    assert same_bits(fused, sim._lap_conf[:sim.state.n_owned])
     assert np.any(fused != 0.0)
+
+
+def test_oldroyd_b_2d_update_is_the_generic_loop_bitwise():
+    from parsph.kernels import conformation
+    rng = np.random.default_rng(5)
+    n = 500
+    A = rng.normal(size=(n, 2, 2))
+    conf0 = np.einsum("iab,icb->iac", A, A) + 0.1 * np.eye(2)  # symmetric positive definite
+    gradv = rng.normal(size=(n, 2, 2)) * 3.0
+    gradv[:7] = 0.0  # zeros (signed-zero paths) too
+    theta = 1.0 + 0.1 * rng.random(n)
+    out = {}
+    for name, kernel in (("2d", conformation._update_oldroyd_b_2d), ("nd", None), ("public", None)):
+        conf = conf0.copy()
+        if name == "2d":
+            kernel(conf, gradv, theta, n, 0.01, 0.3)
+        elif name == "nd":
+            conformation._update_conformation_nd(conf, gradv, theta, n, 0.01, 0.3, conformation.OLDROYD_B, 0.0)
+        else:
+            conformation.update_conformation(conf, gradv, theta, n, 0.01, 0.3, conformation.OLDROYD_B, 0.0)
+        out[name] = conf
+    assert same_bits(out["2d"], out["nd"])
+    assert same_bits(out["public"], out["nd"])
+    assert not np.array_equal(out["nd"], conf0)

@@ -35,6 +35,68 @@ def update_conformation(conf, gradv, theta, n, dt, C2, law, parameter):
     exact solution d <- e^{-dt} d (1 + k (1 - e^{-dt}) d)^{-1}, k = alpha/s (d and d d commute). FENE-P:
     the linear step with the Peterlin factor f at the midpoint (second order).
     """
+    if conf.shape[1] == 2 and law == OLDROYD_B:
+        _update_oldroyd_b_2d(conf, gradv, theta, n, dt, C2)
+    else:
+        _update_conformation_nd(conf, gradv, theta, n, dt, C2, law, parameter)
+
+
+@njit(inline="always")
+def _dot2(a0, b0, a1, b1):
+    """a0 b0 + a1 b1 summed as the loops of _update_conformation_nd sum it (from 0.0, in order)."""
+    acc = 0.0
+    acc += a0 * b0
+    acc += a1 * b1
+    return acc
+
+
+@njit(cache=True, error_model="numpy")
+def _update_oldroyd_b_2d(conf, gradv, theta, n, dt, C2):
+    """update_conformation for D = 2 and Oldroyd-B in scalar locals: the operations of
+    _update_conformation_nd in the same order (bitwise the same c), without its D x D loops and
+    scratch (4x faster at 4e4 particles, measured)."""
+    h = 0.5 * dt
+    hh = 0.5 * h * h
+    decay, root = ou_coefficients(dt, 0.5, 1.0)
+    d2 = decay * decay
+    for i in range(n):
+        g00 = gradv[i, 0, 0]
+        g01 = gradv[i, 0, 1]
+        g10 = gradv[i, 1, 0]
+        g11 = gradv[i, 1, 1]
+        m00 = 1.0 + h * g00 + hh * _dot2(g00, g00, g01, g10)
+        m01 = 0.0 + h * g01 + hh * _dot2(g00, g01, g01, g11)
+        m10 = 0.0 + h * g10 + hh * _dot2(g10, g00, g11, g10)
+        m11 = 1.0 + h * g11 + hh * _dot2(g10, g01, g11, g11)
+        c00 = conf[i, 0, 0]
+        c01 = conf[i, 0, 1]
+        c10 = conf[i, 1, 0]
+        c11 = conf[i, 1, 1]
+        sig = (C2 * math.sqrt(theta[i])) * root
+        s2 = sig * sig
+        for half in range(2):
+            t00 = _dot2(c00, m00, c01, m10)  # t = c M
+            t01 = _dot2(c00, m01, c01, m11)
+            t10 = _dot2(c10, m00, c11, m10)
+            t11 = _dot2(c10, m01, c11, m11)
+            c00 = _dot2(m00, t00, m10, t10)  # c = M^T t
+            c01 = _dot2(m00, t01, m10, t11)
+            c10 = _dot2(m01, t00, m11, t10)
+            c11 = _dot2(m01, t01, m11, t11)
+            if half == 0:  # the exact relaxation
+                c00 = d2 * c00 + s2
+                c01 = d2 * c01 + 0.0
+                c10 = d2 * c10 + 0.0
+                c11 = d2 * c11 + s2
+        conf[i, 0, 0] = c00
+        conf[i, 0, 1] = c01
+        conf[i, 1, 0] = c10
+        conf[i, 1, 1] = c11
+
+
+@njit(cache=True, error_model="numpy")
+def _update_conformation_nd(conf, gradv, theta, n, dt, C2, law, parameter):
+    """update_conformation for any D and law (the loops)."""
     dim = conf.shape[1]
     h = 0.5 * dt
     hh = 0.5 * h * h
