@@ -54,7 +54,7 @@ def _dot2(a0, b0, a1, b1):
 def _update_oldroyd_b_2d(conf, gradv, theta, n, dt, C2):
     """update_conformation for D = 2 and Oldroyd-B in scalar locals: the operations of
     _update_conformation_nd in the same order (bitwise the same c), without its D x D loops and
-    scratch (4x faster at 4e4 particles, measured)."""
+    scratch (3.4x faster at 4e4 particles, measured)."""
     h = 0.5 * dt
     hh = 0.5 * h * h
     decay, root = ou_coefficients(dt, 0.5, 1.0)
