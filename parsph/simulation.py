@@ -315,7 +315,7 @@ class Simulation:
         else:  # a float sum: the same to round-off (the run's NaN guard catches a broken state)
             local = np.empty(1 + D2)
             local[0] = st.rho_pred[:n].sum()
-            local[1:] = st.aux[:n, :D2].sum(axis=0)
+            integrate.column_sums(st.aux, n, D2, local[1:])  # = st.aux[:n, :D2].sum(axis=0), bitwise
             mean = self.comm.allreduce_sum(local) / d.n_particles
         self._rho_mean = mean[0]
         self._tau_mean[:] = mean[1:]

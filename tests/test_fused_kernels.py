@@ -123,3 +123,15 @@ def test_oldroyd_b_2d_update_is_the_generic_loop_bitwise():
     assert same_bits(out["2d"], out["nd"])
     assert same_bits(out["public"], out["nd"])
     assert not np.array_equal(out["nd"], conf0)
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 7, 40001])
+def test_column_sums_are_numpys_bitwise(n):
+    from parsph.kernels import integrate
+    rng = np.random.default_rng(n)
+    for width, k in ((4, 4), (7, 4), (9, 9), (12, 9)):
+        values = np.zeros((n + 5, width))
+        values[:n] = rng.normal(size=(n, width)) * np.exp(5 * rng.normal(size=(n, width)))
+        out = np.full(k, np.nan)
+        integrate.column_sums(values, n, k, out)
+        assert same_bits(out, values[:n, :k].sum(axis=0)), (width, k)

@@ -299,3 +299,16 @@ def shift_particles(x, v, gradv, grad_c, n, coefficient, rc):
             x[i, a] += d
             for b in range(dim):
                 v[i, b] += d * gradv[i, a, b]
+
+
+@njit(cache=True)
+def column_sums(values, n, k, out):
+    """out[c] = values[0, c] + values[1, c] + ... + values[n - 1, c] for c < k, added row after row (left
+    to right): the order and so the bits of numpy's values[:n, :k].sum(axis=0) on a row-major array
+    (its iterator adds whole rows into the output), without numpy's per-row inner-loop call
+    (0.5 ms -> 0.05 ms for 4e4 rows of 4 columns). out[c] = 0.0 when n = 0."""
+    for c in range(k):
+        out[c] = values[0, c] if n > 0 else 0.0
+    for i in range(1, n):
+        for c in range(k):
+            out[c] += values[i, c]
