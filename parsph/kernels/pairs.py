@@ -224,16 +224,17 @@ def compact_near_2d(X, nbr_rows, lo, hi, i, rc2, near_row, near_dx0, near_dx1, n
 
 
 @njit(inline="always")
-def compact_near_rows_2d(P, nbr_rows, lo, hi, i, rc2, near_row, near_dx0, near_dx1, near_r2, near_dv0, near_dv1):
-    """compact_near_2d over packed rows (pack_rows_2d: P[:, 0:4] = x, y, v_x, v_y), with the velocity
-    differences v_ij too (the same cache line as x_j): the inputs of the row's vectorised loop."""
+def compact_near_rows_2d(P, entries, i, rc2, near_row, near_dx0, near_dx1, near_r2, near_dv0, near_dv1):
+    """compact_near_2d over packed rows (pack_rows_2d: P[:, 0:4] = x, y, v_x, v_y) and a row's slice of
+    the list, with the velocity differences v_ij too (the same cache line as x_j): the inputs of the
+    row's vectorised loop. Unsigned rows (near_row uint32) as in compact_within_2d."""
     xi0 = P[i, 0]
     xi1 = P[i, 1]
     vi0 = P[i, 2]
     vi1 = P[i, 3]
     m = 0
-    for k in range(lo, hi):
-        j = nbr_rows[k]
+    for k in range(entries.shape[0]):
+        j = np.uint32(entries[k])
         dx0 = xi0 - P[j, 0]
         dx1 = xi1 - P[j, 1]
         r2 = dx0 * dx0 + dx1 * dx1
@@ -446,7 +447,7 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
                 lap[i, 1] = 0.0
                 lap[i, 2] = 0.0
     # scratch for the entries of one row that lie within rc
-    near_row = np.empty(max_row_length, np.int64)
+    near_row = np.empty(max_row_length, np.uint32)
     near_dx0 = np.empty(max_row_length)
     near_dx1 = np.empty(max_row_length)
     near_r2 = np.empty(max_row_length)
@@ -459,7 +460,7 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
     for i in range(n_owned):
         if begin[i] == end[i]:
             continue
-        m = compact_near_rows_2d(P, nbr_rows, begin[i], end[i], i, rc2, near_row, near_dx0, near_dx1, near_r2,
+        m = compact_near_rows_2d(P, nbr_rows[begin[i]:end[i]], i, rc2, near_row, near_dx0, near_dx1, near_r2,
                                  near_dv0, near_dv1)
         # the square roots and divisions of the row's pairs (F, friction_e) in a loop over contiguous
         # scratch, which vectorises: the same operations on the same operands, so the same values
@@ -1141,14 +1142,15 @@ def _rates_gather_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
 # --- summation density (Eq. 1) ------------------------------------------------------------
 
 @njit(inline="always")
-def compact_within_2d(x, nbr_rows, lo, hi, i, rc2, near_row, near_r2):
-    """The entries [lo, hi) of row i with r^2 < rc^2 (r^2 = 0 included: the summation density's test),
-    x[:, 0:2] = (x, y), into near_row, near_r2 in list order, without a branch; returns their number."""
+def compact_within_2d(x, entries, i, rc2, near_row, near_r2):
+    """The entries (a row's slice of the list) of row i with r^2 < rc^2 (r^2 = 0 included: the summation
+    density's test), x[:, 0:2] = (x, y), into near_row, near_r2 in list order, without a branch; returns
+    their number. Indices from 0 and unsigned rows: no negative-index wraparound code (18 % of the loop)."""
     xi0 = x[i, 0]
     xi1 = x[i, 1]
     m = 0
-    for k in range(lo, hi):
-        j = nbr_rows[k]
+    for k in range(entries.shape[0]):
+        j = np.uint32(entries[k])
         dx0 = xi0 - x[j, 0]
         dx1 = xi1 - x[j, 1]
         r2 = dx0 * dx0 + dx1 * dx1
@@ -1199,11 +1201,11 @@ def _density_sum_2d(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rh
     for i in range(n_owned):
         rho[i] = mass * cw
         longest = max(longest, nbr_start[i + 1] - nbr_start[i])
-    near_row = np.empty(longest, np.int64)
+    near_row = np.empty(longest, np.uint32)
     near_r2 = np.empty(longest)
     near_w = np.empty(longest)
     for i in range(n_owned):
-        m = compact_within_2d(x, nbr_rows, nbr_start[i], nbr_start[i + 1], i, rc2, near_row, near_r2)
+        m = compact_within_2d(x, nbr_rows[nbr_start[i]:nbr_start[i + 1]], i, rc2, near_row, near_r2)
         for q in range(m):
             near_w[q] = density_pair(mass, near_r2[q], inv_rc, cw, kernel_id)
         s = 0.0
