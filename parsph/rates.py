@@ -53,6 +53,14 @@ class Rates:
         self._rows_self = np.empty((0, 8))
         # the 2D half-list pass in packed rows (paper's model and smooth preset); else _pair_pass
         self.packed_2d = d.dim == 2 and not self.deterministic and not self.full_model
+        # lap(c) rides in the packed 2D pass (the same x, rho_pred and aux, bitwise the separate pass);
+        # the other passes are followed by a Laplacian pass of their own
+        diffusion = self.conformation_diffusivity > 0.0
+        self.fused_laplacian = diffusion and self.packed_2d
+        self.separate_laplacian = diffusion and not self.packed_2d
+        self._density = (None if self.evolve_rho else
+                         pairs.compute_density_sum_gather if self.deterministic else pairs.compute_density_sum)
+        self._pass = self._rates_full if self.full_model else self._rates_isothermal
         self.virials = np.zeros((2, d.dim, d.dim))  # conservative and friction pair virials of virials_step
         self.virials_step = None  # the step whose rate evaluation left its virials in self.virials
 
@@ -69,21 +77,18 @@ class Rates:
         the particles after the rates, and the virials are taken after it).
         """
         st, d, dom = self.state, self.d, self.domain
-        if not self.evolve_rho:
-            density = pairs.compute_density_sum_gather if self.deterministic else pairs.compute_density_sum
-            density(st.x, st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, st.rho)
+        if self._density is not None:  # summation density at the new positions, then the ghosts' rho
+            self._density(st.x, st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass,
+                          st.rho)
             st.rho_pred[:st.n_owned] = st.rho[:st.n_owned]
             dom.refresh_density(st)
         observed = observed and self.shifting == 0.0
         virials = self.virials if observed else None
-        if self.full_model:
-            self._rates_full(virials)
-        else:
-            self._rates_isothermal(step, halo, virials)
+        self._pass(step, halo, virials)
         self.virials_step = step if observed else None
         for force in self.models.forcing:
             force.add_acceleration(st, st.n_owned)
-        if self.conformation_diffusivity > 0.0:
+        if self.separate_laplacian:
             self.laplacian()
 
     def laplacian(self):
@@ -91,6 +96,7 @@ class Rates:
         st, d, dom = self.state, self.d, self.domain
         if self.conformation_laplacian.shape[0] < st.capacity:
             self.conformation_laplacian = np.zeros((st.capacity, self.conformation_laplacian.shape[1]))
+        if self._lap_rows.shape[0] < st.capacity:  # (_grow_rows_2d grows the Laplacian alone)
             self._lap_rows = np.zeros((st.capacity, self._lap_rows.shape[1]))
         pairs.pack_laplacian_rows(st.x, st.rho_pred, st.aux, self._conf_columns, st.n_total, self._lap_rows)
         args = (st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass,
@@ -145,7 +151,7 @@ class Rates:
         else:  # a float sum: the same to round-off (the run's NaN guard catches a broken state)
             local = np.empty(1 + D2)
             local[0] = st.rho_pred[:n].sum()
-            local[1:] = st.aux[:n, :D2].sum(axis=0)
+            integrate.column_sums(st.aux, n, D2, local[1:])  # = st.aux[:n, :D2].sum(axis=0), bitwise
             mean = self.comm.allreduce_sum(local) / d.n_particles
         self._rho_mean = mean[0]
         self._tau_mean[:] = mean[1:]
@@ -159,7 +165,7 @@ class Rates:
         return ((d.C5 * self._rho_mean + self.C3_momentum - d.pressure_offset) * np.eye(D)
                 - self.C4_momentum * self._tau_mean.reshape(D, D))
 
-    def _rates_full(self, virials=None):
+    def _rates_full(self, step, halo, virials=None):
         st, d = self.state, self.d
         theta, nhat, chem = self.stress()
         self._pair_pass(st.acc, st.drhodt, st.gradv, virials, theta, nhat, chem,
@@ -200,26 +206,31 @@ class Rates:
         st, d = self.state, self.d
         n = st.n_owned
         self._grow_rows_2d()
+        # conformation diffusion: lap(c) from the same x, rho_pred and aux, in the same pass (bitwise)
+        field, lap = (st.aux, self.conformation_laplacian) if self.fused_laplacian else (None, None)
         self._stress_isothermal(0, n)
-        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, n, self._rows_in)
-        self._pass_2d(False, virials)
+        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, n, self._rows_in, field)
+        self._pass_2d(False, virials, lap)
         if halo is not None:
             self.domain.update_finish(st, halo, step)
         nt = st.n_total
         self._stress_isothermal(n, nt)
-        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, nt, self._rows_in)
-        self._pass_2d(True, virials)
+        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, nt, self._rows_in, field)
+        self._pass_2d(True, virials, lap)
         pairs.finish_rates_2d(self._rows_out, self._rows_self, st.rho_pred, d.mass, n, st.acc, st.drhodt,
                               st.gradv)
 
     def _grow_rows_2d(self):
         st = self.state
         if self._rows_in.shape[0] < st.capacity:  # grows with the state, not at every rebuild
-            self._rows_in = np.empty((st.capacity, 8))
+            self._rows_in = np.empty((st.capacity, 11 if self.fused_laplacian else 8))
+            lap = np.zeros((st.capacity, self.conformation_laplacian.shape[1]))
+            lap[:self.conformation_laplacian.shape[0]] = self.conformation_laplacian  # the next step reads it
+            self.conformation_laplacian = lap
             self._rows_out = np.empty((st.capacity, 8))
             self._rows_self = np.empty((st.capacity, 8))
 
-    def _pass_2d(self, ghosts, virials):
+    def _pass_2d(self, ghosts, virials, lap=None):
         """pair_pass_2d over the owned entries of every row (ghosts False: the sums start from zero), or over
         its ghost entries (True: they continue)."""
         st, d, dom = self.state, self.d, self.domain
@@ -228,7 +239,7 @@ class Rates:
         begin, end = (split[:n], start[1:n + 1]) if ghosts else (start[:n], split[:n])
         pairs.pair_pass_2d(self._rows_in, self._rows_out, self._rows_self, dom.nbr_rows, begin, end, n, ghosts,
                            d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length,
-                           virials)
+                           virials, lap)
 
     def pair_virials(self):
         """The pair virials of the current list and rate inputs (x, v_pred, rho_pred and Pi/rho^2 of the last
