@@ -193,6 +193,38 @@ def kernel_constants(rc, cw, kernel_id):
 
 
 @njit(inline="always")
+def separation(x, i, j, dim, dx):
+    """dx = x_i - x_j (into dx); returns |dx|^2 (the loops over any D)."""
+    r2 = 0.0
+    for a in range(dim):
+        dx[a] = x[i, a] - x[j, a]
+        r2 += dx[a] * dx[a]
+    return r2
+
+
+@njit(inline="always")
+def velocity_difference(v, i, j, dim, dx, dv, with_v2):
+    """dv = v_i - v_j (into dv); returns (v_ij . x_ij, |v_ij|^2 or 0 when not with_v2)."""
+    vr = 0.0
+    v2 = 0.0
+    for a in range(dim):
+        dv[a] = v[i, a] - v[j, a]
+        vr += dv[a] * dx[a]
+        if with_v2:
+            v2 += dv[a] * dv[a]
+    return vr, v2
+
+
+@njit(inline="always")
+def zero_row(ai, gi, dim):
+    """The running sums of a row (acceleration, velocity gradient) back to zero."""
+    for a in range(dim):
+        ai[a] = 0.0
+        for b in range(dim):
+            gi[a, b] = 0.0
+
+
+@njit(inline="always")
 def distance2(x, i, j, dim):
     """|x_i - x_j|^2 over the first dim columns of x."""
     r2 = 0.0
@@ -732,29 +764,17 @@ def compute_rates(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, 
     for i in range(n_owned):
         rhoi = rho[i]
         thi, tni, chi = model_row(theta, nhat, chem, i, dEdt, dNdt)
-        for a in range(dim):
-            ai[a] = 0.0
-            for b in range(dim):
-                gi[a, b] = 0.0
+        zero_row(ai, gi, dim)
         drhoi = 0.0
         ei = 0.0
         ni = 0.0
         for k in range(nbr_start[i], nbr_start[i + 1]):
             j = nbr_rows[k]
-            r2 = 0.0
-            for a in range(dim):
-                dx[a] = x[i, a] - x[j, a]
-                r2 += dx[a] * dx[a]
+            r2 = separation(x, i, j, dim, dx)
             if r2 >= rc2 or r2 == 0.0:
                 continue
             F = pair_f(r2, inv_rc, f0, kernel_id)
-            vr = 0.0
-            v2 = 0.0
-            for a in range(dim):
-                dv[a] = v[i, a] - v[j, a]
-                vr += dv[a] * dx[a]
-                if dEdt is not None:
-                    v2 += dv[a] * dv[a]
+            vr, v2 = velocity_difference(v, i, j, dim, dx, dv, dEdt is not None)
             rhoj = rho[j]
             mF, cv, fe = pair_coefficients(F, r2, vr, rhoi, rhoj, 0.0, 0.0, mass, visc_ab, DIV)
             owned_j = j < n_owned
@@ -874,29 +894,17 @@ def _rates_gather_nd(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
         rhoi = rho[i]
         inv_rhoi = 1.0 / rhoi
         thi, tni, chi = model_row(theta, nhat, chem, i, dEdt, dNdt)
-        for a in range(dim):
-            ai[a] = 0.0
-            for b in range(dim):
-                gi[a, b] = 0.0
+        zero_row(ai, gi, dim)
         dri = 0.0
         ei = 0.0
         ni = 0.0
         for k in range(nbr_start[i], nbr_start[i + 1]):
             j = nbr_rows[k]
-            r2 = 0.0
-            for a in range(dim):
-                dx[a] = x[i, a] - x[j, a]
-                r2 += dx[a] * dx[a]
+            r2 = separation(x, i, j, dim, dx)
             if r2 >= rc2 or r2 == 0.0:
                 continue
             F = pair_f(r2, inv_rc, f0, kernel_id)
-            vr = 0.0
-            v2 = 0.0
-            for a in range(dim):
-                dv[a] = v[i, a] - v[j, a]
-                vr += dv[a] * dx[a]
-                if dEdt is not None:
-                    v2 += dv[a] * dv[a]
+            vr, v2 = velocity_difference(v, i, j, dim, dx, dv, dEdt is not None)
             rhoj = rho[j]
             inv_rhoj = 1.0 / rhoj
             mF, cv, fe = pair_coefficients(F, r2, vr, rhoi, rhoj, inv_rhoi, inv_rhoj, mass, visc_ab, GATHER)
