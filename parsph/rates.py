@@ -61,6 +61,12 @@ class Rates:
         self._density = (None if self.evolve_rho else
                          pairs.compute_density_sum_gather if self.deterministic else pairs.compute_density_sum)
         self._pass = self._rates_full if self.full_model else self._rates_isothermal
+        # the 2D summation density keeps each row's entries within rc (pairs.compute_density_sum), and the
+        # packed pass of the same evaluation reads them instead of the whole list (the same pairs, order)
+        self.near_list = self.packed_2d and self._density is pairs.compute_density_sum
+        self._near_rows = np.zeros(0, np.uint32)
+        self._near_mid = np.zeros(0, np.int64)
+        self._near_end = np.zeros(0, np.int64)
         self.virials = np.zeros((2, d.dim, d.dim))  # conservative and friction pair virials of virials_step
         self.virials_step = None  # the step whose rate evaluation left its virials in self.virials
 
@@ -76,20 +82,40 @@ class Rates:
         observed: also sum the pair virials into self.virials (not with particle shifting: it moves
         the particles after the rates, and the virials are taken after it).
         """
-        st, d, dom = self.state, self.d, self.domain
+        st = self.state
+        near = None
         if self._density is not None:  # summation density at the new positions, then the ghosts' rho
-            self._density(st.x, st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass,
-                          st.rho)
-            st.rho_pred[:st.n_owned] = st.rho[:st.n_owned]
-            dom.refresh_density(st)
+            near = self.summation_density()
         observed = observed and self.shifting == 0.0
         virials = self.virials if observed else None
-        self._pass(step, halo, virials)
+        self._pass(step, halo, virials, near)
         self.virials_step = step if observed else None
         for force in self.models.forcing:
             force.add_acceleration(st, st.n_owned)
         if self.separate_laplacian:
             self.laplacian()
+
+    def summation_density(self):
+        """rho (= rho_pred) of the owned rows by the summation density at the current positions, then the
+        ghosts' rho; returns the rows' entries within rc (near_list: (rows, mid, end), the `near` of
+        _rates_2d, valid until x or the list changes), else None."""
+        st, d, dom = self.state, self.d, self.domain
+        n = st.n_owned
+        near = None
+        if self.near_list:
+            if self._near_rows.shape[0] < dom.nbr_rows.shape[0]:  # grows with the list
+                self._near_rows = np.zeros(dom.nbr_rows.shape[0], np.uint32)
+            if self._near_mid.shape[0] < n:
+                self._near_mid = np.zeros(st.capacity, np.int64)
+                self._near_end = np.zeros(st.capacity, np.int64)
+            near = (self._near_rows, self._near_mid, self._near_end)
+            self._density(st.x, n, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, st.rho,
+                          *near)
+        else:
+            self._density(st.x, n, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, st.rho)
+        st.rho_pred[:n] = st.rho[:n]
+        dom.refresh_density(st)
+        return near
 
     def laplacian(self):
         """lap(c) of the owned rows from the current positions, densities and ghost conformations (aux)."""
@@ -165,17 +191,17 @@ class Rates:
         return ((d.C5 * self._rho_mean + self.C3_momentum - d.pressure_offset) * np.eye(D)
                 - self.C4_momentum * self._tau_mean.reshape(D, D))
 
-    def _rates_full(self, step, halo, virials=None):
+    def _rates_full(self, step, halo, virials=None, near=None):
         st, d = self.state, self.d
         theta, nhat, chem = self.stress()
         self._pair_pass(st.acc, st.drhodt, st.gradv, virials, theta, nhat, chem,
                         st.dEdt if d.non_isothermal else None, st.dNddt if d.diffusion else None)
 
-    def _rates_isothermal(self, step, halo=None, virials=None):
+    def _rates_isothermal(self, step, halo=None, virials=None, near=None):
         if self.subtract_mean_stress:
             self._update_mean_stress(step)
         if self.packed_2d:
-            self._rates_2d(step, halo, virials)
+            self._rates_2d(step, halo, virials, near)
             return
         assert halo is None, "only the 2D half-list pass receives the halo between its parts"
         self.stress()
@@ -196,12 +222,13 @@ class Rates:
         else:
             pairs.compute_rates_3d(*args)
 
-    def _rates_2d(self, step, halo, virials=None):
+    def _rates_2d(self, step, halo, virials=None, near=None):
         """The 2D rates of the paper's model in two parts: owned entries, then (halo in) ghost entries.
 
         halo: a refresh posted by domain.update_start, received between the parts,
         or None when the ghosts are current. Either way the sums are bitwise those
-        of one pass (pairs.pair_pass_2d).
+        of one pass (pairs.pair_pass_2d). near: the rows' entries within rc at the current x
+        (summation_density), read in place of the list, or None.
         """
         st, d = self.state, self.d
         n = st.n_owned
@@ -210,13 +237,13 @@ class Rates:
         field, lap = (st.aux, self.conformation_laplacian) if self.fused_laplacian else (None, None)
         self._stress_isothermal(0, n)
         pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, n, self._rows_in, field)
-        self._pass_2d(False, virials, lap)
+        self._pass_2d(False, virials, lap, near)
         if halo is not None:
             self.domain.update_finish(st, halo, step)
         nt = st.n_total
         self._stress_isothermal(n, nt)
         pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, nt, self._rows_in, field)
-        self._pass_2d(True, virials, lap)
+        self._pass_2d(True, virials, lap, near)
         pairs.finish_rates_2d(self._rows_out, self._rows_self, st.rho_pred, d.mass, n, st.acc, st.drhodt,
                               st.gradv)
 
@@ -230,14 +257,18 @@ class Rates:
             self._rows_out = np.empty((st.capacity, 8))
             self._rows_self = np.empty((st.capacity, 8))
 
-    def _pass_2d(self, ghosts, virials, lap=None):
+    def _pass_2d(self, ghosts, virials, lap=None, near=None):
         """pair_pass_2d over the owned entries of every row (ghosts False: the sums start from zero), or over
-        its ghost entries (True: they continue)."""
+        its ghost entries (True: they continue); of the list, or of near = (rows, mid, end), the entries
+        within rc (summation_density)."""
         st, d, dom = self.state, self.d, self.domain
         n = st.n_owned
-        start, split = dom.nbr_start, dom.nbr_split
-        begin, end = (split[:n], start[1:n + 1]) if ghosts else (start[:n], split[:n])
-        pairs.pair_pass_2d(self._rows_in, self._rows_out, self._rows_self, dom.nbr_rows, begin, end, n, ghosts,
+        if near is None:
+            entries, split, stop = dom.nbr_rows, dom.nbr_split, dom.nbr_start[1:]
+        else:
+            entries, split, stop = near
+        begin, end = (split[:n], stop[:n]) if ghosts else (dom.nbr_start[:n], split[:n])
+        pairs.pair_pass_2d(self._rows_in, self._rows_out, self._rows_self, entries, begin, end, n, ghosts,
                            d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length,
                            virials, lap)
 

@@ -135,3 +135,64 @@ def test_column_sums_are_numpys_bitwise(n):
         out = np.full(k, np.nan)
         integrate.column_sums(values, n, k, out)
         assert same_bits(out, values[:n, :k].sum(axis=0)), (width, k)
+
+
+def test_pass_over_the_density_near_list_is_the_list_pass_bitwise():
+    """pair_pass_2d over the entries within rc that compute_density_sum keeps (near_rows, near_mid,
+    near_end) against the pass over the whole list, in the step's two parts; coincident particles
+    (r = 0: in the density's list, not in the pass's pairs) included."""
+    sim = _smooth_sim()
+    st, d, dom = sim.state, sim.d, sim.domain
+    n, nt = st.n_owned, st.n_total
+    x = st.x.copy()
+    x[5] = x[dom.nbr_rows[dom.nbr_start[5]]]
+    rho = np.full(st.capacity, np.nan)
+    near_rows = np.zeros(len(dom.nbr_rows), np.uint32)
+    near_mid = np.full(n, -1, np.int64)
+    near_end = np.full(n, -1, np.int64)
+    pairs.compute_density_sum(x, n, dom.nbr_start, dom.nbr_rows, d.cutoff, sim.rates.cw, sim.rates.kernel_id, d.mass,
+                              rho, near_rows, near_mid, near_end)
+    plain = np.full(st.capacity, np.nan)
+    pairs.compute_density_sum(x, n, dom.nbr_start, dom.nbr_rows, d.cutoff, sim.rates.cw, sim.rates.kernel_id, d.mass,
+                              plain)
+    assert same_bits(rho[:n], plain[:n])
+    start = dom.nbr_start
+    within = 0
+    for i in range(n):  # the kept entries: the list's entries within rc, in order, owned ones first
+        row = dom.nbr_rows[start[i]:start[i + 1]]
+        r2 = ((x[i] - x[row]) ** 2).sum(axis=1)
+        keep = row[r2 < d.cutoff ** 2]
+        assert np.array_equal(near_rows[start[i]:near_end[i]], keep)
+        assert near_mid[i] - start[i] == np.count_nonzero(keep < n)
+        within += len(keep)
+    assert within < start[n] - start[0]  # the list holds entries beyond rc: the test means something
+    P = np.zeros((nt, 11))
+    pairs.pack_rows_2d(x, st.v_pred, st.rho_pred, st.stress_rho2, 0, nt, P, st.aux)
+    outs = []
+    for entries, split, stop in ((dom.nbr_rows, dom.nbr_split, start[1:]), (near_rows, near_mid, near_end)):
+        O = np.zeros((n, 8))
+        S = np.zeros((n, 8))
+        lap = np.zeros((n, 3))
+        virials = np.zeros((2, 2, 2))
+        args = (d.cutoff, sim.rates.cw, sim.rates.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length,
+                virials, lap)
+        pairs.pair_pass_2d(P, O, S, entries, start[:n], split[:n], n, False, *args)
+        pairs.pair_pass_2d(P, O, S, entries, split[:n], stop[:n], n, True, *args)
+        outs.append((O, S, lap, virials))
+    for a, b in zip(*outs):
+        assert same_bits(a, b)
+    assert np.all(np.isfinite(outs[0][0])) and np.any(outs[0][2] != 0.0)
+
+
+def test_step_with_the_near_list_is_the_list_step_bitwise():
+    """A smooth step's rates (which read the density's near list) against the pass over the list."""
+    sim = _smooth_sim(steps=40)
+    rates, st = sim.rates, sim.state
+    assert rates.near_list
+    rates.evaluate(sim.step, observed=True)
+    n = st.n_owned
+    got = [a[:n].copy() for a in (st.acc, st.drhodt, st.gradv, rates.conformation_laplacian)] + [rates.virials.copy()]
+    rates._rates_isothermal(sim.step, None, rates.virials, None)  # the same inputs, the whole list
+    ref = [a[:n].copy() for a in (st.acc, st.drhodt, st.gradv, rates.conformation_laplacian)] + [rates.virials.copy()]
+    for a, b in zip(got, ref):
+        assert same_bits(a, b)

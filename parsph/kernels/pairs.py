@@ -1161,10 +1161,17 @@ def compact_within_2d(x, entries, i, rc2, near_row, near_r2):
 
 
 @njit(cache=True, error_model="numpy")
-def compute_density_sum(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho):
-    """Summation density (Eq. 1), half list: rho_i = m (W(0) + sum_j W(r_ij)) for owned rows."""
+def compute_density_sum(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho, near_rows=None,
+                        near_mid=None, near_end=None):
+    """Summation density (Eq. 1), half list: rho_i = m (W(0) + sum_j W(r_ij)) for owned rows.
+
+    near_rows, near_mid, near_end (D = 2 only; None: not written): the entries of each owned row i within
+    rc (r^2 < rc^2), in list order, at near_rows[nbr_start[i]:near_end[i]] (the same slots as the list),
+    its owned entries first, up to near_mid[i] (the list keeps a row's owned neighbours before its
+    ghosts): a list that pair_pass_2d reads in place of nbr_rows at the same x, with the same pairs in
+    the same order (it drops r^2 = 0 itself), without compacting the entries beyond rc again."""
     if x.shape[1] == 2:
-        _density_sum_2d(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho)
+        _density_sum_2d(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho, near_rows, near_mid, near_end)
     else:
         _density_sum_nd(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho)
 
@@ -1191,11 +1198,13 @@ def _density_sum_nd(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rh
 
 
 @njit(cache=True, error_model="numpy")
-def _density_sum_2d(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho):
+def _density_sum_2d(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho, near_rows=None, near_mid=None,
+                    near_end=None):
     """compute_density_sum for D = 2, bitwise the same sums in the same order: each row's entries
     within rc are compacted first without a branch (the cut-off test is unpredictable), their
     m W(r) then computed in a loop that vectorises (the square roots), then summed in list order.
-    1.6x faster than the plain loop at 4e4 particles (measured)."""
+    1.6x faster than the plain loop at 4e4 particles (measured). With near_rows (compute_density_sum)
+    the compacted rows are kept, at no cost: compacted into near_rows in place of a scratch."""
     rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
     longest = 0
     for i in range(n_owned):
@@ -1205,17 +1214,24 @@ def _density_sum_2d(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rh
     near_r2 = np.empty(longest)
     near_w = np.empty(longest)
     for i in range(n_owned):
-        m = compact_within_2d(x, nbr_rows[nbr_start[i]:nbr_start[i + 1]], i, rc2, near_row, near_r2)
+        lo = nbr_start[i]
+        rows = near_row if near_rows is None else near_rows[lo:nbr_start[i + 1]]
+        m = compact_within_2d(x, nbr_rows[lo:nbr_start[i + 1]], i, rc2, rows, near_r2)
         for q in range(m):
             near_w[q] = density_pair(mass, near_r2[q], inv_rc, cw, kernel_id)
         s = 0.0
+        n_near_owned = 0
         for q in range(m):
             w = near_w[q]
             s += w
-            j = near_row[q]
+            j = rows[q]
             if j < n_owned:
                 rho[j] += w
+                n_near_owned += 1
         rho[i] += s
+        if near_rows is not None:
+            near_mid[i] = lo + n_near_owned
+            near_end[i] = lo + m
 
 
 @njit(cache=True, error_model="numpy")
