@@ -55,7 +55,7 @@ def test_sph_gradient_of_linear_field():
     starts = np.array(starts)
     longest = int(np.max(np.diff(starts)))
     rates_2d_one_pass(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, 0.0, 0.0,
-                      acc, drho, grad, np.empty((N, 8)), np.empty((N, 8)), N, longest)
+                      acc, drho, grad, np.empty((N, 9)), np.empty((N, 8)), N, longest)
     interior = np.all(np.abs(x) < (n // 2 - 4) * h + 1e-9, axis=1)
     i0 = np.nonzero(interior)[0]
     for i in i0:
@@ -95,7 +95,7 @@ def test_specialised_rate_kernels_match_generic(dim):
     outs = [(np.zeros((n, dim)), np.zeros(n), np.zeros((n, dim, dim))) for _ in range(2)]
     pairs.compute_rates(*args, *outs[0], np.zeros((2, dim, dim)))
     if dim == 2:
-        rates_2d_one_pass(*args, *outs[1], np.empty((st.n_total, 8)), np.empty((n, 8)), st.n_total,
+        rates_2d_one_pass(*args, *outs[1], np.empty((st.n_total, 9)), np.empty((n, 8)), st.n_total,
                           sim.domain.max_row_length)
     else:
         pairs.compute_rates_3d(*args, *outs[1])
@@ -168,7 +168,7 @@ def test_pair_virial_matches_the_forces_of_the_rate_kernel():
     mass, a, ab = h * h, 0.3, 0.2
     acc, drho, grad = np.zeros((N, 2)), np.zeros(N), np.zeros((N, 2, 2))
     rates_2d_one_pass(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, a, ab, acc, drho, grad,
-                      np.empty((N, 8)), np.empty((N, 8)), N, int(np.max(np.diff(starts))))
+                      np.empty((N, 9)), np.empty((N, 8)), N, int(np.max(np.diff(starts))))
     vir = np.zeros((2, 2, 2))
     pairs.compute_rates(x, v, rho, S, N, starts, rows, rc, cw, 0, mass, a, ab,
                         np.empty((N, 2)), np.empty(N), np.empty((N, 2, 2)), vir)

@@ -54,7 +54,7 @@ def test_density_2d_is_the_plain_loop_bitwise(kernel_id):
 
 def _rows(sim, field):
     st = sim.state
-    P = np.zeros((st.n_total, 11))
+    P = np.zeros((st.n_total, 12))
     pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, st.n_total, P, field)
     return P
 
@@ -166,7 +166,7 @@ def test_pass_over_the_density_near_list_is_the_list_pass_bitwise():
         assert near_mid[i] - start[i] == np.count_nonzero(keep < n)
         within += len(keep)
     assert within < start[n] - start[0]  # the list holds entries beyond rc: the test means something
-    P = np.zeros((nt, 11))
+    P = np.zeros((nt, 12))
     pairs.pack_rows_2d(x, st.v_pred, st.rho_pred, st.stress_rho2, 0, nt, P, st.aux)
     outs = []
     for entries, split, stop in ((dom.nbr_rows, dom.nbr_split, start[1:]), (near_rows, near_mid, near_end)):

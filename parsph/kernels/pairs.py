@@ -377,9 +377,11 @@ def compute_stress_rho2_full(rho, aux, n_rows, pressure_coef, ideal, pressure_of
 
 
 # --- half list, D = 2: the step of the paper's model ----------------------------------------
-# - the inputs of rows [0, n_rows) (owned + ghost) are packed into rows_in (>= n_rows, 8) =
-#   [x, y, v_x, v_y, rho, S_xx, S_xy, S_yy] and the Newton's-third-law sums go to rows_out
-#   (>= n_owned, 8): a neighbour costs one cache line to read and one to update;
+# - the inputs of rows [0, n_rows) (owned + ghost) are packed into rows_in (>= n_rows, 9) =
+#   [x, y, v_x, v_y, rho, S_xx, S_xy, S_yy, 1/rho] and the Newton's-third-law sums go to rows_out
+#   (>= n_owned, 8): a neighbour costs one cache line to read and one to update; 1/rho once per
+#   row instead of once per pair (the same division of the same operand: the same value; the
+#   divisions were 10 % of the pass at 4e4, measured);
 # - the list entries within rc are first compacted without a branch (the cut-off test is
 #   unpredictable once particles are disordered), with x_ij, r^2 and v_ij, then the pair terms run
 #   over them.
@@ -393,15 +395,17 @@ def compute_stress_rho2_full(rho, aux, n_rows, pressure_coef, ideal, pressure_of
 
 @njit(cache=True, error_model="numpy")
 def pack_rows_2d(x, v, rho, stress_rho2, r_begin, r_end, rows_in, field=None):
-    """rows_in[r] = [x, y, v_x, v_y, rho, S_xx, S_xy, S_yy] of rows r in [r_begin, r_end); with field
-    (rows, 4), the symmetric 2 x 2 tensor field[r] = [f_xx, f_xy, f_yx, f_yy] (aux: the stress tensor
-    the conformation carries) too, as columns 8-10 = [f_xx, f_xy, f_yy] (rows_in >= 11 columns), the
-    input of the Laplacian that pair_pass_2d sums with the rates."""
+    """rows_in[r] = [x, y, v_x, v_y, rho, S_xx, S_xy, S_yy, 1/rho] of rows r in [r_begin, r_end); with
+    field (rows, 4), the symmetric 2 x 2 tensor field[r] = [f_xx, f_xy, f_yx, f_yy] (aux: the stress
+    tensor the conformation carries) too, as columns 9-11 = [f_xx, f_xy, f_yy] (rows_in >= 12 columns),
+    the input of the Laplacian that pair_pass_2d sums with the rates."""
+    if rows_in.shape[1] < (12 if field is not None else 9):
+        raise ValueError("pack_rows_2d: rows_in has too few columns")
     for r in range(r_begin, r_end):
         if field is not None:
-            rows_in[r, 8] = field[r, 0]
-            rows_in[r, 9] = field[r, 1]
-            rows_in[r, 10] = field[r, 3]
+            rows_in[r, 9] = field[r, 0]
+            rows_in[r, 10] = field[r, 1]
+            rows_in[r, 11] = field[r, 3]
         rows_in[r, 0] = x[r, 0]
         rows_in[r, 1] = x[r, 1]
         rows_in[r, 2] = v[r, 0]
@@ -410,6 +414,7 @@ def pack_rows_2d(x, v, rho, stress_rho2, r_begin, r_end, rows_in, field=None):
         rows_in[r, 5] = stress_rho2[r, 0, 0]
         rows_in[r, 6] = stress_rho2[r, 0, 1]
         rows_in[r, 7] = stress_rho2[r, 1, 1]
+        rows_in[r, 8] = 1.0 / rho[r]
 
 
 @njit(cache=True, error_model="numpy")
@@ -427,7 +432,7 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
     the owned part while the halo is still in flight.
     Columns of O and S: [a_x, a_y, drho/dt, sum F dx_a dv_b (00, 01, 10, 11)].
     virials (2, 2, 2) or None: the pair virials (module notes), summed per row and part.
-    lap (>= n_owned, 3) or None: Brookshaw's Laplacian of the field in P's columns 8-10 (pack_rows_2d),
+    lap (>= n_owned, 3) or None: Brookshaw's Laplacian of the field in P's columns 9-11 (pack_rows_2d),
     out[i, c] = 2 sum_j (m/rho_j) F_ij (f_j,c - f_i,c), bitwise compute_field_laplacian_2d3 on the same
     x, rho and field: the same pairs (0 < r^2 < rc^2), the same F, 1/rho_j and terms, and the same order
     (row i starts from what rows < i gave it, all of it through owned entries, hence complete in the
@@ -471,7 +476,7 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
             near_vr[q] = vr
             near_fe[q] = friction_e(visc_ab, vr, r2)
         rhoi = P[i, 4]
-        inv_rhoi = 1.0 / rhoi
+        inv_rhoi = P[i, 8]  # 1.0 / rhoi
         sxx = P[i, 5]
         sxy = P[i, 6]
         syy = P[i, 7]
@@ -484,9 +489,9 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
         g11 = S[i, 6]
         fi0 = fi1 = fi2 = l0 = l1 = l2 = 0.0
         if lap is not None:
-            fi0 = P[i, 8]
-            fi1 = P[i, 9]
-            fi2 = P[i, 10]
+            fi0 = P[i, 9]
+            fi1 = P[i, 10]
+            fi2 = P[i, 11]
             l0 = lap[i, 0]
             l1 = lap[i, 1]
             l2 = lap[i, 2]
@@ -500,7 +505,7 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
             vr = near_vr[q]
             fe = near_fe[q]
             rhoj = P[j, 4]
-            inv_rhoj = 1.0 / rhoj
+            inv_rhoj = P[j, 8]  # 1.0 / rhoj
             mF = mass * F  # pair_coefficients, with fe from the vectorised loop
             cv = over_rho_pair(mF, rhoi, rhoj, inv_rhoi, inv_rhoj, MUL)
             txx = sxx + P[j, 5]
@@ -534,9 +539,9 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
                 h = 1.0 if j < n_owned else 0.5  # a pair with a ghost counts half (exact scaling)
                 add_pair_virials(vrow, (h * dx0, h * dx1), (fc0, fc1), (ff0, ff1))
             if lap is not None:
-                fj0 = P[j, 8]
-                fj1 = P[j, 9]
-                fj2 = P[j, 10]
+                fj0 = P[j, 9]
+                fj1 = P[j, 10]
+                fj2 = P[j, 11]
                 l0 += laplacian_pair(mass, F, inv_rhoj, fj0, fi0)
                 l1 += laplacian_pair(mass, F, inv_rhoj, fj1, fi1)
                 l2 += laplacian_pair(mass, F, inv_rhoj, fj2, fi2)
