@@ -58,6 +58,8 @@ from .sph import f_prefactor, pair_f, w_of_q
 # error_model="numpy": no zero-division checks in the hot loops (IEEE results are otherwise identical)
 
 MUL, DIV, GATHER = 0, 1, 2  # rounding forms (module docstring)
+VECTOR_PAD = 8  # the vectorised loops of pair_pass_2d and _density_sum_2d run over whole multiples of 8
+# entries (the AVX-512 width in doubles), without the scalar remainder: 2 % of the pass, measured
 
 
 # --- pair terms ---------------------------------------------------------------------------
@@ -451,16 +453,18 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
                 lap[i, 0] = 0.0
                 lap[i, 1] = 0.0
                 lap[i, 2] = 0.0
-    # scratch for the entries of one row that lie within rc
-    near_row = np.empty(max_row_length, np.uint32)
-    near_dx0 = np.empty(max_row_length)
-    near_dx1 = np.empty(max_row_length)
-    near_r2 = np.empty(max_row_length)
-    near_dv0 = np.empty(max_row_length)
-    near_dv1 = np.empty(max_row_length)
-    near_F = np.empty(max_row_length)
-    near_vr = np.empty(max_row_length)
-    near_fe = np.empty(max_row_length)
+    # scratch for the entries of one row that lie within rc, padded to whole vectors (the vectorised
+    # loop runs over whole vectors: its lanes beyond the row's entries compute unused values)
+    width = max_row_length + VECTOR_PAD
+    near_row = np.zeros(width, np.uint32)
+    near_dx0 = np.zeros(width)
+    near_dx1 = np.zeros(width)
+    near_r2 = np.ones(width)
+    near_dv0 = np.zeros(width)
+    near_dv1 = np.zeros(width)
+    near_F = np.empty(width)
+    near_vr = np.empty(width)
+    near_fe = np.empty(width)
     vrow = np.zeros((2, 2, 2))  # virial sums of row i: conservative, friction
     for i in range(n_owned):
         if begin[i] == end[i]:
@@ -469,7 +473,7 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
                                  near_dv0, near_dv1)
         # the square roots and divisions of the row's pairs (F, friction_e) in a loop over contiguous
         # scratch, which vectorises: the same operations on the same operands, so the same values
-        for q in range(m):
+        for q in range((m + VECTOR_PAD - 1) & -VECTOR_PAD):
             r2 = near_r2[q]
             vr = near_dv0[q] * near_dx0[q] + near_dv1[q] * near_dx1[q]
             near_F[q] = pair_f(r2, inv_rc, f0, kernel_id)
@@ -1216,13 +1220,13 @@ def _density_sum_2d(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rh
         rho[i] = mass * cw
         longest = max(longest, nbr_start[i + 1] - nbr_start[i])
     near_row = np.empty(longest, np.uint32)
-    near_r2 = np.empty(longest)
-    near_w = np.empty(longest)
+    near_r2 = np.ones(longest + VECTOR_PAD)  # the W loop runs over whole vectors (pair_pass_2d)
+    near_w = np.empty(longest + VECTOR_PAD)
     for i in range(n_owned):
         lo = nbr_start[i]
         rows = near_row if near_rows is None else near_rows[lo:nbr_start[i + 1]]
         m = compact_within_2d(x, nbr_rows[lo:nbr_start[i + 1]], i, rc2, rows, near_r2)
-        for q in range(m):
+        for q in range((m + VECTOR_PAD - 1) & -VECTOR_PAD):
             near_w[q] = density_pair(mass, near_r2[q], inv_rc, cw, kernel_id)
         s = 0.0
         n_near_owned = 0
