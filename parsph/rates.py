@@ -254,7 +254,7 @@ class Rates:
             lap = np.zeros((st.capacity, self.conformation_laplacian.shape[1]))
             lap[:self.conformation_laplacian.shape[0]] = self.conformation_laplacian  # the next step reads it
             self.conformation_laplacian = lap
-            self._rows_out = np.empty((st.capacity, 8))
+            self._rows_out = np.empty((st.capacity, 11 if self.fused_laplacian else 8))  # + the Laplacian's sums
             self._rows_self = np.empty((st.capacity, 8))
 
     def _pass_2d(self, ghosts, virials, lap=None, near=None):

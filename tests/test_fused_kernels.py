@@ -77,7 +77,7 @@ def test_laplacian_in_the_pair_pass_is_the_laplacian_pass_bitwise(split):
     P = _rows(sim, field)
     outs = {}
     for with_lap in (False, True):
-        O = np.zeros((n, 8))
+        O = np.zeros((n, 11))
         S = np.zeros((n, 8))
         lap = np.full((n, 3), np.nan) if with_lap else None
         args = (d.cutoff, sim.rates.cw, sim.rates.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length, None, lap)
@@ -88,7 +88,8 @@ def test_laplacian_in_the_pair_pass_is_the_laplacian_pass_bitwise(split):
             pairs.pair_pass_2d(P, O, S, dom.nbr_rows, dom.nbr_start[:n], dom.nbr_start[1:n + 1], n, False, *args)
         outs[with_lap] = (O, S, lap)
     assert same_bits(outs[True][2], ref)
-    assert same_bits(outs[True][0], outs[False][0]) and same_bits(outs[True][1], outs[False][1])
+    # the rates' sums (O's columns 8-10 hold the Laplacian's sums from other rows)
+    assert same_bits(outs[True][0][:, :8], outs[False][0][:, :8]) and same_bits(outs[True][1], outs[False][1])
     assert np.any(ref != 0.0)
 
 
@@ -170,9 +171,9 @@ def test_pass_over_the_density_near_list_is_the_list_pass_bitwise():
     pairs.pack_rows_2d(x, st.v_pred, st.rho_pred, st.stress_rho2, 0, nt, P, st.aux)
     outs = []
     for entries, split, stop in ((dom.nbr_rows, dom.nbr_split, start[1:]), (near_rows, near_mid, near_end)):
-        O = np.zeros((n, 8))
+        O = np.zeros((n, 11))
         S = np.zeros((n, 8))
-        lap = np.zeros((n, 3))
+        lap = np.full((n, 3), np.nan)
         virials = np.zeros((2, 2, 2))
         args = (d.cutoff, sim.rates.cw, sim.rates.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length,
                 virials, lap)

@@ -441,6 +441,8 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
     first part, then adds its own entries in list order).
     """
     rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
+    if lap is not None and O.shape[1] < 11:
+        raise ValueError("pair_pass_2d: with lap, O needs 11 columns")
     if not resume:
         for i in range(n_owned):
             for c in range(8):
@@ -450,9 +452,9 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
             virials[:, :, :] = 0.0
         if lap is not None:
             for i in range(n_owned):
-                lap[i, 0] = 0.0
-                lap[i, 1] = 0.0
-                lap[i, 2] = 0.0
+                O[i, 8] = 0.0
+                O[i, 9] = 0.0
+                O[i, 10] = 0.0
     # scratch for the entries of one row that lie within rc, padded to whole vectors (the vectorised
     # loop runs over whole vectors: its lanes beyond the row's entries compute unused values)
     width = max_row_length + VECTOR_PAD
@@ -468,6 +470,10 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
     vrow = np.zeros((2, 2, 2))  # virial sums of row i: conservative, friction
     for i in range(n_owned):
         if begin[i] == end[i]:
+            if lap is not None and not resume:  # what the other rows gave row i is its Laplacian so far
+                lap[i, 0] = O[i, 8]
+                lap[i, 1] = O[i, 9]
+                lap[i, 2] = O[i, 10]
             continue
         m = compact_near_rows_2d(P, nbr_rows[begin[i]:end[i]], i, rc2, near_row, near_dx0, near_dx1, near_r2,
                                  near_dv0, near_dv1)
@@ -496,9 +502,14 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
             fi0 = P[i, 9]
             fi1 = P[i, 10]
             fi2 = P[i, 11]
-            l0 = lap[i, 0]
-            l1 = lap[i, 1]
-            l2 = lap[i, 2]
+            if resume:  # row i's Laplacian so far (the first part wrote it)
+                l0 = lap[i, 0]
+                l1 = lap[i, 1]
+                l2 = lap[i, 2]
+            else:  # what the other rows gave it: all of it, through owned entries of rows < i
+                l0 = O[i, 8]
+                l1 = O[i, 9]
+                l2 = O[i, 10]
         for q in range(m):
             j = near_row[q]
             dx0 = near_dx0[q]
@@ -549,10 +560,10 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
                 l0 += laplacian_pair(mass, F, inv_rhoj, fj0, fi0)
                 l1 += laplacian_pair(mass, F, inv_rhoj, fj1, fi1)
                 l2 += laplacian_pair(mass, F, inv_rhoj, fj2, fi2)
-                if j < n_owned:
-                    lap[j, 0] -= laplacian_pair(mass, F, inv_rhoi, fj0, fi0)
-                    lap[j, 1] -= laplacian_pair(mass, F, inv_rhoi, fj1, fi1)
-                    lap[j, 2] -= laplacian_pair(mass, F, inv_rhoi, fj2, fi2)
+                if j < n_owned:  # in the row of j's other sums (one cache line less per pair)
+                    O[j, 8] -= laplacian_pair(mass, F, inv_rhoi, fj0, fi0)
+                    O[j, 9] -= laplacian_pair(mass, F, inv_rhoi, fj1, fi1)
+                    O[j, 10] -= laplacian_pair(mass, F, inv_rhoi, fj2, fi2)
         if lap is not None:
             lap[i, 0] = l0
             lap[i, 1] = l1
