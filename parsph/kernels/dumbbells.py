@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit
 
 from .integrate import ou_coefficients
-from .rng import normals, splitmix64, stream_key, uniform_open
+from .rng import box_muller, normals, splitmix64, stream_key, uniform_open
 
 HOOKEAN = 0
 FENE = 1
@@ -160,10 +160,10 @@ def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step):
                     s1 = t0 * a01 + t1 * a11
                     q0 += h * t0 + hh * s0
                     q1 += h * t1 + hh * s1
-                    if half == 0:
-                        normals(sample_key(seed, step, gid[i], al), xi)
-                        q0 = decay * q0 + sig * xi[0]
-                        q1 = decay * q1 + sig * xi[1]
+                    if half == 0:  # normals(key, xi) for D = 2, inlined
+                        rad, ang = box_muller(sample_key(seed, step, gid[i], al), 0)
+                        q0 = decay * q0 + sig * (rad * math.cos(ang))
+                        q1 = decay * q1 + sig * (rad * math.sin(ang))
                 Q[i, al, 0] = q0
                 Q[i, al, 1] = q1
         return

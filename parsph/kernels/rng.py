@@ -43,6 +43,15 @@ def uniform_open(key, counter):
     return ((u >> _S11) + 0.5) * _TWO_M53
 
 
+@njit(cache=True, inline="always")
+def box_muller(key, c):
+    """(radius, angle) of the Box-Muller pair from words c, c + 1 of stream `key`: the deviates are
+    radius cos(angle) and radius sin(angle)."""
+    u1 = uniform_open(key, c)
+    u2 = uniform_open(key, c + 1)
+    return math.sqrt(-2.0 * math.log(u1)), 2.0 * math.pi * u2
+
+
 @njit(cache=True)
 def normals(key, out):
     """Fill out[:] with independent N(0, 1) deviates (Box-Muller) from stream `key`."""
@@ -50,11 +59,8 @@ def normals(key, out):
     k = 0
     c = 0
     while k < n:
-        u1 = uniform_open(key, c)
-        u2 = uniform_open(key, c + 1)
+        rad, ang = box_muller(key, c)
         c += 2
-        rad = math.sqrt(-2.0 * math.log(u1))
-        ang = 2.0 * math.pi * u2
         out[k] = rad * math.cos(ang)
         if k + 1 < n:
             out[k + 1] = rad * math.sin(ang)
