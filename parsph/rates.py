@@ -48,7 +48,7 @@ class Rates:
         self._conf_columns = np.array([a * d.dim + b for a in range(d.dim) for b in range(a, d.dim)], np.int64)
         self.conformation_laplacian = np.zeros((0, len(self._conf_columns)))
         self._lap_rows = np.zeros((0, d.dim + 1 + len(self._conf_columns)))
-        self._rows_in = np.empty((0, 9))   # packed-row scratch of the 2D rate kernel
+        self._rows_in = np.empty((0, 8))   # packed-row scratch of the 2D rate kernel
         self._rows_out = np.empty((0, 8))
         self._rows_self = np.empty((0, 8))
         # the 2D half-list pass in packed rows (paper's model and smooth preset); else _pair_pass
@@ -250,7 +250,7 @@ class Rates:
     def _grow_rows_2d(self):
         st = self.state
         if self._rows_in.shape[0] < st.capacity:  # grows with the state, not at every rebuild
-            self._rows_in = np.empty((st.capacity, 12 if self.fused_laplacian else 9))
+            self._rows_in = np.empty((st.capacity, 12 if self.fused_laplacian else 8))
             lap = np.zeros((st.capacity, self.conformation_laplacian.shape[1]))
             lap[:self.conformation_laplacian.shape[0]] = self.conformation_laplacian  # the next step reads it
             self.conformation_laplacian = lap
