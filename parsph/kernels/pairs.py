@@ -58,6 +58,8 @@ from .sph import f_prefactor, pair_f, w_of_q
 # error_model="numpy": no zero-division checks in the hot loops (IEEE results are otherwise identical)
 
 MUL, DIV, GATHER = 0, 1, 2  # rounding forms (module docstring)
+VECTOR_PAD = 8  # the vectorised loops of pair_pass_2d and _density_sum_2d run over whole multiples of 8
+# entries (the AVX-512 width in doubles), without the scalar remainder: 2 % of the pass, measured
 
 
 # --- pair terms ---------------------------------------------------------------------------
@@ -411,7 +413,10 @@ def compute_stress_rho2_full(rho, aux, n_rows, pressure_coef, ideal, pressure_of
 # --- half list, D = 2: the step of the paper's model ----------------------------------------
 # - the inputs of rows [0, n_rows) (owned + ghost) are packed into rows_in (>= n_rows, 8) =
 #   [x, y, v_x, v_y, rho, S_xx, S_xy, S_yy] and the Newton's-third-law sums go to rows_out
-#   (>= n_owned, 8): a neighbour costs one cache line to read and one to update;
+#   (>= n_owned, 8): a neighbour costs one cache line to read and one to update; with the
+#   Laplacian's field (rows of 12) also 1/rho, once per row instead of once per pair (the same
+#   division of the same operand: the same value); without it the row stays one cache line
+#   and the pass divides (a ninth column made that pass 3 % slower, measured);
 # - the list entries within rc are first compacted without a branch (the cut-off test is
 #   unpredictable once particles are disordered), with x_ij, r^2 and v_ij, then the pair terms run
 #   over them.
@@ -427,13 +432,16 @@ def compute_stress_rho2_full(rho, aux, n_rows, pressure_coef, ideal, pressure_of
 def pack_rows_2d(x, v, rho, stress_rho2, r_begin, r_end, rows_in, field=None):
     """rows_in[r] = [x, y, v_x, v_y, rho, S_xx, S_xy, S_yy] of rows r in [r_begin, r_end); with field
     (rows, 4), the symmetric 2 x 2 tensor field[r] = [f_xx, f_xy, f_yx, f_yy] (aux: the stress tensor
-    the conformation carries) too, as columns 8-10 = [f_xx, f_xy, f_yy] (rows_in >= 11 columns), the
-    input of the Laplacian that pair_pass_2d sums with the rates."""
+    the conformation carries) too, as columns 9-11 = [f_xx, f_xy, f_yy], and 1/rho as column 8
+    (rows_in >= 12 columns): the inputs of the Laplacian that pair_pass_2d sums with the rates."""
+    if rows_in.shape[1] < (12 if field is not None else 8):
+        raise ValueError("pack_rows_2d: rows_in has too few columns")
     for r in range(r_begin, r_end):
         if field is not None:
-            rows_in[r, 8] = field[r, 0]
-            rows_in[r, 9] = field[r, 1]
-            rows_in[r, 10] = field[r, 3]
+            rows_in[r, 8] = 1.0 / rho[r]
+            rows_in[r, 9] = field[r, 0]
+            rows_in[r, 10] = field[r, 1]
+            rows_in[r, 11] = field[r, 3]
         rows_in[r, 0] = x[r, 0]
         rows_in[r, 1] = x[r, 1]
         rows_in[r, 2] = v[r, 0]
@@ -459,13 +467,15 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
     the owned part while the halo is still in flight.
     Columns of O and S: [a_x, a_y, drho/dt, sum F dx_a dv_b (00, 01, 10, 11)].
     virials (2, 2, 2) or None: the pair virials (module notes), summed per row and part.
-    lap (>= n_owned, 3) or None: Brookshaw's Laplacian of the field in P's columns 8-10 (pack_rows_2d),
+    lap (>= n_owned, 3) or None: Brookshaw's Laplacian of the field in P's columns 9-11 (pack_rows_2d),
     out[i, c] = 2 sum_j (m/rho_j) F_ij (f_j,c - f_i,c), bitwise compute_field_laplacian_2d3 on the same
     x, rho and field: the same pairs (0 < r^2 < rc^2), the same F, 1/rho_j and terms, and the same order
     (row i starts from what rows < i gave it, all of it through owned entries, hence complete in the
     first part, then adds its own entries in list order).
     """
     rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
+    if lap is not None and O.shape[1] < 11:
+        raise ValueError("pair_pass_2d: with lap, O needs 11 columns")
     if not resume:
         for i in range(n_owned):
             for c in range(8):
@@ -475,35 +485,41 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
             virials[:, :, :] = 0.0
         if lap is not None:
             for i in range(n_owned):
-                lap[i, 0] = 0.0
-                lap[i, 1] = 0.0
-                lap[i, 2] = 0.0
-    # scratch for the entries of one row that lie within rc
-    near_row = np.empty(max_row_length, np.uint32)
-    near_dx0 = np.empty(max_row_length)
-    near_dx1 = np.empty(max_row_length)
-    near_r2 = np.empty(max_row_length)
-    near_dv0 = np.empty(max_row_length)
-    near_dv1 = np.empty(max_row_length)
-    near_F = np.empty(max_row_length)
-    near_vr = np.empty(max_row_length)
-    near_fe = np.empty(max_row_length)
+                O[i, 8] = 0.0
+                O[i, 9] = 0.0
+                O[i, 10] = 0.0
+    # scratch for the entries of one row that lie within rc, padded to whole vectors (the vectorised
+    # loop runs over whole vectors: its lanes beyond the row's entries compute unused values)
+    width = max_row_length + VECTOR_PAD
+    near_row = np.zeros(width, np.uint32)
+    near_dx0 = np.zeros(width)
+    near_dx1 = np.zeros(width)
+    near_r2 = np.ones(width)
+    near_dv0 = np.zeros(width)
+    near_dv1 = np.zeros(width)
+    near_F = np.empty(width)
+    near_vr = np.empty(width)
+    near_fe = np.empty(width)
     vrow = np.zeros((2, 2, 2))  # virial sums of row i: conservative, friction
     for i in range(n_owned):
         if begin[i] == end[i]:
+            if lap is not None and not resume:  # what the other rows gave row i is its Laplacian so far
+                lap[i, 0] = O[i, 8]
+                lap[i, 1] = O[i, 9]
+                lap[i, 2] = O[i, 10]
             continue
         m = compact_near_rows_2d(P, nbr_rows[begin[i]:end[i]], i, rc2, near_row, near_dx0, near_dx1, near_r2,
                                  near_dv0, near_dv1)
         # the square roots and divisions of the row's pairs (F, friction_e) in a loop over contiguous
         # scratch, which vectorises: the same operations on the same operands, so the same values
-        for q in range(m):
+        for q in range((m + VECTOR_PAD - 1) & -VECTOR_PAD):
             r2 = near_r2[q]
             vr = near_dv0[q] * near_dx0[q] + near_dv1[q] * near_dx1[q]
             near_F[q] = pair_f(r2, inv_rc, f0, kernel_id)
             near_vr[q] = vr
             near_fe[q] = friction_e(visc_ab, vr, r2)
         rhoi = P[i, 4]
-        inv_rhoi = 1.0 / rhoi
+        inv_rhoi = P[i, 8] if lap is not None else 1.0 / rhoi  # (pack_rows_2d)
         sxx = P[i, 5]
         sxy = P[i, 6]
         syy = P[i, 7]
@@ -516,12 +532,17 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
         g11 = S[i, 6]
         fi0 = fi1 = fi2 = l0 = l1 = l2 = 0.0
         if lap is not None:
-            fi0 = P[i, 8]
-            fi1 = P[i, 9]
-            fi2 = P[i, 10]
-            l0 = lap[i, 0]
-            l1 = lap[i, 1]
-            l2 = lap[i, 2]
+            fi0 = P[i, 9]
+            fi1 = P[i, 10]
+            fi2 = P[i, 11]
+            if resume:  # row i's Laplacian so far (the first part wrote it)
+                l0 = lap[i, 0]
+                l1 = lap[i, 1]
+                l2 = lap[i, 2]
+            else:  # what the other rows gave it: all of it, through owned entries of rows < i
+                l0 = O[i, 8]
+                l1 = O[i, 9]
+                l2 = O[i, 10]
         for q in range(m):
             j = near_row[q]
             dx0 = near_dx0[q]
@@ -532,7 +553,7 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
             vr = near_vr[q]
             fe = near_fe[q]
             rhoj = P[j, 4]
-            inv_rhoj = 1.0 / rhoj
+            inv_rhoj = P[j, 8] if lap is not None else 1.0 / rhoj
             mF = mass * F  # pair_coefficients, with fe from the vectorised loop
             cv = over_rho_pair(mF, rhoi, rhoj, inv_rhoi, inv_rhoj, MUL)
             txx = sxx + P[j, 5]
@@ -566,16 +587,16 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
                 h = 1.0 if j < n_owned else 0.5  # a pair with a ghost counts half (exact scaling)
                 add_pair_virials(vrow, (h * dx0, h * dx1), (fc0, fc1), (ff0, ff1))
             if lap is not None:
-                fj0 = P[j, 8]
-                fj1 = P[j, 9]
-                fj2 = P[j, 10]
+                fj0 = P[j, 9]
+                fj1 = P[j, 10]
+                fj2 = P[j, 11]
                 l0 += laplacian_pair(mass, F, inv_rhoj, fj0, fi0)
                 l1 += laplacian_pair(mass, F, inv_rhoj, fj1, fi1)
                 l2 += laplacian_pair(mass, F, inv_rhoj, fj2, fi2)
-                if j < n_owned:
-                    lap[j, 0] -= laplacian_pair(mass, F, inv_rhoi, fj0, fi0)
-                    lap[j, 1] -= laplacian_pair(mass, F, inv_rhoi, fj1, fi1)
-                    lap[j, 2] -= laplacian_pair(mass, F, inv_rhoi, fj2, fi2)
+                if j < n_owned:  # in the row of j's other sums (one cache line less per pair)
+                    O[j, 8] -= laplacian_pair(mass, F, inv_rhoi, fj0, fi0)
+                    O[j, 9] -= laplacian_pair(mass, F, inv_rhoi, fj1, fi1)
+                    O[j, 10] -= laplacian_pair(mass, F, inv_rhoi, fj2, fi2)
         if lap is not None:
             lap[i, 0] = l0
             lap[i, 1] = l1
@@ -1169,10 +1190,17 @@ def compact_within_2d(x, entries, i, rc2, near_row, near_r2):
 
 
 @njit(cache=True, error_model="numpy")
-def compute_density_sum(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho):
-    """Summation density (Eq. 1), half list: rho_i = m (W(0) + sum_j W(r_ij)) for owned rows."""
+def compute_density_sum(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho, near_rows=None,
+                        near_mid=None, near_end=None):
+    """Summation density (Eq. 1), half list: rho_i = m (W(0) + sum_j W(r_ij)) for owned rows.
+
+    near_rows, near_mid, near_end (D = 2 only; None: not written): the entries of each owned row i within
+    rc (r^2 < rc^2), in list order, at near_rows[nbr_start[i]:near_end[i]] (the same slots as the list),
+    its owned entries first, up to near_mid[i] (the list keeps a row's owned neighbours before its
+    ghosts): a list that pair_pass_2d reads in place of nbr_rows at the same x, with the same pairs in
+    the same order (it drops r^2 = 0 itself), without compacting the entries beyond rc again."""
     if x.shape[1] == 2:
-        _density_sum_2d(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho)
+        _density_sum_2d(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho, near_rows, near_mid, near_end)
     else:
         _density_sum_nd(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho)
 
@@ -1199,31 +1227,40 @@ def _density_sum_nd(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rh
 
 
 @njit(cache=True, error_model="numpy")
-def _density_sum_2d(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho):
+def _density_sum_2d(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho, near_rows=None, near_mid=None,
+                    near_end=None):
     """compute_density_sum for D = 2, bitwise the same sums in the same order: each row's entries
     within rc are compacted first without a branch (the cut-off test is unpredictable), their
     m W(r) then computed in a loop that vectorises (the square roots), then summed in list order.
-    1.6x faster than the plain loop at 4e4 particles (measured)."""
+    1.6x faster than the plain loop at 4e4 particles (measured). With near_rows (compute_density_sum)
+    the compacted rows are kept, at no cost: compacted into near_rows in place of a scratch."""
     rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
     longest = 0
     for i in range(n_owned):
         rho[i] = mass * cw
         longest = max(longest, nbr_start[i + 1] - nbr_start[i])
     near_row = np.empty(longest, np.uint32)
-    near_r2 = np.empty(longest)
-    near_w = np.empty(longest)
+    near_r2 = np.ones(longest + VECTOR_PAD)  # the W loop runs over whole vectors (pair_pass_2d)
+    near_w = np.empty(longest + VECTOR_PAD)
     for i in range(n_owned):
-        m = compact_within_2d(x, nbr_rows[nbr_start[i]:nbr_start[i + 1]], i, rc2, near_row, near_r2)
-        for q in range(m):
+        lo = nbr_start[i]
+        rows = near_row if near_rows is None else near_rows[lo:nbr_start[i + 1]]
+        m = compact_within_2d(x, nbr_rows[lo:nbr_start[i + 1]], i, rc2, rows, near_r2)
+        for q in range((m + VECTOR_PAD - 1) & -VECTOR_PAD):
             near_w[q] = density_pair(mass, near_r2[q], inv_rc, cw, kernel_id)
         s = 0.0
+        n_near_owned = 0
         for q in range(m):
             w = near_w[q]
             s += w
-            j = near_row[q]
+            j = rows[q]
             if j < n_owned:
                 rho[j] += w
+                n_near_owned += 1
         rho[i] += s
+        if near_rows is not None:
+            near_mid[i] = lo + n_near_owned
+            near_end[i] = lo + m
 
 
 @njit(cache=True, error_model="numpy")
