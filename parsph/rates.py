@@ -60,7 +60,10 @@ class Rates:
         self.separate_laplacian = diffusion and not self.packed_2d
         self._density = (None if self.evolve_rho else
                          pairs.compute_density_sum_gather if self.deterministic else pairs.compute_density_sum)
-        self._pass = self._rates_full if self.full_model else self._rates_isothermal
+        # the pass of this configuration, and the box-mean stress before it (the full model refuses it)
+        self._pass = (self._rates_full if self.full_model else self._rates_2d if self.packed_2d
+                      else self._rates_half_list)
+        self._mean_stress = self._update_mean_stress if self.subtract_mean_stress else None
         # the 2D summation density keeps each row's entries within rc (pairs.compute_density_sum), and the
         # packed pass of the same evaluation reads them instead of the whole list (the same pairs, order)
         self.near_list = self.packed_2d and self._density is pairs.compute_density_sum
@@ -88,6 +91,8 @@ class Rates:
             near = self.summation_density()
         observed = observed and self.shifting == 0.0
         virials = self.virials if observed else None
+        if self._mean_stress is not None:
+            self._mean_stress(step)
         self._pass(step, halo, virials, near)
         self.virials_step = step if observed else None
         for force in self.models.forcing:
@@ -197,12 +202,8 @@ class Rates:
         self._pair_pass(st.acc, st.drhodt, st.gradv, virials, theta, nhat, chem,
                         st.dEdt if d.non_isothermal else None, st.dNddt if d.diffusion else None)
 
-    def _rates_isothermal(self, step, halo=None, virials=None, near=None):
-        if self.subtract_mean_stress:
-            self._update_mean_stress(step)
-        if self.packed_2d:
-            self._rates_2d(step, halo, virials, near)
-            return
+    def _rates_half_list(self, step, halo=None, virials=None, near=None):
+        """The isothermal rates by compute_rates_3d (3D half list) or the gather loop (deterministic mode)."""
         assert halo is None, "only the 2D half-list pass receives the halo between its parts"
         self.stress()
         st = self.state

@@ -193,7 +193,8 @@ def test_step_with_the_near_list_is_the_list_step_bitwise():
     rates.evaluate(sim.step, observed=True)
     n = st.n_owned
     got = [a[:n].copy() for a in (st.acc, st.drhodt, st.gradv, rates.conformation_laplacian)] + [rates.virials.copy()]
-    rates._rates_isothermal(sim.step, None, rates.virials, None)  # the same inputs, the whole list
+    rates._update_mean_stress(sim.step)  # the same inputs, the whole list
+    rates._rates_2d(sim.step, None, rates.virials, None)
     ref = [a[:n].copy() for a in (st.acc, st.drhodt, st.gradv, rates.conformation_laplacian)] + [rates.virials.copy()]
     for a, b in zip(got, ref):
         assert same_bits(a, b)
