@@ -41,16 +41,11 @@ class Rates:
         self._rho_mean = 0.0
         self._tau_mean = np.zeros(d.dim * d.dim)
         self._pressure_const = self.C3_momentum - d.pressure_offset
-        self._grad_c = np.zeros((0, d.dim))
         # polymer.conformation_diffusivity: lap(c) of the owned rows at the last rate evaluation
         self.conformation_diffusivity = d.conformation_diffusivity
         # the independent components of the symmetric c (aux columns) and their packed rows
         self._conf_columns = np.array([a * d.dim + b for a in range(d.dim) for b in range(a, d.dim)], np.int64)
         self.conformation_laplacian = np.zeros((0, len(self._conf_columns)))
-        self._lap_rows = np.zeros((0, d.dim + 1 + len(self._conf_columns)))
-        self._rows_in = np.empty((0, 8))   # packed-row scratch of the 2D rate kernel
-        self._rows_out = np.empty((0, 8))
-        self._rows_self = np.empty((0, 8))
         # the 2D half-list pass in packed rows (paper's model and smooth preset); else _pair_pass
         self.packed_2d = d.dim == 2 and not self.deterministic and not self.full_model
         # lap(c) rides in the packed 2D pass (the same x, rho_pred and aux, bitwise the separate pass);
@@ -114,10 +109,8 @@ class Rates:
                 self._near_mid = np.zeros(st.capacity, np.int64)
                 self._near_end = np.zeros(st.capacity, np.int64)
             near = (self._near_rows, self._near_mid, self._near_end)
-            self._density(st.x, n, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, st.rho,
-                          *near)
-        else:
-            self._density(st.x, n, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, st.rho)
+        self._density(st.x, n, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, st.rho,
+                      *(near or ()))
         st.rho_pred[:n] = st.rho[:n]
         dom.refresh_density(st)
         return near
@@ -125,19 +118,26 @@ class Rates:
     def laplacian(self):
         """lap(c) of the owned rows from the current positions, densities and ghost conformations (aux)."""
         st, d, dom = self.state, self.d, self.domain
-        if self.conformation_laplacian.shape[0] < st.capacity:
-            self.conformation_laplacian = np.zeros((st.capacity, self.conformation_laplacian.shape[1]))
-        if self._lap_rows.shape[0] < st.capacity:  # (_grow_rows_2d grows the Laplacian alone)
-            self._lap_rows = np.zeros((st.capacity, self._lap_rows.shape[1]))
-        pairs.pack_laplacian_rows(st.x, st.rho_pred, st.aux, self._conf_columns, st.n_total, self._lap_rows)
+        rows = st.scratch("laplacian_rows", (st.capacity, self.dim + 1 + len(self._conf_columns)))
+        pairs.pack_laplacian_rows(st.x, st.rho_pred, st.aux, self._conf_columns, st.n_total, rows)
         args = (st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass,
-                self.conformation_laplacian)
+                self._laplacian_out())
         if self.deterministic:
-            pairs.compute_field_laplacian_gather(self._lap_rows, self.dim, *args)
+            pairs.compute_field_laplacian_gather(rows, self.dim, *args)
         elif self.dim == 2:
-            pairs.compute_field_laplacian_2d3(self._lap_rows, *args)
+            pairs.compute_field_laplacian_2d3(rows, *args)
         else:
-            pairs.compute_field_laplacian(self._lap_rows, self.dim, *args)
+            pairs.compute_field_laplacian(rows, self.dim, *args)
+
+    def _laplacian_out(self):
+        """conformation_laplacian with a row for every row of the state: grown with it, keeping its values
+        (the next step's conformation update reads them)."""
+        lap, capacity = self.conformation_laplacian, self.state.capacity
+        if lap.shape[0] < capacity:
+            grown = np.zeros((capacity, lap.shape[1]))
+            grown[:lap.shape[0]] = lap
+            self.conformation_laplacian = lap = grown
+        return lap
 
     def stress(self):
         """Pi/rho^2 of every row (owned and ghost) from rho_pred and aux; full model: also theta, nhat, chem."""
@@ -233,30 +233,27 @@ class Rates:
         """
         st, d = self.state, self.d
         n = st.n_owned
-        self._grow_rows_2d()
+        rows_in, rows_out, rows_self = self._packed_rows()
         # conformation diffusion: lap(c) from the same x, rho_pred and aux, in the same pass (bitwise)
-        field, lap = (st.aux, self.conformation_laplacian) if self.fused_laplacian else (None, None)
+        field, lap = (st.aux, self._laplacian_out()) if self.fused_laplacian else (None, None)
         self._stress_isothermal(0, n)
-        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, n, self._rows_in, field)
+        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, n, rows_in, field)
         self._pass_2d(False, virials, lap, near)
         if halo is not None:
             self.domain.update_finish(st, halo, step)
         nt = st.n_total
         self._stress_isothermal(n, nt)
-        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, nt, self._rows_in, field)
+        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, nt, rows_in, field)
         self._pass_2d(True, virials, lap, near)
-        pairs.finish_rates_2d(self._rows_out, self._rows_self, st.rho_pred, d.mass, n, st.acc, st.drhodt,
-                              st.gradv)
+        pairs.finish_rates_2d(rows_out, rows_self, st.rho_pred, d.mass, n, st.acc, st.drhodt, st.gradv)
 
-    def _grow_rows_2d(self):
-        st = self.state
-        if self._rows_in.shape[0] < st.capacity:  # grows with the state, not at every rebuild
-            self._rows_in = np.empty((st.capacity, 12 if self.fused_laplacian else 8))
-            lap = np.zeros((st.capacity, self.conformation_laplacian.shape[1]))
-            lap[:self.conformation_laplacian.shape[0]] = self.conformation_laplacian  # the next step reads it
-            self.conformation_laplacian = lap
-            self._rows_out = np.empty((st.capacity, 11 if self.fused_laplacian else 8))  # + the Laplacian's sums
-            self._rows_self = np.empty((st.capacity, 8))
+    def _packed_rows(self):
+        """The scratch of the 2D pass (pack_rows_2d's rows; the Newton's-third-law sums O and a row's own
+        sums S), one row per row of the state; wider with the fused Laplacian (its field, 1/rho, sums)."""
+        st, wide = self.state, self.fused_laplacian
+        return (st.scratch("rows_in_2d", (st.capacity, 12 if wide else 8)),
+                st.scratch("rows_out_2d", (st.capacity, 11 if wide else 8)),
+                st.scratch("rows_self_2d", (st.capacity, 8)))
 
     def _pass_2d(self, ghosts, virials, lap=None, near=None):
         """pair_pass_2d over the owned entries of every row (ghosts False: the sums start from zero), or over
@@ -269,7 +266,7 @@ class Rates:
         else:
             entries, split, stop = near
         begin, end = (split[:n], stop[:n]) if ghosts else (dom.nbr_start[:n], split[:n])
-        pairs.pair_pass_2d(self._rows_in, self._rows_out, self._rows_self, entries, begin, end, n, ghosts,
+        pairs.pair_pass_2d(*self._packed_rows(), entries, begin, end, n, ghosts,
                            d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length,
                            virials, lap)
 
@@ -281,8 +278,7 @@ class Rates:
         n, D = st.n_owned, self.dim
         virials = self.virials
         if self.packed_2d:
-            self._grow_rows_2d()
-            pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, st.n_total, self._rows_in)
+            pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, st.n_total, self._packed_rows()[0])
             self._pass_2d(False, virials)
             self._pass_2d(True, virials)
         else:
@@ -294,10 +290,8 @@ class Rates:
         """Particle shifting (sph.shifting > 0): nudge owned rows away from crowded places."""
         st, d, dom = self.state, self.d, self.domain
         n = st.n_owned
-        if self._grad_c.shape[0] < n:
-            self._grad_c = np.zeros((st.capacity, self.dim))
-        grad_c = (pairs.compute_concentration_gradient_gather if self.deterministic
+        grad_c = st.scratch("concentration_gradient", (st.capacity, self.dim))
+        kernel = (pairs.compute_concentration_gradient_gather if self.deterministic
                   else pairs.compute_concentration_gradient)
-        grad_c(st.x, st.rho_pred, n, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass,
-               self._grad_c)
-        integrate.shift_particles(st.x, st.v, st.gradv, self._grad_c, n, self.shifting, d.cutoff)
+        kernel(st.x, st.rho_pred, n, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass, grad_c)
+        integrate.shift_particles(st.x, st.v, st.gradv, grad_c, n, self.shifting, d.cutoff)

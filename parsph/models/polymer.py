@@ -59,9 +59,8 @@ class SampleDumbbells:
             integrate.outer_into(state.Q, n, state.aux)
             return None
         D = self.d.dim
-        tau = scratch("tau", (n, D, D))
         phi = scratch("phi", (n,))
-        dumbbells.polymer_tensor(state.Q, n, self.spring_id, self.d.Q0sq, self.d.C2, theta, tau, phi)
+        tau = self.tensor(state, n, theta, scratch("tau", (n, D, D)), phi)
         state.aux[:n, :D * D] = tau[:n].reshape(n, D * D)
         return phi
 
