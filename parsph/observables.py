@@ -2,7 +2,8 @@
 
 observables(...) is a collective (every rank calls it, also one with no particles). The stress
 columns: polymer_stress = <-C4 nhat tau + C3 theta nhat 1> per particle (Eq. 50 with Eq. 16's
-osmotic part); the pressure tensors are the kinetic sum m u u, the conservative and friction pair
+osmotic part), with the tau the momentum equation reads, polymer_stress_raw the same with the samples'
+mean (1/K) sum f(Q) Q Q (they differ for the control variate and the conformation tensor's tracers); the pressure tensors are the kinetic sum m u u, the conservative and friction pair
 virials of the last rate evaluation (divided by the volume), plus the box-mean stress that the
 momentum equation left out (sph.subtract_mean_stress). Units: docs/output.md.
 """
@@ -34,7 +35,14 @@ def model_sums(state, models, d):
     vals = {"internal_energy": solvent.internal_energy(st, n), "temperature": float(np.sum(theta)),
             "entropy": solvent.entropy(st, n, theta, Nd, nhat, phi),
             "dumbbell_number": float(np.sum(Nd)), "fene_acts": float(polymer.counts[0])}
-    return np.concatenate([[vals[k] for k in MODEL_SUMS], stress.reshape(D * D)])
+    # the raw sample-mean stress beside the one the momentum equation reads, and the particle scatter of
+    # both (tau_xy): their ratio is the variance-reduction factor of the control variate
+    raw = polymer.raw_tensor(st, n, theta, st.scratch("tau_raw_obs", (n, D, D)), phi)[:n]
+    raw_stress = (-d.C4 * np.einsum("i,iab->ab", nhat, raw) + d.C3 * np.sum(theta * nhat) * np.eye(D))
+    txy, rxy = tau[:, 0, 1], raw[:, 0, 1]
+    scatter = [np.sum(txy), np.sum(txy * txy), np.sum(rxy), np.sum(rxy * rxy)]
+    return np.concatenate([[vals[k] for k in MODEL_SUMS], scatter, raw_stress.reshape(D * D),
+                           stress.reshape(D * D)])
 
 
 def observables(state, box, rates, models, comm, d, step, wall_seconds):
@@ -56,8 +64,10 @@ def observables(state, box, rates, models, comm, d, step, wall_seconds):
     vir = rates.virials if rates.virials_step == step else rates.pair_virials()
     total = comm.allreduce_sum(np.concatenate([s, vir[0].ravel(), vir[1].ravel(), [n]]))
     s = total[:len(s)]
-    n_model = len(MODEL_SUMS) + D2
+    n_model = len(MODEL_SUMS) + 4 + 2 * D2
     model = dict(zip(MODEL_SUMS, s[len(s) - n_model:]))
+    t_sum, t_sq, r_sum, r_sq = s[len(s) - n_model + len(MODEL_SUMS):len(s) - 2 * D2]
+    raw_sum = s[len(s) - 2 * D2:len(s) - D2].reshape(D, D)
     stress_sum = s[len(s) - D2:].reshape(D, D)
     vir_c = total[len(s):len(s) + D2].reshape(D, D)
     vir_v = total[len(s) + D2:len(s) + 2 * D2].reshape(D, D)
@@ -67,6 +77,9 @@ def observables(state, box, rates, models, comm, d, step, wall_seconds):
     rho_max = comm.allreduce_max(float(rho.max()) if n else -math.inf)
     N = d.n_particles
     QQ = s[:D2].reshape(D, D) / N
+    var_model = t_sq / N - (t_sum / N) ** 2
+    var_raw = r_sq / N - (r_sum / N) ** 2
+    variance_ratio = var_raw / var_model if var_model > 0.0 else math.inf if var_raw > 0.0 else 1.0
     momentum = s[D2 + 2:D2 + 2 + D].copy()
     grad_mean = s[D2 + 2 + D:2 * D2 + 2 + D].reshape(D, D) / N
     kin = s[2 * D2 + 2 + D:3 * D2 + 2 + D].reshape(D, D)  # sum m u u
@@ -75,7 +88,8 @@ def observables(state, box, rates, models, comm, d, step, wall_seconds):
     return {
         "step": step, "time": step * d.dt, "strain": box.strain(step),
         "shear_rate": gdot_now, "le_offset": box.offset(step),
-        "polymer_stress": stress_sum / N, "QQ_mean": QQ, "Q2_mean": s[D2] / N,
+        "polymer_stress": stress_sum / N, "polymer_stress_raw": raw_sum / N,
+        "stress_variance_ratio": variance_ratio, "QQ_mean": QQ, "Q2_mean": s[D2] / N,
         "temperature_mean": model["temperature"] / N, "internal_energy": internal,
         "total_energy": s[D2 + 1] + internal, "entropy": model["entropy"] if d.non_isothermal else math.nan,
         "dumbbell_number": model["dumbbell_number"], "fene_scheme_acts": model["fene_acts"],

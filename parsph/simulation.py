@@ -95,7 +95,9 @@ class Simulation:
         self.models.polymer.spring.check_initial(Q, d.Q0sq)
         st.set_owned(init["gid"][mine], init["x"][mine], init["v"][mine], Q[mine], init["rho"][mine],
                      E=d.mass * d.c_v * theta[mine], Nd=Nd[mine])
-        if d.conformation:  # equilibrium c = C2^2 1 (or a given initial "conformation", or zero like Q)
+        if "Q_shadow" in st.fields:  # the control variate's shadows start as the samples (E[S S] = c below)
+            st.Q_shadow[:st.n_owned] = st.Q[:st.n_owned]
+        if d.closed_moment:  # equilibrium c (or a given initial "conformation", or zero like Q)
             conf = init.get("conformation")
             if conf is None:
                 zero = self.cfg["polymer"]["initial_Q"] == "zero"

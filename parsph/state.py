@@ -15,7 +15,11 @@ Fields (reduced units, D = dim):
   Nd_pred  f8 ()        dumbbell number read by the pair terms
   dNddt    f8 ()        dN_i^d/dt of owned rows [N0/lambda_H]
   conf     f8 (D, D)    conformation tensor <Q Q> of the particle's dumbbells [L0^2] (polymer.representation =
-                        'conformation' only; then Q holds passive tracer samples)
+                        'conformation': then Q holds passive tracer samples; or the control variate's closed
+                        moment, polymer.stress_estimator = 'control_variate')
+  Q_shadow f8 (K, D)    shadow samples of the control variate: linear springs driven by the samples' deviates,
+                        with conf as their exact second moment [L0] (FENE samples with polymer.stress_estimator =
+                        'control_variate' only)
   aux      f8 (W,)      what the pair terms read of every row besides x, v_pred, rho_pred, computed by the
                         owner and sent to the ghosts: [tau (D*D) | theta | Nd_pred | phi], tau = (1/K)
                         sum f(Q) Q Q [L0^2], theta = T/T0, phi = (1/K) sum V(Q)/(kB T); W = D*D (isothermal
@@ -31,11 +35,12 @@ import numpy as np
 
 # fields that belong to a particle and move with it (sorting, migration, checkpoints)
 PARTICLE_FIELDS = ("gid", "x", "v", "v_pred", "Q", "rho", "rho_pred", "acc", "drhodt", "gradv",
-                   "E", "E_pred", "dEdt", "Nd", "Nd_pred", "dNddt", "conf", "aux")
+                   "E", "E_pred", "dEdt", "Nd", "Nd_pred", "dNddt", "conf", "Q_shadow", "aux")
 ENERGY_FIELDS = ("E", "E_pred", "dEdt")        # only with the energy equation (energy.model = non_isothermal)
 NUMBER_FIELDS = ("Nd", "Nd_pred", "dNddt")     # only with polymer diffusion
-CONFORMATION_FIELDS = ("conf",)                # only with polymer.representation = 'conformation'
-OPTIONAL_FIELDS = ENERGY_FIELDS + NUMBER_FIELDS + CONFORMATION_FIELDS
+CONFORMATION_FIELDS = ("conf",)                # only with a conformation tensor (d.closed_moment)
+SHADOW_FIELDS = ("Q_shadow",)                  # only with the FENE control variate
+OPTIONAL_FIELDS = ENERGY_FIELDS + NUMBER_FIELDS + CONFORMATION_FIELDS + SHADOW_FIELDS
 
 
 class ParticleState:
@@ -69,7 +74,7 @@ class ParticleState:
             "v_pred": ((d,), np.float64), "Q": ((self.K, d), np.float64), "rho": ((), np.float64),
             "E": ((), np.float64), "E_pred": ((), np.float64), "dEdt": ((), np.float64),
             "Nd": ((), np.float64), "Nd_pred": ((), np.float64), "dNddt": ((), np.float64),
-            "conf": ((d, d), np.float64),
+            "conf": ((d, d), np.float64), "Q_shadow": ((self.K, d), np.float64),
             "aux": ((self.aux_width,), np.float64),
             "rho_pred": ((), np.float64), "acc": ((d,), np.float64), "drhodt": ((), np.float64),
             "gradv": ((d, d), np.float64), "stress_rho2": ((d, d), np.float64),

@@ -139,14 +139,29 @@ def test_conformation_diffusion_configuration_rules():
     with pytest.raises(ConfigError, match="conformation diffusion"):  # the explicit step's limit
         reduced_config(n_side=16, extra=["polymer.representation=conformation",
                                           "polymer.conformation_diffusivity=10", "run.dt=0.01"])
-    # the smooth preset sets the Wendland kernel and D_c with the conformation tensor only
+    # the smooth preset: one solvent for every representation; D_c where the stress is a conformation tensor
     cfg = config.load(validate=False)
     items = dict(a.split("=", 1) for a in config.discretisation_assignments("smooth", cfg))
     assert items["sph.kernel"] == "wendland_c2"
     assert float(items["polymer.conformation_diffusivity"]) == config.SMOOTH_CONFORMATION_DIFFUSIVITY
-    samples = dict(a.split("=", 1) for a in config.discretisation_assignments(
-        "smooth", cfg, ["polymer.representation=samples"]))
-    assert not set(config.SMOOTH_CONFORMATION_ONLY) & set(samples)
+    assert "polymer.stress_estimator" not in items
+
+    def smooth(*sets):
+        user = config.load(assignments=list(sets), validate=False)
+        items = dict(a.split("=", 1) for a in config.discretisation_assignments("smooth", user, list(sets)))
+        config.load(assignments=[f"{k}={v}" for k, v in items.items()] + list(sets))  # valid as a whole
+        return items
+    samples = smooth("polymer.representation=samples")
+    assert samples["sph.kernel"] == "wendland_c2" and samples["sph.subtract_mean_stress"] == "true"
+    assert samples["polymer.stress_estimator"] == "control_variate"
+    assert float(samples["polymer.conformation_diffusivity"]) == config.SMOOTH_CONFORMATION_DIFFUSIVITY
+    raw = smooth("polymer.representation=samples", "polymer.stress_estimator=sample_mean")
+    assert raw["sph.kernel"] == "wendland_c2" and "polymer.conformation_diffusivity" not in raw
+    fene = smooth("polymer.representation=samples", "polymer.spring=fene")
+    assert fene["polymer.stress_estimator"] == "control_variate" and "polymer.conformation_diffusivity" not in fene
+    hot = smooth("polymer.representation=samples", "energy.model=non_isothermal")
+    assert hot["sph.kernel"] == "wendland_c2"
+    assert not {"sph.subtract_mean_stress", "polymer.stress_estimator", "polymer.conformation_diffusivity"} & set(hot)
     # a --set of the user stays the user's, and the preset's own value is then valid
     user = ["polymer.conformation_diffusivity=0.002"]
     cfg_user = config.load(assignments=user, validate=False)

@@ -117,7 +117,7 @@ def test_oldroyd_b_2d_update_is_the_generic_loop_bitwise():
         if name == "2d":
             kernel(conf, gradv, theta, n, 0.01, 0.3)
         elif name == "nd":
-            conformation._update_conformation_nd(conf, gradv, theta, n, 0.01, 0.3, conformation.OLDROYD_B, 0.0)
+            conformation._update_conformation_nd(conf, gradv, theta, n, 0.01, 0.3, conformation.OLDROYD_B, 0.0, None)
         else:
             conformation.update_conformation(conf, gradv, theta, n, 0.01, 0.3, conformation.OLDROYD_B, 0.0)
         out[name] = conf

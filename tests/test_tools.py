@@ -226,8 +226,8 @@ def test_sweep_plan_order_and_snapshots(tmp_path):
 
 
 def test_sweep_smooth_discretisation_sets_only_keys_left_at_default(tmp_path):
-    """--discretisation smooth adds its four keys; a key the user sets is left alone; the mean stress only
-    with the conformation tensor; paper adds none."""
+    """--discretisation smooth adds its keys; a key the user sets is left alone; samples get the same
+    solvent with the control-variate stress; paper adds none."""
     out = tmp_path / "sw"
     p = run_tool(["--rates", "1", "--out", str(out), "--dry-run"], tmp_path)
     assert p.returncode == 0, p.stderr
@@ -239,12 +239,13 @@ def test_sweep_smooth_discretisation_sets_only_keys_left_at_default(tmp_path):
                  tmp_path)
     cmd = next(s for s in p.stdout.splitlines() if " -m parsph run " in s)
     assert "sph.subtract_mean_stress=true" not in cmd and "sph.subtract_mean_stress=false" in cmd
-    # sample dumbbells: the mean stress stays in the momentum equation (a disordered arrangement needs the
-    # lattice pressure)
+    # sample dumbbells: the same solvent, with the control-variate stress (noise-free enough for it)
     p = run_tool(["--rates", "1", "--out", str(out), "--dry-run", "--set", "polymer.representation=samples"],
                  tmp_path)
     cmd = next(s for s in p.stdout.splitlines() if " -m parsph run " in s)
-    assert "subtract_mean_stress" not in cmd and "sph.density=summation" in cmd
+    for item in ("sph.subtract_mean_stress=true", "sph.density=summation", "sph.kernel=wendland_c2",
+                 "polymer.stress_estimator=control_variate"):
+        assert item in cmd, item
     p = run_tool(["--rates", "1", "--out", str(out), "--dry-run", "--discretisation", "paper"], tmp_path)
     cmd = next(s for s in p.stdout.splitlines() if " -m parsph run " in s)
     assert "subtract_mean_stress" not in cmd and "representation" not in cmd

@@ -40,7 +40,10 @@ def describe(d: Derived) -> str:
          + (f"; conformation diffusivity D_c = {d.conformation_diffusivity:.4g} L0^2/lambda_H"
             if d.conformation_diffusivity > 0 else "") if d.conformation else
          f"  dumbbells: {d.dumbbells_per_particle} per particle, "
-         + (f"FENE b = {d.fene_b:g} (Q0 = {math.sqrt(d.Q0sq):.4g} L0)" if d.spring_id == 1 else "Hookean")),
+         + (f"FENE b = {d.fene_b:g} (Q0 = {math.sqrt(d.Q0sq):.4g} L0)" if d.spring_id == 1 else "Hookean")
+         + ((", control-variate stress (shadow " + ("FENE-P" if d.spring_id == 1 else "Hookean") + " samples)"
+             + (f"; conformation diffusivity D_c = {d.conformation_diffusivity:.4g} L0^2/lambda_H"
+                if d.conformation_diffusivity > 0 else "")) if d.control_variate else ", stress from the sample mean")),
     ]
     if d.non_isothermal:
         s.append(f"  energy: non-isothermal, c_v = {d.c_v:.5g} v0^2/T0, kappa = {d.conductivity:.5g}, "

@@ -5,11 +5,15 @@ A preset sets the keys that the configuration leaves at their defaults and that 
 
 'paper': nothing (Eqs. 56-60 as printed).
 'smooth': the paper's parameters with the conformation tensor per particle, no background pressure
-(fluid.pressure_offset = c_s^2 rho0 of the configuration), summation density and, with the
-conformation tensor only, the box-mean stress taken out (sample dumbbells disorder the particles,
-and a disordered arrangement needs the lattice's small positive pressure), the Wendland C2 kernel
-and a small conformation diffusion (the sheared lattice is linearly unstable at gdot = 10 with the
-Lucy kernel, and with Wendland through the polymer without the diffusion): docs/physics.md.
+(fluid.pressure_offset = c_s^2 rho0 of the configuration), summation density, the box-mean stress
+taken out, the Wendland C2 kernel and a small conformation diffusion (the sheared lattice is linearly
+unstable at gdot = 10 with the Lucy kernel, and with Wendland through the polymer without the
+diffusion): docs/physics.md. The same solvent for sample dumbbells (polymer.representation =
+'samples'), whose stress is then the control-variate estimate (its noise would disorder the
+particles, which the mean-stress subtraction leaves without the lattice's restoring pressure); the
+diffusion applies where the stress is a conformation tensor (conformation, Hookean control variate).
+Keys a model refuses are left out: the mean-stress subtraction and the control variate with the
+energy equation or polymer diffusion, the pressure offset with the ideal solvent.
 """
 from __future__ import annotations
 
@@ -28,10 +32,29 @@ PRESETS = {
     "paper": {},
     "smooth": {"polymer.representation": "conformation", "fluid.pressure_offset": NO_BACKGROUND_PRESSURE,
                "sph.density": "summation", "sph.subtract_mean_stress": True, "sph.kernel": "wendland_c2",
-               "polymer.conformation_diffusivity": SMOOTH_CONFORMATION_DIFFUSIVITY},
+               "polymer.conformation_diffusivity": SMOOTH_CONFORMATION_DIFFUSIVITY,
+               "polymer.stress_estimator": "control_variate"},
 }
-# the keys that 'smooth' sets with the conformation tensor only (they were measured with it)
-SMOOTH_CONFORMATION_ONLY = ("sph.subtract_mean_stress", "sph.kernel", "polymer.conformation_diffusivity")
+
+
+def _applicable(values, cfg):
+    """The preset values that the configuration's models accept (see the module docstring)."""
+    def final(key):
+        sec, k = key.split(".")
+        return values.get(key, cfg[sec][k])
+    drop = set()
+    if final("polymer.representation") == "conformation":
+        drop.add("polymer.stress_estimator")  # no sample noise to reduce
+    if final("energy.model") != "isothermal" or final("polymer.diffusion"):
+        drop |= {"sph.subtract_mean_stress", "polymer.stress_estimator"}
+    if final("energy.model") != "isothermal" and final("energy.pressure") == "ideal":
+        drop.add("fluid.pressure_offset")  # the ideal solvent's P = rho R T has no offset
+    estimator = "sample_mean" if "polymer.stress_estimator" in drop else final("polymer.stress_estimator")
+    closed_stress = (final("polymer.representation") == "conformation"
+                     or (estimator == "control_variate" and final("polymer.spring") == "hookean"))
+    if not closed_stress:
+        drop.add("polymer.conformation_diffusivity")
+    return {k: v for k, v in values.items() if k not in drop}
 
 
 def preset_values(name: str, cfg: dict, assignments=(), extra=()) -> dict:
@@ -50,9 +73,7 @@ def preset_values(name: str, cfg: dict, assignments=(), extra=()) -> dict:
     def at_default(key):
         sec, k = key.split(".")
         return cfg[sec][k] == SCHEMA[sec][k].default
-    values = {k: v for k, v in wanted.items() if k not in named and at_default(k)}
-    if not (cfg["polymer"]["representation"] == "conformation" or "polymer.representation" in values):
-        values = {k: v for k, v in values.items() if k not in SMOOTH_CONFORMATION_ONLY}
+    values = _applicable({k: v for k, v in wanted.items() if k not in named and at_default(k)}, cfg)
     if values.get("fluid.pressure_offset") is NO_BACKGROUND_PRESSURE:
         others = {k: v for k, v in values.items() if k != "fluid.pressure_offset"}
         values["fluid.pressure_offset"] = resolve(merge(cfg, _nested(others), "the preset")).C5

@@ -11,7 +11,7 @@ import dataclasses
 import math
 
 from ..errors import ConfigError
-from ..models.constitutive import law_of
+from ..models.constitutive import LAWS, law_of
 from ..models.number import check_number
 from ..models.polymer import check_polymer
 from ..models.solvent import check_solvent
@@ -53,6 +53,8 @@ class Derived:
     shear_rate: float
     dumbbells_per_particle: int
     conformation: bool
+    control_variate: bool  # samples with the control-variate stress (polymer.stress_estimator)
+    closed_moment: bool    # the particles carry a conformation tensor conf (conformation or control_variate)
     conformation_diffusivity: float
     spring_id: int
     constitutive_id: int
@@ -181,9 +183,16 @@ def _polymer(cfg, n, C2, dim):
                           "or energy.model = 'isothermal' and polymer.diffusion = false")
     check_number(cfg)
     diffusivity = (po["diffusivity"] if po["diffusivity"] > 0 else 0.25 * C2 ** 2) if po["diffusion"] else 0.0
-    return {"dumbbells_per_particle": K, "conformation": conformation, "conformation_diffusivity": conf_diffusivity,
-            "spring_id": spring.spring_id, "constitutive_id": law.law_id,
-            "constitutive_parameter": law.parameter(cfg, C2), "conformation_equilibrium": law.equilibrium(cfg, C2, dim),
+    control_variate = not conformation and po["stress_estimator"] == "control_variate"
+    # the control variate's conformation tensor follows the spring's closed law and starts at the samples'
+    # own equilibrium second moment (E[S S] of shadows that start as copies of the samples)
+    moment_law = LAWS[spring.control_law] if control_variate else law
+    equilibrium = (spring.equilibrium_second_moment(cfg, C2, dim) if control_variate
+                   else law.equilibrium(cfg, C2, dim))
+    return {"dumbbells_per_particle": K, "conformation": conformation, "control_variate": control_variate,
+            "closed_moment": conformation or control_variate, "conformation_diffusivity": conf_diffusivity,
+            "spring_id": spring.spring_id, "constitutive_id": moment_law.law_id,
+            "constitutive_parameter": moment_law.parameter(cfg, C2), "conformation_equilibrium": equilibrium,
             "fene_b": po["fene_b"],
             "Q0sq": spring.max_extension2(cfg, C2),
             "diffusion": po["diffusion"], "diffusivity": diffusivity}

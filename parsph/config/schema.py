@@ -118,6 +118,13 @@ SCHEMA: dict[str, dict[str, Param]] = {
                             "same Hookean update (noise of relative size 1/sqrt(N^d) ~ 1e-4 neglected); the K "
                             "samples then ride along as passive tracers (snapshots, Fig. 7); Hookean, isothermal, "
                             "no diffusion", ("samples", "conformation")),
+        "stress_estimator": P("sample_mean", str, "-",
+                              "polymer stress of the K samples (representation = 'samples'): 'sample_mean' = "
+                              "(1/K) sum f(Q) Q Q (the paper's estimator); 'control_variate' = the same mean "
+                              "with its noise taken out by shadow samples of a closed moment equation (Hookean: "
+                              "the conformation tensor; FENE: FENE-P), unbiased, isothermal model without "
+                              "diffusion (docs/physics.md#variance-reduced-polymer-stress)",
+                              ("sample_mean", "control_variate")),
         "constitutive": P("oldroyd_b", str, "-",
                           "constitutive law of the conformation tensor (representation = 'conformation'): "
                           "'oldroyd_b' (Hookean dumbbells, the paper's model), 'fene_p' (FENE-P, extensibility "

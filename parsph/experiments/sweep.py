@@ -363,7 +363,7 @@ def build_parser():
     p.add_argument("--out", default="runs/shear", metavar="DIR", help="sweep folder (default: runs/shear)")
     p.add_argument("--discretisation", choices=import_parsph_config()[0].DISCRETISATIONS, default="smooth",
                    help="smooth (default): conformation tensor per particle, no background pressure, summation "
-                        "density, mean stress subtracted (with the conformation tensor only); paper: Eqs. 56-60 as printed (see the description)")
+                        "density, mean stress subtracted, Wendland C2 kernel; samples (polymer.representation = samples) get the control-variate stress; paper: Eqs. 56-60 as printed (see the description)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="configuration override passed to every run (repeatable)")
     p.add_argument("--status-seconds", type=float, default=30.0, metavar="S",

@@ -1,6 +1,6 @@
 """Names, units and descriptions of every dataset parsph writes (one canonical name per quantity)."""
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: polymer_stress_raw, stress_variance_ratio
 
 # name: (units, description); D = space dimension; units are the paper's reduced units
 TIMESERIES = {
@@ -12,7 +12,15 @@ TIMESERIES = {
     "polymer_stress": ("rho0 v0^2", "polymer pressure tensor, particle average of C3 theta nhat 1 - C4 nhat tau with "
                        "tau = (1/K) sum f(Q) Q Q (isothermal model: C3 1 - C4 <Q Q>; Eq. 64 sign: tau_xy = -eta_p gdot), "
                        "shape (n, D, D)"),
-    "QQ_mean": ("L0^2", "particle average <Q_a Q_b>, shape (n, D, D)"),
+    "polymer_stress_raw": ("rho0 v0^2", "polymer_stress with the samples' own mean tau = (1/K) sum f(Q) Q Q, "
+                           "whatever the momentum equation reads (polymer.stress_estimator = 'control_variate': "
+                           "the estimate without variance reduction; conformation tensor: of the passive "
+                           "tracers), shape (n, D, D)"),
+    "stress_variance_ratio": ("1", "variance over particles of the raw tau_xy over that of the tau_xy the momentum "
+                              "equation reads: the variance-reduction factor of the control variate (1 for the "
+                              "sample mean; inf when the latter is uniform)"),
+    "QQ_mean": ("L0^2", "particle average <Q_a Q_b> (control variate: its estimate c + (1/K) sum (Q Q - S S); "
+                "conformation tensor: of c), shape (n, D, D)"),
     "Q2_mean": ("L0^2", "particle average <Q.Q>"),
     "shear_rate_sph": ("1/lambda_H", "particle average of the SPH velocity gradient d v_x / d y seen by Q"),
     "kinetic_energy": ("rho0 L0^D v0^2", "sum_i m v_i^2 / 2 (lab frame)"),
@@ -36,7 +44,7 @@ TIMESERIES = {
 }
 
 # rank of one time-series row beyond the scalar: 1 = (D,), 2 = (D, D); integer datasets
-TIMESERIES_ROW_RANK = {"polymer_stress": 2, "QQ_mean": 2, "momentum": 1, "pressure_kinetic": 2,
+TIMESERIES_ROW_RANK = {"polymer_stress": 2, "polymer_stress_raw": 2, "QQ_mean": 2, "momentum": 1, "pressure_kinetic": 2,
                        "pressure_conservative": 2, "pressure_friction": 2}
 TIMESERIES_INTEGER = ("step", "n_particles")
 

@@ -27,18 +27,21 @@ FENE_P_FLOOR = 1e-9
 
 
 @njit(cache=True, error_model="numpy")
-def update_conformation(conf, gradv, theta, n, dt, C2, law, parameter):
+def update_conformation(conf, gradv, theta, n, dt, C2, law, parameter, factors=None):
     """Advance c_i of rows [0, n) by one step, the velocity gradient held fixed (Strang splitting):
         c <- M^T c M;  c <- relax(c, dt);  c <- M^T c M,   M = 1 + (dt/2) G + (dt/2)^2/2 G^2.
     Oldroyd-B: relax is exact (c <- e^{-dt} c + s (1 - e^{-dt}) 1), so the scheme is the exact second
     moment of the Hookean sample update (kernels/dumbbells.py), its K -> infinity limit. Giesekus: the
     exact solution d <- e^{-dt} d (1 + k (1 - e^{-dt}) d)^{-1}, k = alpha/s (d and d d commute). FENE-P:
     the linear step with the Peterlin factor f at the midpoint (second order).
+    factors (n_rows,), optional: receives the relaxation-rate factor f_i of each row's step (1 for
+    Oldroyd-B, the midpoint Peterlin factor for FENE-P), what the control variate's shadow samples
+    relax with (kernels/dumbbells.update_linear_samples), so that c stays their exact second moment.
     """
-    if conf.shape[1] == 2 and law == OLDROYD_B:
+    if conf.shape[1] == 2 and law == OLDROYD_B and factors is None:
         _update_oldroyd_b_2d(conf, gradv, theta, n, dt, C2)
     else:
-        _update_conformation_nd(conf, gradv, theta, n, dt, C2, law, parameter)
+        _update_conformation_nd(conf, gradv, theta, n, dt, C2, law, parameter, factors)
 
 
 @njit(inline="always")
@@ -95,7 +98,7 @@ def _update_oldroyd_b_2d(conf, gradv, theta, n, dt, C2):
 
 
 @njit(cache=True, error_model="numpy")
-def _update_conformation_nd(conf, gradv, theta, n, dt, C2, law, parameter):
+def _update_conformation_nd(conf, gradv, theta, n, dt, C2, law, parameter, factors):
     """update_conformation for any D and law (the loops)."""
     dim = conf.shape[1]
     h = 0.5 * dt
@@ -130,16 +133,19 @@ def _update_conformation_nd(conf, gradv, theta, n, dt, C2, law, parameter):
                         acc += M[e, a] * t[e, b]
                     c[a, b] = acc
             if half == 0:
+                f = 1.0
                 if law == OLDROYD_B:
                     for a in range(dim):
                         for b in range(dim):
                             c[a, b] = d2 * c[a, b] + (s2 if a == b else 0.0)
                 elif law == FENE_P:
-                    _relax_fene_p(c, work, dt, C2 * C2 * theta[i], parameter)
+                    f = _relax_fene_p(c, work, dt, C2 * C2 * theta[i], parameter)
                 elif law == GIESEKUS:
                     _relax_giesekus(c, t, work, dt, C2 * C2 * theta[i], parameter)
                 else:
                     raise ValueError("update_conformation: unknown constitutive law")
+                if factors is not None:
+                    factors[i] = f
         for a in range(dim):
             for b in range(dim):
                 conf[i, a, b] = c[a, b]
@@ -166,10 +172,12 @@ def _relax_linear(c, c0, f, dt, s):
 @njit(cache=True)
 def _relax_fene_p(c, c0, dt, s, Q0sq):
     """dc/dt = -f(c) c + s 1 over dt: the exact linear step with f taken at the predicted midpoint
-    (c0: D x D scratch, holds c at the start)."""
+    (c0: D x D scratch, holds c at the start); returns that f."""
     c0[:, :] = c
     _relax_linear(c, c0, peterlin(c0, Q0sq), 0.5 * dt, s)  # predictor: c at dt/2
-    _relax_linear(c, c0, peterlin(c, Q0sq), dt, s)         # the step with f at the midpoint
+    f = peterlin(c, Q0sq)
+    _relax_linear(c, c0, f, dt, s)                         # the step with f at the midpoint
+    return f
 
 
 @njit(cache=True)

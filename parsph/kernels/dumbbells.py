@@ -26,6 +26,7 @@ import math
 import numpy as np
 from numba import njit
 
+from .conformation import peterlin
 from .integrate import ou_coefficients
 from .rng import box_muller, normals, splitmix64, stream_key, uniform_open
 
@@ -134,8 +135,9 @@ def fene_corrector_length(r, Q0, c):
 
 
 @njit(cache=True, error_model="numpy")
-def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step):
-    """Hookean samples: the Strang/OU update per sample (relax rate 1/2), noise C2 sqrt(theta_i)."""
+def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors):
+    """Linear-spring samples: the Strang/OU update per sample (relax rate f_i/2, f_i = factors[i], or 1
+    for Hookean springs when factors is None), noise C2 sqrt(theta_i)."""
     n_k = Q.shape[1]
     dim = Q.shape[2]
     h = 0.5 * dt
@@ -145,6 +147,8 @@ def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step):
     if dim == 2:
         # the 2D form: scalar locals, the same arithmetic in the same order as the general loop
         for i in range(n):
+            if factors is not None:  # pruned by numba for the Hookean samples (factors = None)
+                decay, root = ou_coefficients(dt, 0.5 * factors[i], 1.0)
             sig = (C2 * math.sqrt(theta[i])) * root
             a00 = gradv[i, 0, 0]
             a01 = gradv[i, 0, 1]
@@ -171,6 +175,8 @@ def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step):
     q = np.empty(dim)
     t1 = np.empty(dim)
     for i in range(n):
+        if factors is not None:
+            decay, root = ou_coefficients(dt, 0.5 * factors[i], 1.0)
         sig = (C2 * math.sqrt(theta[i])) * root
         for al in range(n_k):
             for a in range(dim):
@@ -336,7 +342,7 @@ def update_dumbbells_k(Q, gradv, gid, theta, n, dt, C2, spring_id, Q0sq, seed, s
     would have failed; always 0 for Hookean); counts[1] += samples updated (n K).
     """
     if spring_id == HOOKEAN:
-        _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step)
+        _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, None)
         acted = 0
     elif spring_id == FENE:
         acted = _fene_k(Q, gradv, gid, theta, n, dt, C2, Q0sq, seed, step)
@@ -344,6 +350,58 @@ def update_dumbbells_k(Q, gradv, gid, theta, n, dt, C2, spring_id, Q0sq, seed, s
         raise ValueError("update_dumbbells_k: unknown spring_id")
     counts[0] += acted
     counts[1] += n * Q.shape[1]
+
+
+@njit(cache=True, error_model="numpy")
+def update_linear_samples(Q, gradv, gid, theta, factors, n, dt, C2, seed, step):
+    """Advance samples of the linear SDE dQ = Q.gradv_i dt - (f_i/2) Q dt + C2 sqrt(theta_i) dU, f_i =
+    factors[i] fixed over the step, by the Hookean scheme (update_dumbbells_k: advection dt/2, exact OU
+    step, advection dt/2) with the deviates of sample_key(seed, step, gid, alpha), the same as the
+    samples' own. The control variate's shadow samples: with f_i the factor that
+    conformation.update_conformation relaxed c_i with, c_i stays their exact second moment, step by
+    step: c <- M^T (e^{-f dt} M^T c M + (s/f)(1 - e^{-f dt}) 1) M is E[Q Q] of this update."""
+    _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors)
+
+
+@njit(cache=True, error_model="numpy")
+def control_variate_stress(Q, Q_shadow, conf, n, spring_id, Q0sq, tau, moments):
+    """The control-variate estimates of rows [0, n) (models/polymer.ControlVariateSamples):
+
+        tau_i = g(c_i) + (1/K) sum_k [f(Q_k) Q_k Q_k - f_P(c_i) S_k S_k]     (into tau[i, :D*D])
+        moments_i = c_i + (1/K) sum_k [Q_k Q_k - S_k S_k]                   (into moments[i], D x D)
+
+    Q (n_rows, K, D) the samples, Q_shadow (n_rows, K, D) their shadows S_k (linear springs, driven by
+    the same deviates), conf (n_rows, D, D) c_i = E[S S]; f the spring law (spring_id), f_P = 1
+    (Hookean) or the Peterlin factor 1/(1 - tr c/Q0sq) (FENE), g(c) = f_P(c) c. E[f_P S S] = g(c)
+    exactly, so the estimates are unbiased; the closer S follows Q, the smaller their variance.
+    Q_shadow = None: the Hookean case, where S = Q and the sums vanish (tau = c). moments = None:
+    not computed. [L0^2]
+    """
+    n_k = Q.shape[1]
+    dim = Q.shape[2]
+    if spring_id != HOOKEAN and spring_id != FENE:
+        raise ValueError("control_variate_stress: unknown spring_id")
+    for i in range(n):
+        fp = peterlin(conf[i], Q0sq) if spring_id == FENE else 1.0
+        for a in range(dim):
+            for b in range(dim):
+                tau[i, a * dim + b] = fp * conf[i, a, b]
+                if moments is not None:
+                    moments[i, a, b] = conf[i, a, b]
+        if Q_shadow is None:
+            continue
+        for al in range(n_k):
+            q2 = 0.0
+            for a in range(dim):
+                q2 += Q[i, al, a] * Q[i, al, a]
+            f = fene_f(q2, Q0sq) if spring_id == FENE else 1.0
+            for a in range(dim):
+                for b in range(dim):
+                    qq = Q[i, al, a] * Q[i, al, b]
+                    ss = Q_shadow[i, al, a] * Q_shadow[i, al, b]
+                    tau[i, a * dim + b] += (f * qq - fp * ss) / n_k
+                    if moments is not None:
+                        moments[i, a, b] += (qq - ss) / n_k
 
 
 @njit(cache=True, error_model="numpy")

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..kernels import conformation, dumbbells, integrate
-from ..state import CONFORMATION_FIELDS
+from ..state import CONFORMATION_FIELDS, SHADOW_FIELDS
 from .constitutive import law_of
 from .springs import spring_of
 
@@ -52,6 +52,10 @@ class SampleDumbbells:
         """tau (n, D, D) and phi (n,) of the owned rows into the given arrays."""
         dumbbells.polymer_tensor(state.Q, n, self.spring_id, self.d.Q0sq, self.d.C2, theta, tau, phi)
         return tau
+
+    def raw_tensor(self, state, n, theta, tau, phi):
+        """The sample mean (1/K) sum f(Q) Q Q of the samples (or tracers): the time series' raw stress."""
+        return SampleDumbbells.tensor(self, state, n, theta, tau, phi)
 
     def fill_stress(self, state, n, theta, scratch):
         """tau of the owned rows into aux[:, :D*D]; returns phi (n,) or None where it is not computed."""
@@ -116,6 +120,71 @@ class ConformationTensor(SampleDumbbells):
         return state.conf[:n].sum(axis=0)
 
 
+class ControlVariateSamples(ConformationTensor):
+    """K sample dumbbells whose stress estimate has its noise taken out by a control variate
+    (polymer.stress_estimator = 'control_variate'; docs/physics.md#variance-reduced-polymer-stress).
+
+    Each sample Q_k has a shadow S_k: a linear spring (Hookean, or FENE-P's mean-field f_P(c_i)) driven by
+    the same deviates, whose second moment E[S S] = c_i the particle carries and updates exactly by the
+    same discrete map (kernels/conformation.update_conformation with the spring's closed law). The pair
+    terms read tau_i = f_P c_i + (1/K) sum_k [f(Q_k) Q_k Q_k - f_P S_k S_k]: its mean is that of the
+    sample mean (1/K) sum f(Q) Q Q, and its noise is that of the difference of two correlated samples.
+    Hookean springs: S_k = Q_k, the sum vanishes and tau = c (no shadow is stored); the samples are
+    then what the conformation tensor's tracers are. FENE: the shadows Q_shadow start as copies of Q.
+    """
+    name = "samples"
+    snapshot_fields = ("conformation",)
+
+    def __init__(self, d, spring, seed):
+        super().__init__(d, spring, seed, law=None)
+        self.shadowed = spring.name != "hookean"
+        self.fields = CONFORMATION_FIELDS + (SHADOW_FIELDS if self.shadowed else ())
+
+    def update(self, state, n, dt, step, theta, rates):
+        if not self.shadowed:  # the conformation tensor with its tracers, exactly
+            super().update(state, n, dt, step, theta, rates)
+            return
+        SampleDumbbells.update(self, state, n, dt, step, theta, rates)
+        factors = state.scratch("relaxation_factors", (n,))
+        conformation.update_conformation(state.conf, state.gradv, theta, n, dt, self.d.C2, self.law_id,
+                                         self.law_parameter, factors)
+        dumbbells.update_linear_samples(state.Q_shadow, state.gradv, state.gid, theta, factors, n, dt, self.d.C2,
+                                        self.seed, np.uint64(step))
+
+    def strain(self, state, n, jump):
+        super().strain(state, n, jump)
+        if self.shadowed:  # the shadows deform with the fluid as the samples do
+            state.Q_shadow[:n, :, 0] += jump * state.Q_shadow[:n, :, 1]
+
+    def _estimates(self, state, n, tau_rows, moments):
+        dumbbells.control_variate_stress(state.Q, state.Q_shadow if self.shadowed else None, state.conf, n,
+                                         self.spring_id, self.d.Q0sq, tau_rows, moments)
+
+    def tensor(self, state, n, theta, tau, phi):
+        """The control-variate tau (what the momentum equation reads); phi of the samples."""
+        SampleDumbbells.tensor(self, state, n, theta, tau, phi)
+        D = self.d.dim
+        self._estimates(state, n, tau.reshape(tau.shape[0], D * D), None)
+        return tau
+
+    def raw_tensor(self, state, n, theta, tau, phi):
+        """The sample mean (1/K) sum f(Q) Q Q (the time series' raw stress)."""
+        return SampleDumbbells.tensor(self, state, n, theta, tau, phi)
+
+    def fill_stress(self, state, n, theta, scratch):
+        self._estimates(state, n, state.aux, None)
+        return None
+
+    def moment_sums(self, state, n):
+        """sum_i of the control-variate estimate of <Q Q>: c_i + (1/K) sum_k (Q_k Q_k - S_k S_k)."""
+        if not self.shadowed:
+            return super().moment_sums(state, n)
+        D = self.d.dim
+        moments = state.scratch("moments_obs", (n, D, D))
+        self._estimates(state, n, state.scratch("tau_cv_obs", (n, D * D)), moments)
+        return moments[:n].sum(axis=0)
+
+
 def check_polymer(cfg, n_particles, max_samples):
     """The refusals of the polymer representation, its spring and constitutive laws (ConfigError)."""
     po, en = cfg["polymer"], cfg["energy"]
@@ -137,6 +206,16 @@ def check_polymer(cfg, n_particles, max_samples):
             raise ConfigError(f"polymer.representation = 'conformation' is the Hookean isothermal model without "
                               f"diffusion (its closed moment equation); {', '.join(other)} needs "
                               f"representation = 'samples'")
+    control_variate = po["stress_estimator"] == "control_variate"
+    if control_variate and conformation:
+        raise ConfigError("polymer.stress_estimator = 'control_variate' reduces the noise of sample dumbbells; the "
+                          "conformation tensor has none: use it with polymer.representation = 'samples', or "
+                          "stress_estimator = 'sample_mean'")
+    if control_variate and (en["model"] != "isothermal" or po["diffusion"]):
+        raise ConfigError("polymer.stress_estimator = 'control_variate' is implemented for the isothermal model "
+                          "without diffusion (the energy and number equations read the samples' own stress and "
+                          "potential): set energy.model = 'isothermal' and polymer.diffusion = false, or "
+                          "stress_estimator = 'sample_mean'")
     law = law_of(cfg)
     if law.name != "oldroyd_b" and not conformation:
         raise ConfigError(f"polymer.constitutive = {law.name!r} is a law of the conformation tensor: set "
@@ -145,13 +224,19 @@ def check_polymer(cfg, n_particles, max_samples):
     conf_diffusivity = po["conformation_diffusivity"]
     if conf_diffusivity < 0:
         raise ConfigError(f"polymer.conformation_diffusivity = {conf_diffusivity}: must be >= 0 (0 = off)")
-    if conf_diffusivity > 0 and not conformation:
-        raise ConfigError(f"polymer.conformation_diffusivity = {conf_diffusivity} acts on the conformation tensor: "
-                          "set polymer.representation = 'conformation', or the diffusivity to 0")
+    # the diffusion acts on the stress the pair terms read (aux), which is c itself only for the conformation
+    # tensor and for the Hookean control variate (tau = c); a FENE control variate's stress holds sample terms
+    closed_stress = conformation or (control_variate and po["spring"] == "hookean")
+    if conf_diffusivity > 0 and not closed_stress:
+        raise ConfigError(f"polymer.conformation_diffusivity = {conf_diffusivity} acts on a conformation tensor "
+                          "that is the whole polymer stress: set polymer.representation = 'conformation', or "
+                          "Hookean samples with stress_estimator = 'control_variate', or the diffusivity to 0")
 
 
 def polymer_of(d, cfg, spring, law, plain_aux):
     seed = cfg["run"]["seed"]
+    if d.control_variate:
+        return ControlVariateSamples(d, spring, seed)
     if d.conformation:
         return ConformationTensor(d, spring, seed, law)
     return SampleDumbbells(d, spring, seed, plain_aux)

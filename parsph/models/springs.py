@@ -21,9 +21,15 @@ class Hookean:
     name = "hookean"
     spring_id = 0
     description = "'hookean' (Eq. 59)"
+    # the closed moment equation of the control variate's shadow samples (constitutive.LAWS)
+    control_law = "oldroyd_b"
 
     def max_extension2(self, cfg, C2):
         return math.inf
+
+    def equilibrium_second_moment(self, cfg, C2, dim):
+        """<Q_a Q_a> (no sum) at rest and T0 [L0^2]: C2^2."""
+        return C2 ** 2
 
     def check(self, cfg):
         pass
@@ -40,9 +46,15 @@ class Fene:
     name = "fene"
     spring_id = 1
     description = "'fene' (F = -H Q/(1 - Q^2/Q0^2))"
+    control_law = "fene_p"  # shadow samples with the Peterlin factor of their own second moment
 
     def max_extension2(self, cfg, C2):
         return cfg["polymer"]["fene_b"] * C2 ** 2
+
+    def equilibrium_second_moment(self, cfg, C2, dim):
+        """<Q_a Q_a> (no sum) at rest and T0 [L0^2]: C2^2 b/(b + D + 2), from P(Q) ~ (1 - Q^2/Q0^2)^(b/2)."""
+        b = cfg["polymer"]["fene_b"]
+        return C2 ** 2 * b / (b + dim + 2.0)
 
     def check(self, cfg):
         if cfg["polymer"]["fene_b"] <= 0:
