@@ -143,7 +143,7 @@ def test_conformation_diffusion_configuration_rules():
     cfg = config.load(validate=False)
     items = dict(a.split("=", 1) for a in config.discretisation_assignments("smooth", cfg))
     assert items["sph.kernel"] == "wendland_c2"
-    assert float(items["polymer.conformation_diffusivity"]) == config.SMOOTH_CONFORMATION_DIFFUSIVITY
+    assert float(items["polymer.conformation_diffusivity"]) == 1e-3  # 0.15625 rc^2 at rc = 0.08
     assert "polymer.stress_estimator" not in items
 
     def smooth(*sets):
@@ -154,7 +154,10 @@ def test_conformation_diffusion_configuration_rules():
     samples = smooth("polymer.representation=samples")
     assert samples["sph.kernel"] == "wendland_c2" and samples["sph.subtract_mean_stress"] == "true"
     assert samples["polymer.stress_estimator"] == "control_variate"
-    assert float(samples["polymer.conformation_diffusivity"]) == config.SMOOTH_CONFORMATION_DIFFUSIVITY
+    assert float(samples["polymer.conformation_diffusivity"]) == 1e-3
+    # in units of the kernel support: a finer kernel gets a smaller D_c, D_c/rc^2 fixed
+    fine = smooth("sph.cutoff=0.04", "sph.n_particles=10000", "sph.skin=0.005")
+    assert float(fine["polymer.conformation_diffusivity"]) == pytest.approx(0.15625 * 0.04 ** 2, rel=1e-15)
     raw = smooth("polymer.representation=samples", "polymer.stress_estimator=sample_mean")
     assert raw["sph.kernel"] == "wendland_c2" and "polymer.conformation_diffusivity" not in raw
     fene = smooth("polymer.representation=samples", "polymer.spring=fene")

@@ -389,3 +389,20 @@ def test_sweep_runs_get_exactly_the_sweeps_discretisation(name, tmp_path):
     expected = "summation" if name == "smooth" else "continuity"
     assert cfg["sph"]["density"] == expected
     assert cfg["polymer"]["representation"] == ("conformation" if name == "smooth" else "samples")
+
+
+def test_startup_smooth_discretisation_passes_the_preset_under_the_user_keys(tmp_path):
+    """startup --discretisation smooth: every replica gets the smooth preset's keys (here with samples: the
+    control-variate stress), the user's --set items after them; paper (the default) adds none."""
+    def commands(*extra):
+        p = subprocess.run([sys.executable, "-m", "parsph", "startup", "--replicas", "4", "--rate", "5",
+                            "--out", str(tmp_path / "su"), "--dry-run", *extra], capture_output=True, text=True,
+                           cwd=tmp_path, timeout=60)
+        assert p.returncode == 0, p.stderr
+        return [s for s in p.stdout.splitlines() if " -m parsph run " in s]
+    cmds = commands("--discretisation", "smooth", "--set", "polymer.representation=samples")
+    assert len(cmds) == 4
+    for item in ("sph.kernel=wendland_c2", "sph.subtract_mean_stress=true", "polymer.stress_estimator=control_variate",
+                 "run.t_end=5.0"):
+        assert all(item in c for c in cmds), item
+    assert all("kernel" not in c for c in commands())

@@ -6,7 +6,7 @@ A preset sets the keys that the configuration leaves at their defaults and that 
 'paper': nothing (Eqs. 56-60 as printed).
 'smooth': the paper's parameters with the conformation tensor per particle, no background pressure
 (fluid.pressure_offset = c_s^2 rho0 of the configuration), summation density, the box-mean stress
-taken out, the Wendland C2 kernel and a small conformation diffusion (the sheared lattice is linearly
+taken out, the Wendland C2 kernel and a small conformation diffusion D_c = 0.15625 rc^2/lambda_H (the sheared lattice is linearly
 unstable at gdot = 10 with the Lucy kernel, and with Wendland through the polymer without the
 diffusion): docs/physics.md. The same solvent for sample dumbbells (polymer.representation =
 'samples'), whose stress is then the control-variate estimate (its noise would disorder the
@@ -23,16 +23,21 @@ from .resolve import resolve
 from .schema import SCHEMA
 
 DISCRETISATIONS = ("paper", "smooth")
-# D_c of the smooth preset [L0^2/lambda_H]: the sheared Wendland lattice is linearly stable at gdot = 10
-# from D_c ~ 1e-3 (python -m parsph stability; 1e-4 is not), Schmidt number eta_s/(rho0 D_c) = 10
-SMOOTH_CONFORMATION_DIFFUSIVITY = 1e-3
+# D_c of the smooth preset in units of the kernel support, D_c lambda_H/rc^2: a stabilisation that vanishes
+# as rc -> 0. The sheared Wendland lattice is linearly stable at gdot = 10 from D_c ~ 1e-3 L0^2/lambda_H at
+# rc = 0.08 (python -m parsph stability; 1e-4 is not): 0.15625 rc^2 is that 1e-3, exactly, at the paper's rc
+# (Schmidt number eta_s/(rho0 D_c) = 10 there); the mode it damps has a wavelength ~2 rc, so its damping
+# rate D_c k^2 stays the same under refinement at a fixed number of neighbours
+SMOOTH_CONFORMATION_DIFFUSION_NUMBER = 0.15625
+# the value that stands for "SMOOTH_CONFORMATION_DIFFUSION_NUMBER rc^2 of the configuration"
+KERNEL_SCALED_DIFFUSIVITY = object()
 # the value that stands for "c_s^2 rho0 of the configuration as the preset makes it"
 NO_BACKGROUND_PRESSURE = object()
 PRESETS = {
     "paper": {},
     "smooth": {"polymer.representation": "conformation", "fluid.pressure_offset": NO_BACKGROUND_PRESSURE,
                "sph.density": "summation", "sph.subtract_mean_stress": True, "sph.kernel": "wendland_c2",
-               "polymer.conformation_diffusivity": SMOOTH_CONFORMATION_DIFFUSIVITY,
+               "polymer.conformation_diffusivity": KERNEL_SCALED_DIFFUSIVITY,
                "polymer.stress_estimator": "control_variate"},
 }
 
@@ -74,6 +79,9 @@ def preset_values(name: str, cfg: dict, assignments=(), extra=()) -> dict:
         sec, k = key.split(".")
         return cfg[sec][k] == SCHEMA[sec][k].default
     values = _applicable({k: v for k, v in wanted.items() if k not in named and at_default(k)}, cfg)
+    if values.get("polymer.conformation_diffusivity") is KERNEL_SCALED_DIFFUSIVITY:
+        rc = values.get("sph.cutoff", cfg["sph"]["cutoff"])
+        values["polymer.conformation_diffusivity"] = SMOOTH_CONFORMATION_DIFFUSION_NUMBER * rc ** 2
     if values.get("fluid.pressure_offset") is NO_BACKGROUND_PRESSURE:
         others = {k: v for k, v in values.items() if k != "fluid.pressure_offset"}
         values["fluid.pressure_offset"] = resolve(merge(cfg, _nested(others), "the preset")).C5

@@ -295,6 +295,9 @@ def build_parser():
     p.add_argument("--chi2-spacing", type=float, default=1.0, metavar="T",
                    help="time spacing of the verdict's chi^2 points (default 1; 0 = every output time)")
     p.add_argument("--status-seconds", type=float, default=30.0, metavar="S", help="status line interval (default 30)")
+    p.add_argument("--discretisation", choices=("paper", "smooth"), default="paper",
+                   help="paper (default): the configuration as given; smooth: the preset of ./run shear under "
+                        "CONFIG and --set (docs/configuration.md#discretisation-presets)")
     p.add_argument("--analyze-only", action="store_true", help="analyse the replicas already in DIR, run nothing")
     p.add_argument("--dry-run", action="store_true", help="check the input and print the commands, run nothing")
     return p
@@ -322,6 +325,13 @@ def plan(a):
         raise U(f"configuration file {a.config} not found")
     config_path = str(Path(a.config).resolve()) if a.config else None
     base = [f"lees_edwards.shear_rate={a.rate!r}", f"run.t_end={a.t_end!r}"]
+    if a.discretisation != "paper":  # the preset's keys as --set items, under the user's (as the sweep does)
+        config, ConfigError = sweep.import_parsph_config()
+        try:
+            loaded = config.load(config_path, base + list(a.sets), validate=False)
+            a.sets = config.discretisation_assignments(a.discretisation, loaded, base + list(a.sets)) + list(a.sets)
+        except ConfigError as e:
+            raise U(f"configuration: {e}") from None
     cfg = sweep.check_config(config_path, a.sets, {"replica 0": base + [f"run.seed={a.seed_base}"]})["replica 0"]
     warn = []
     if cfg["polymer"]["initial_Q"] != "equilibrium":
