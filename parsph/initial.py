@@ -33,6 +33,8 @@ def make_initial(derived, cfg):
     Q = np.zeros((n, K, d.dim))
     if cfg["polymer"]["initial_Q"] == "equilibrium":
         # Hookean: components N(0, C2^2), sample 0 keyed by (seed, INITIAL_STEP_KEY, gid); FENE: exact draws
-        equilibrium_dumbbells(gid, K, d.dim, d.C2, d.spring_id, d.Q0sq, np.uint64(cfg["run"]["seed"]), Q)
+        # shared sample noise: every particle's sample k starts from the same draw (keyed by id 0)
+        keys = np.zeros_like(gid) if d.shared_noise else gid
+        equilibrium_dumbbells(keys, K, d.dim, d.C2, d.spring_id, d.Q0sq, np.uint64(cfg["run"]["seed"]), Q)
     rho = np.full(n, d.rho0)
     return {"gid": gid, "x": x, "v": v, "Q": Q, "rho": rho}

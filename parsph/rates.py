@@ -44,7 +44,10 @@ class Rates:
         # polymer.conformation_diffusivity: lap(c) of the owned rows at the last rate evaluation
         self.conformation_diffusivity = d.conformation_diffusivity
         # the independent components of the symmetric c (aux columns) and their packed rows
-        self._conf_columns = np.array([a * d.dim + b for a in range(d.dim) for b in range(a, d.dim)], np.int64)
+        # (the polymer's diffused tensor starts at aux column `laplacian_offset`: 0 where tau is c itself)
+        self._conf_offset = models.polymer.laplacian_offset
+        self._conf_columns = np.array([self._conf_offset + a * d.dim + b for a in range(d.dim)
+                                       for b in range(a, d.dim)], np.int64)
         self.conformation_laplacian = np.zeros((0, len(self._conf_columns)))
         # the 2D half-list pass in packed rows (paper's model and smooth preset); else _pair_pass
         self.packed_2d = d.dim == 2 and not self.deterministic and not self.full_model
@@ -67,6 +70,17 @@ class Rates:
         self._near_end = np.zeros(0, np.int64)
         self.virials = np.zeros((2, d.dim, d.dim))  # conservative and friction pair virials of virials_step
         self.virials_step = None  # the step whose rate evaluation left its virials in self.virials
+        if hasattr(models.polymer, "bind_sums"):  # the control variate's regression reduces over all ranks
+            models.polymer.bind_sums(self.column_sums)
+
+    def column_sums(self, values, n):
+        """Column sums of values[:n] over all ranks (a collective): exact and decomposition-independent in
+        deterministic mode, a float allreduce otherwise."""
+        if self.deterministic:
+            return reproducible_sums(self.comm, values, n)
+        local = np.empty(values.shape[1])
+        integrate.column_sums(values, n, values.shape[1], local)
+        return self.comm.allreduce_sum(local)
 
     def fill_aux(self):
         """aux of the owned rows (what their ghosts carry): the models' stress, temperature, number."""
@@ -235,7 +249,8 @@ class Rates:
         n = st.n_owned
         rows_in, rows_out, rows_self = self._packed_rows()
         # conformation diffusion: lap(c) from the same x, rho_pred and aux, in the same pass (bitwise)
-        field, lap = (st.aux, self._laplacian_out()) if self.fused_laplacian else (None, None)
+        field, lap = ((st.aux[:, self._conf_offset:] if self._conf_offset else st.aux, self._laplacian_out())
+                      if self.fused_laplacian else (None, None))
         self._stress_isothermal(0, n)
         pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, n, rows_in, field)
         self._pass_2d(False, virials, lap, near)

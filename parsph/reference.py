@@ -231,8 +231,7 @@ def _presets_section() -> list:
     out += _table(["preset", "keys it sets on the default configuration"], rows)
     out += ["", "With `polymer.representation = \"samples\"` the preset sets the same solvent and "
             "`polymer.stress_estimator = \"control_variate\"`; it leaves out what the models refuse: "
-            "`polymer.conformation_diffusivity` unless the stress is a conformation tensor (the conformation "
-            "representation, or Hookean samples with the control variate), and the mean-stress subtraction "
+            "`polymer.conformation_diffusivity` without a conformation tensor (the sample mean), and the mean-stress subtraction "
             "and the control variate with the energy equation or polymer diffusion, the pressure offset with the "
             "ideal solvent (`energy.pressure = \"ideal\"`). The pressure offset is c_s^2 rho0 of the configuration it is applied to "
               "(no background pressure). The shear sweep (`./run shear`) adds `run.t_end = 25` to `smooth` "

@@ -131,7 +131,7 @@ def test_homogeneous_shear_does_not_feel_the_diffusion():
 
 
 def test_conformation_diffusion_configuration_rules():
-    with pytest.raises(ConfigError, match="representation = 'conformation'"):
+    with pytest.raises(ConfigError, match="acts on a conformation tensor"):
         reduced_config(n_side=16, extra=["polymer.conformation_diffusivity=0.01"])
     with pytest.raises(ConfigError, match="must be >= 0"):
         reduced_config(n_side=16, extra=["polymer.representation=conformation",
@@ -161,7 +161,7 @@ def test_conformation_diffusion_configuration_rules():
     raw = smooth("polymer.representation=samples", "polymer.stress_estimator=sample_mean")
     assert raw["sph.kernel"] == "wendland_c2" and "polymer.conformation_diffusivity" not in raw
     fene = smooth("polymer.representation=samples", "polymer.spring=fene")
-    assert fene["polymer.stress_estimator"] == "control_variate" and "polymer.conformation_diffusivity" not in fene
+    assert fene["polymer.stress_estimator"] == "control_variate" and "polymer.conformation_diffusivity" in fene
     hot = smooth("polymer.representation=samples", "energy.model=non_isothermal")
     assert hot["sph.kernel"] == "wendland_c2"
     assert not {"sph.subtract_mean_stress", "polymer.stress_estimator", "polymer.conformation_diffusivity"} & set(hot)

@@ -139,10 +139,29 @@ def test_control_variate_refusals(extra, match):
         reduced_config(n_side=16, extra=["polymer.stress_estimator=control_variate", *extra])
 
 
-def test_fene_control_variate_refuses_the_conformation_diffusion():
-    with pytest.raises(ConfigError, match="conformation tensor that is the whole polymer stress"):
-        reduced_config(n_side=16, extra=["polymer.stress_estimator=control_variate", "polymer.spring=fene",
-                                          "polymer.conformation_diffusivity=0.01"])
+def test_sample_mean_refuses_the_conformation_diffusion():
+    with pytest.raises(ConfigError, match="acts on a conformation tensor"):
+        reduced_config(n_side=16, extra=["polymer.spring=fene", "polymer.conformation_diffusivity=0.01"])
+
+
+def test_fene_control_variate_diffuses_its_closed_moment():
+    """With D_c the FENE control variate's c (in aux after tau) diffuses; a uniform c stays exactly as without."""
+    base = ["polymer.spring=fene", "polymer.stress_estimator=control_variate"]
+    plain = Simulation(_smooth_samples(2.0, base), **quiet)
+    diff = Simulation(_smooth_samples(2.0, base + ["polymer.conformation_diffusivity=0.01"]), **quiet)
+    assert diff.state.aux.shape[1] == 8 and plain.state.aux.shape[1] == 4
+    for sim in (plain, diff):
+        st = sim.state
+        n = st.n_owned
+        st.conf[:n, 0, 0] *= 1 + 0.3 * np.sin(2 * np.pi * st.x[:n, 1])  # a c that varies along y
+        sim.rates.fill_aux()
+        sim.advance(40)
+    # the diffusion flattens the sinusoid of c_xx: its amplitude decays faster than without
+    def amplitude(sim):
+        st = sim.state
+        n = st.n_owned
+        return abs(np.sum(st.conf[:n, 0, 0] * np.sin(2 * np.pi * st.x[:n, 1])))
+    assert amplitude(diff) < amplitude(plain)
 
 
 @pytest.mark.mpi(min_size=2)

@@ -87,7 +87,7 @@ def main(argv=None):
         print(f"error: {folder} is not a folder", file=sys.stderr)
         return 2
     refs = load_references(a.reference or [r for r in DEFAULT_REFERENCES if r.is_file()])
-    runs = find_runs(folder)
+    runs, _ = find_runs(folder)
     if not runs:
         print(f"error: no gdot_<rate> runs in {folder}", file=sys.stderr)
         return 2

@@ -11,7 +11,8 @@ unstable at gdot = 10 with the Lucy kernel, and with Wendland through the polyme
 diffusion): docs/physics.md. The same solvent for sample dumbbells (polymer.representation =
 'samples'), whose stress is then the control-variate estimate (its noise would disorder the
 particles, which the mean-stress subtraction leaves without the lattice's restoring pressure); the
-diffusion applies where the stress is a conformation tensor (conformation, Hookean control variate).
+diffusion acts on the conformation tensor (of the conformation representation, or the control variate's
+closed moment).
 Keys a model refuses are left out: the mean-stress subtraction and the control variate with the
 energy equation or polymer diffusion, the pressure offset with the ideal solvent.
 """
@@ -55,9 +56,7 @@ def _applicable(values, cfg):
     if final("energy.model") != "isothermal" and final("energy.pressure") == "ideal":
         drop.add("fluid.pressure_offset")  # the ideal solvent's P = rho R T has no offset
     estimator = "sample_mean" if "polymer.stress_estimator" in drop else final("polymer.stress_estimator")
-    closed_stress = (final("polymer.representation") == "conformation"
-                     or (estimator == "control_variate" and final("polymer.spring") == "hookean"))
-    if not closed_stress:
+    if not (final("polymer.representation") == "conformation" or estimator == "control_variate"):
         drop.add("polymer.conformation_diffusivity")
     return {k: v for k, v in values.items() if k not in drop}
 

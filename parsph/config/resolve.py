@@ -55,6 +55,7 @@ class Derived:
     conformation: bool
     control_variate: bool  # samples with the control-variate stress (polymer.stress_estimator)
     closed_moment: bool    # the particles carry a conformation tensor conf (conformation or control_variate)
+    shared_noise: bool     # polymer.sample_noise = 'shared': deviates keyed without the particle id
     conformation_diffusivity: float
     spring_id: int
     constitutive_id: int
@@ -190,7 +191,8 @@ def _polymer(cfg, n, C2, dim):
     equilibrium = (spring.equilibrium_second_moment(cfg, C2, dim) if control_variate
                    else law.equilibrium(cfg, C2, dim))
     return {"dumbbells_per_particle": K, "conformation": conformation, "control_variate": control_variate,
-            "closed_moment": conformation or control_variate, "conformation_diffusivity": conf_diffusivity,
+            "closed_moment": conformation or control_variate, "shared_noise": po["sample_noise"] == "shared",
+            "conformation_diffusivity": conf_diffusivity,
             "spring_id": spring.spring_id, "constitutive_id": moment_law.law_id,
             "constitutive_parameter": moment_law.parameter(cfg, C2), "conformation_equilibrium": equilibrium,
             "fene_b": po["fene_b"],

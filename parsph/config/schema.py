@@ -125,6 +125,13 @@ SCHEMA: dict[str, dict[str, Param]] = {
                               "the conformation tensor; FENE: FENE-P), unbiased, isothermal model without "
                               "diffusion (docs/physics.md#variance-reduced-polymer-stress)",
                               ("sample_mean", "control_variate")),
+        "sample_noise": P("independent", str, "-",
+                          "deviates of the K samples: 'independent' = per particle (the paper's model: sample k "
+                          "of particle i keyed by (seed, step, i, k)); 'shared' = sample k of every particle gets "
+                          "the same deviates (Brownian configuration fields): each particle's samples are still "
+                          "exact realisations, but their estimation error is smooth in space, so a homogeneous "
+                          "flow feels no force from it (docs/physics.md#variance-reduced-polymer-stress)",
+                          ("independent", "shared")),
         "constitutive": P("oldroyd_b", str, "-",
                           "constitutive law of the conformation tensor (representation = 'conformation'): "
                           "'oldroyd_b' (Hookean dumbbells, the paper's model), 'fene_p' (FENE-P, extensibility "

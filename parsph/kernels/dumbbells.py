@@ -405,6 +405,52 @@ def control_variate_stress(Q, Q_shadow, conf, n, spring_id, Q0sq, tau, moments):
 
 
 @njit(cache=True, error_model="numpy")
+def control_variate_terms(Q, Q_shadow, conf, n, spring_id, Q0sq, columns):
+    """Per row i < n the columns of the regression form of the control variate [L0^2]:
+
+        columns[i, 0:D2]      g_i = (1/K) sum_k f(Q_k) Q_k Q_k            (the sample mean)
+        columns[i, D2:2 D2]   e_i = (1/K) sum_k f_P S_k S_k - f_P c_i     (the shadows' error, E[e] = 0)
+        columns[i, 2D2:3D2]   g_i e_i,   columns[i, 3D2:4D2]   e_i e_i    (component by component)
+
+    the terms of the box sums that give the coefficient beta = cov(g, e)/var(e) of tau = g - beta e
+    (combine_control_variate). Same f, f_P and sums as control_variate_stress."""
+    n_k = Q.shape[1]
+    dim = Q.shape[2]
+    D2 = dim * dim
+    if spring_id != HOOKEAN and spring_id != FENE:
+        raise ValueError("control_variate_terms: unknown spring_id")
+    for i in range(n):
+        fp = peterlin(conf[i], Q0sq) if spring_id == FENE else 1.0
+        for c in range(2 * D2):
+            columns[i, c] = 0.0
+        for al in range(n_k):
+            q2 = 0.0
+            for a in range(dim):
+                q2 += Q[i, al, a] * Q[i, al, a]
+            f = fene_f(q2, Q0sq) if spring_id == FENE else 1.0
+            for a in range(dim):
+                for b in range(dim):
+                    columns[i, a * dim + b] += f * Q[i, al, a] * Q[i, al, b] / n_k
+                    columns[i, D2 + a * dim + b] += fp * Q_shadow[i, al, a] * Q_shadow[i, al, b] / n_k
+        for a in range(dim):
+            for b in range(dim):
+                c = a * dim + b
+                e = columns[i, D2 + c] - fp * conf[i, a, b]
+                columns[i, D2 + c] = e
+                columns[i, 2 * D2 + c] = columns[i, c] * e
+                columns[i, 3 * D2 + c] = e * e
+
+
+@njit(cache=True, error_model="numpy")
+def combine_control_variate(columns, beta, n, tau):
+    """tau[i, :D2] = g_i - beta * e_i for rows i < n (columns of control_variate_terms; beta (D2,))."""
+    D2 = beta.shape[0]
+    for i in range(n):
+        for c in range(D2):
+            tau[i, c] = columns[i, c] - beta[c] * columns[i, D2 + c]
+
+
+@njit(cache=True, error_model="numpy")
 def polymer_tensor(Q, n, spring_id, Q0sq, C2, theta, tau, phi):
     """Per-row sample averages over the K samples, rows [0, n).
 

@@ -52,7 +52,7 @@ class Models:
     @property
     def aux_width(self):
         D2 = self.d.dim ** 2
-        return D2 + 3 if self.extended_aux else D2
+        return (D2 + 3 if self.extended_aux else D2) + self.polymer.extra_aux_width
 
     def fill_aux(self, state, scratch):
         """aux of the owned rows from their Q (or c), E_pred and N^d_pred: what the ghosts of these rows carry."""

@@ -27,6 +27,10 @@ class SampleDumbbells:
     dt_limits = ("relaxation",)
     snapshot_fields = ()
     carries_conformation = False
+    # aux columns after tau (and the full model's), and where the tensor that the conformation diffusion
+    # acts on starts in aux (tau itself: 0)
+    extra_aux_width = 0
+    laplacian_offset = 0
 
     def __init__(self, d, spring, seed, plain_aux):
         """plain_aux: the aux row is tau alone (isothermal, no number diffusion), so that the
@@ -39,11 +43,22 @@ class SampleDumbbells:
         self.counts = np.zeros(2, np.int64)  # [explicit predictor reached Q0, sample updates] (this rank)
         # the paper's model (Hookean, one Q per particle, plain aux): tau = Q Q, no scratch
         self.outer_product = spring.name == "hookean" and self.K == 1 and plain_aux
+        self.shared_noise = d.shared_noise
+        self._zero_ids = np.zeros(0, np.int64)
+
+    def noise_ids(self, state, n):
+        """The ids that key the samples' deviates: the particles' (independent noise), or 0 for every
+        particle (polymer.sample_noise = 'shared')."""
+        if not self.shared_noise:
+            return state.gid
+        if self._zero_ids.shape[0] < n:
+            self._zero_ids = np.zeros(max(n, state.capacity), np.int64)
+        return self._zero_ids
 
     def update(self, state, n, dt, step, theta, rates):
         """Q^n -> Q^{n+1} with grad v^n (kernels/dumbbells.py; the exact OU step for Hookean springs)."""
-        dumbbells.update_dumbbells_k(state.Q, state.gradv, state.gid, theta, n, dt, self.d.C2, self.spring_id,
-                                     self.d.Q0sq, self.seed, np.uint64(step), self.counts)
+        dumbbells.update_dumbbells_k(state.Q, state.gradv, self.noise_ids(state, n), theta, n, dt, self.d.C2,
+                                     self.spring_id, self.d.Q0sq, self.seed, np.uint64(step), self.counts)
 
     def strain(self, state, n, jump):
         """A step strain: Q moved with the particles by integrate.strain_particles; nothing more."""
@@ -138,18 +153,25 @@ class ControlVariateSamples(ConformationTensor):
     def __init__(self, d, spring, seed):
         super().__init__(d, spring, seed, law=None)
         self.shadowed = spring.name != "hookean"
+        D2 = d.dim * d.dim
+        self.beta = np.ones(D2)  # the regression coefficients of the last stress (1: Hookean, S = Q)
+        self.column_sums = None  # (values, n) -> global column sums, a collective (bind_sums)
         self.fields = CONFORMATION_FIELDS + (SHADOW_FIELDS if self.shadowed else ())
+        if self.shadowed and self.diffusivity > 0.0:  # tau is not c: c rides in aux after tau, for lap(c)
+            self.extra_aux_width = self.laplacian_offset = d.dim * d.dim
 
     def update(self, state, n, dt, step, theta, rates):
         if not self.shadowed:  # the conformation tensor with its tracers, exactly
             super().update(state, n, dt, step, theta, rates)
             return
         SampleDumbbells.update(self, state, n, dt, step, theta, rates)
+        if self.diffusivity > 0.0:  # explicit Euler with lap(c^n), before the update of c^n (as c alone)
+            dumbbells.add_symmetric_rows(state.conf, rates.conformation_laplacian, n, dt * self.diffusivity)
         factors = state.scratch("relaxation_factors", (n,))
         conformation.update_conformation(state.conf, state.gradv, theta, n, dt, self.d.C2, self.law_id,
                                          self.law_parameter, factors)
-        dumbbells.update_linear_samples(state.Q_shadow, state.gradv, state.gid, theta, factors, n, dt, self.d.C2,
-                                        self.seed, np.uint64(step))
+        dumbbells.update_linear_samples(state.Q_shadow, state.gradv, self.noise_ids(state, n), theta, factors, n,
+                                        dt, self.d.C2, self.seed, np.uint64(step))
 
     def strain(self, state, n, jump):
         super().strain(state, n, jump)
@@ -160,11 +182,37 @@ class ControlVariateSamples(ConformationTensor):
         dumbbells.control_variate_stress(state.Q, state.Q_shadow if self.shadowed else None, state.conf, n,
                                          self.spring_id, self.d.Q0sq, tau_rows, moments)
 
+    def bind_sums(self, column_sums):
+        """column_sums(values, n): column sums of values[:n] over all ranks (the rates' reduction: bitwise
+        reproducible in deterministic mode); a collective that fill_stress calls on every rank."""
+        self.column_sums = column_sums
+
+    def _regression(self, state, n, tau_rows):
+        """tau = g - beta e with beta = cov(g, e)/var(e) over all particles, component by component: the
+        least-variance multiple of the shadows' error (beta = 1 is the plain control variate). beta is a box
+        average over N K samples, so its correlation with one particle's error biases tau by O(1/(N K))."""
+        D2 = self.d.dim ** 2
+        columns = state.scratch("control_variate_columns", (n, 4 * D2))
+        dumbbells.control_variate_terms(state.Q, state.Q_shadow, state.conf, n, self.spring_id, self.d.Q0sq,
+                                        columns)
+        sums = self.column_sums(columns, n) / self.d.n_particles
+        g, e, ge, ee = sums[:D2], sums[D2:2 * D2], sums[2 * D2:3 * D2], sums[3 * D2:]
+        var = ee - e * e
+        with np.errstate(divide="ignore", invalid="ignore"):
+            beta = np.where(var > 0.0, (ge - g * e) / var, 1.0)
+        self.beta[:] = np.where(np.isfinite(beta), beta, 1.0)
+        dumbbells.combine_control_variate(columns, self.beta, n, tau_rows)
+
     def tensor(self, state, n, theta, tau, phi):
-        """The control-variate tau (what the momentum equation reads); phi of the samples."""
+        """The control-variate tau of the last fill_stress (what the momentum equation read); phi of the
+        samples."""
         SampleDumbbells.tensor(self, state, n, theta, tau, phi)
         D = self.d.dim
-        self._estimates(state, n, tau.reshape(tau.shape[0], D * D), None)
+        tau_rows = tau.reshape(tau.shape[0], D * D)
+        if self.shadowed:
+            tau_rows[:n] = state.aux[:n, :D * D]
+        else:
+            self._estimates(state, n, tau_rows, None)
         return tau
 
     def raw_tensor(self, state, n, theta, tau, phi):
@@ -172,7 +220,13 @@ class ControlVariateSamples(ConformationTensor):
         return SampleDumbbells.tensor(self, state, n, theta, tau, phi)
 
     def fill_stress(self, state, n, theta, scratch):
-        self._estimates(state, n, state.aux, None)
+        if self.shadowed:
+            self._regression(state, n, state.aux)
+        else:
+            self._estimates(state, n, state.aux, None)
+        if self.laplacian_offset:
+            D2 = self.d.dim ** 2
+            state.aux[:n, D2:2 * D2] = state.conf[:n].reshape(n, D2)
         return None
 
     def moment_sums(self, state, n):
@@ -224,13 +278,10 @@ def check_polymer(cfg, n_particles, max_samples):
     conf_diffusivity = po["conformation_diffusivity"]
     if conf_diffusivity < 0:
         raise ConfigError(f"polymer.conformation_diffusivity = {conf_diffusivity}: must be >= 0 (0 = off)")
-    # the diffusion acts on the stress the pair terms read (aux), which is c itself only for the conformation
-    # tensor and for the Hookean control variate (tau = c); a FENE control variate's stress holds sample terms
-    closed_stress = conformation or (control_variate and po["spring"] == "hookean")
-    if conf_diffusivity > 0 and not closed_stress:
-        raise ConfigError(f"polymer.conformation_diffusivity = {conf_diffusivity} acts on a conformation tensor "
-                          "that is the whole polymer stress: set polymer.representation = 'conformation', or "
-                          "Hookean samples with stress_estimator = 'control_variate', or the diffusivity to 0")
+    if conf_diffusivity > 0 and not (conformation or control_variate):
+        raise ConfigError(f"polymer.conformation_diffusivity = {conf_diffusivity} acts on a conformation tensor: "
+                          "set polymer.representation = 'conformation', or samples with stress_estimator = "
+                          "'control_variate' (whose closed moment it diffuses), or the diffusivity to 0")
 
 
 def polymer_of(d, cfg, spring, law, plain_aux):
