@@ -178,3 +178,20 @@ def test_fene_control_variate_is_independent_of_the_rank_count(comm):
     fields = ("x", "v", "Q", "Q_shadow", "conf", "rho")
     a, b = gather_state(ref, fields), gather_state(par, fields)
     assert all(np.array_equal(a[f], b[f]) for f in fields)
+
+
+def test_shared_noise_leaves_a_sheared_lattice_undisturbed():
+    """Brownian configuration fields (polymer.sample_noise = shared): sample k of every particle starts from
+    the same draw and gets the same deviates, so in homogeneous shear every particle's stress is the same and
+    the mean-stress-free lattice feels no force from the sample noise (peculiar kinetic energy at round-off),
+    while independent noise stirs it; each particle's samples still move (a nonzero stress)."""
+    def run(noise):
+        sim = Simulation(_smooth_samples(5.0, ["polymer.spring=fene", "polymer.stress_estimator=control_variate",
+                                               f"polymer.sample_noise={noise}"]), **quiet)
+        st = sim.state
+        assert (np.ptp(st.Q[:st.n_owned], axis=0).max() == 0.0) == (noise == "shared")
+        sim.advance(150)
+        return sim.observables()
+    shared, independent = run("shared"), run("independent")
+    assert shared["kinetic_energy_peculiar"] < 1e-20 and independent["kinetic_energy_peculiar"] > 1e-10
+    assert shared["polymer_stress"][0, 1] < 0.0

@@ -12,7 +12,9 @@ diffusion): docs/physics.md. The same solvent for sample dumbbells (polymer.repr
 'samples'), whose stress is then the control-variate estimate (its noise would disorder the
 particles, which the mean-stress subtraction leaves without the lattice's restoring pressure); the
 diffusion acts on the conformation tensor (of the conformation representation, or the control variate's
-closed moment).
+closed moment). Samples whose noise reaches the stress (a spring other than Hookean) share their deviates
+between particles (polymer.sample_noise = 'shared'): with independent noise the residual stress noise
+disorders the lattice at Wi >= 5 (FENE b = 50, K = 8), with shared noise a homogeneous flow feels none.
 Keys a model refuses are left out: the mean-stress subtraction and the control variate with the
 energy equation or polymer diffusion, the pressure offset with the ideal solvent.
 """
@@ -39,7 +41,7 @@ PRESETS = {
     "smooth": {"polymer.representation": "conformation", "fluid.pressure_offset": NO_BACKGROUND_PRESSURE,
                "sph.density": "summation", "sph.subtract_mean_stress": True, "sph.kernel": "wendland_c2",
                "polymer.conformation_diffusivity": KERNEL_SCALED_DIFFUSIVITY,
-               "polymer.stress_estimator": "control_variate"},
+               "polymer.stress_estimator": "control_variate", "polymer.sample_noise": "shared"},
 }
 
 
@@ -56,6 +58,8 @@ def _applicable(values, cfg):
     if final("energy.model") != "isothermal" and final("energy.pressure") == "ideal":
         drop.add("fluid.pressure_offset")  # the ideal solvent's P = rho R T has no offset
     estimator = "sample_mean" if "polymer.stress_estimator" in drop else final("polymer.stress_estimator")
+    if not (estimator == "control_variate" and final("polymer.spring") != "hookean"):
+        drop.add("polymer.sample_noise")  # shared noise where the samples' noise reaches the stress
     if not (final("polymer.representation") == "conformation" or estimator == "control_variate"):
         drop.add("polymer.conformation_diffusivity")
     return {k: v for k, v in values.items() if k not in drop}

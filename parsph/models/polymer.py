@@ -195,6 +195,10 @@ class ControlVariateSamples(ConformationTensor):
         columns = state.scratch("control_variate_columns", (n, 4 * D2))
         dumbbells.control_variate_terms(state.Q, state.Q_shadow, state.conf, n, self.spring_id, self.d.Q0sq,
                                         columns)
+        if self.shared_noise:  # every particle's samples nearly alike: no ensemble to regress over
+            self.beta[:] = 1.0
+            dumbbells.combine_control_variate(columns, self.beta, n, tau_rows)
+            return
         sums = self.column_sums(columns, n) / self.d.n_particles
         g, e, ge, ee = sums[:D2], sums[D2:2 * D2], sums[2 * D2:3 * D2], sums[3 * D2:]
         var = ee - e * e
