@@ -106,6 +106,7 @@ usage:
                                              [--outputs N] [--out DIR] [--keep] [--np N] [--replicas R]
   python tools/body_force_lattice.py all [--out DIR] [--json FILE]   # every case of docs/validation.md, one table
   python tools/body_force_lattice.py convergence          # R_lat, G_lat against the continuum, rc/h = 2..16
+  python tools/body_force_lattice.py refinement           # Oldroyd-B at 50^2, 70^2, 100^2 against the continuum
 """
 from __future__ import annotations
 
@@ -567,6 +568,43 @@ def convergence_table(kernel="wendland_c2", rc=0.08, k=2.0 * math.pi, ratios=(2,
 # --- command line ----------------------------------------------------------------------------------------
 
 
+def refinement(sides, user_sets, magnitude, t_end=15.0, outputs=12):
+    """The smooth preset (conformation tensor, Oldroyd-B with feedback) at rc = 4 spacings on n x n lattices:
+    U(t) against the lattice-corrected reference (which includes the conformation diffusion D_c) and against
+    the continuum solution (kernel factors 1, D_c = 0). The smooth preset gives D_c in units of rc^2, so the
+    second deviation should fall like rc^2 (the kernel factors and D_c k^2 both go as (k rc)^2)."""
+    rows = []
+    for n in sides:
+        sets = [f"sph.n_particles={n * n}", f"sph.cutoff={4.0 / n!r}", f"sph.skin={0.5 / n!r}",
+                "polymer.stress_feedback=true", *user_sets]
+        res = compare("smooth", sets, magnitude, t_end, outputs)
+        p = case_parameters("smooth", case_assignments(sets, magnitude, t_end, outputs))
+        plain = dict(p, D_c=0.0)
+        ones = {"R_lat": 1.0, "G_lat": 1.0, "D_lat": 1.0, "B_lat": 1.0}
+        times = np.asarray(res["times"])
+        U = np.asarray(res["U"])
+        cont = continuous_reference(plain, ones, times)[:, 0]
+        f = factors_of(p)
+        # the stabilisation's own effect: the lattice-corrected solution with D_c against the one without
+        bias = continuous_reference(p, f, times)[-1, 0] / continuous_reference(plain, f, times)[-1, 0] - 1.0
+        dev_ref = np.max(np.abs(U / np.asarray(res["U_ref"]) - 1.0))
+        dev_cont = U / cont - 1.0
+        rows.append((n, p["rc"], p["D_c"], dev_ref, bias, dev_cont[-1], res["wall_seconds"]))
+        print(f"n = {n}: rc = {p['rc']:.5g}, D_c = {p['D_c']:.4g}: max |U/U_lattice_ref - 1| = {100 * dev_ref:.4f} %, "
+              f"D_c's effect on U(t_end) {100 * bias:+.4f} %, U/U_continuum - 1 at t = {times[-1]:g}: "
+              f"{100 * dev_cont[-1]:+.4f} %", flush=True)
+    print("\n  n      rc        D_c        max dev vs lattice ref   D_c's effect on U(t_end)   U/U_continuum - 1 (t_end)   wall")
+    for n, rc, D_c, dr, bias, dc, wall in rows:
+        print(f"  {n:<5d} {rc:<9.5g} {D_c:<10.4g} {100 * dr:>10.4f} %           {100 * bias:>+10.4f} %               "
+              f"{100 * dc:>+10.4f} %            {wall:6.0f} s")
+    if len(rows) > 1:
+        (n0, rc0, *_r0), (n1, rc1, *_r1) = rows[0], rows[-1]
+        order = math.log(abs(rows[0][4] / rows[-1][4])) / math.log(rc0 / rc1) if rows[-1][4] != 0 else math.nan
+        print(f"order of D_c's effect between rc = {rc0:.4g} and {rc1:.4g}: {order:.2f} (the continuum deviation also "
+              f"holds the lattice factors at a fixed rc/spacing, which do not vanish as rc -> 0)")
+    return 0
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -595,6 +633,11 @@ def main(argv=None):
     sp.add_argument("--out", default=None, help="folder for the run folders (default: temporary, deleted)")
     sp.add_argument("--json", default=None)
     sub.add_parser("convergence", help="lattice sums against the continuum kernel factors as rc/h grows")
+    sp = sub.add_parser("refinement", help="Oldroyd-B with feedback at three resolutions (rc = 4 spacings) "
+                                           "against the continuum solution without stabilisation")
+    sp.add_argument("--sides", default="50,70,100", help="lattice sides (default 50,70,100)")
+    sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    sp.add_argument("--magnitude", type=float, default=0.01)
     args = ap.parse_args(argv)
 
     if args.cmd in ("factors", "reference"):
@@ -619,6 +662,8 @@ def main(argv=None):
                 print(f"  {n:4d}  {f['neighbours']:6d}   {f['R_lat']:.6f}  {f['R_cont']:.6f}  {f['G_lat']:.6f}  "
                       f"{f['G_cont']:.6f}  {f['rho']:.6f}")
         return 0
+    if args.cmd == "refinement":
+        return refinement([int(v) for v in args.sides.split(",")], args.set, args.magnitude)
     if args.cmd == "compare":
         res = compare(args.discretisation, args.set, args.magnitude, args.t_end, args.outputs, args.out, args.keep,
                       args.np, replicas=args.replicas)

@@ -13,11 +13,13 @@ For every rate with a 2D reference case at Wi = gdot lambda_H (tools/fene_bd.py:
 SPH, an integrator extrapolated to dt -> 0; default references tests/data/fene_bd_reference.json and
 tests/data/fene_bd_wi5.json) it prints eta_p/C3, Psi_1/C3 and <Q^2>/C2^2 of the run (block means over
 t >= steady-after, blocks of block-time; SE = block scatter), the reference, the deviation and the
-pass rule |dev| <= 3 SE + 2 % (SE of run and reference combined). Also the steady-state identity of
+pass rule |dev| <= 3 SE + 2 % (SE of run and reference combined), and 3 SE of the run <= 10 % of the
+reference (else the row fails as unresolved). Also the steady-state identity of
 the dumbbell equation, xy component: <f Q_x Q_y> = gdot_SPH <Q_y Q_y> (from d<QQ>/dt = 0, exact for
 any spring law in homogeneous shear), as the ratio of its two sides (pass within 0.5 %), the
-variance-reduction factor (time series stress_variance_ratio, mean over the window) and the solvent's
-velocity noise u_rms. Exit status 0 if every checked row passes, 1 otherwise, 2 on bad input.
+variance-reduction factor of tau_xy over the particles (time series stress_variance_ratio, median over
+the window) and in time (variance of the raw box mean over that of the one the flow felt), and the
+solvent's velocity noise u_rms. Exit status 0 if every checked row passes, 1 otherwise, 2 on bad input.
 """
 import argparse
 import json
@@ -36,6 +38,7 @@ from parsph.experiments.analyze import analyse_run, find_runs, read_run_timeseri
 DEFAULT_REFERENCES = [ROOT / "tests" / "data" / "fene_bd_reference.json", ROOT / "tests" / "data" / "fene_bd_wi5.json"]
 TOLERANCE = 0.02         # + 3 SE, eta_p, Psi_1, <Q^2>
 IDENTITY_TOLERANCE = 0.005
+UNRESOLVED = 0.10        # 3 SE above this share of the reference: the row fails as unresolved
 
 
 def load_references(paths):
@@ -67,9 +70,13 @@ def run_values(folder, steady_after, block_time):
     ratio = m_l / m_r
     extra = {"identity": (ratio, abs(ratio) * math.hypot(se_l / m_l, se_r / m_r))}
     window = t >= steady_after
-    if "stress_variance_ratio" in ts:
+    if "stress_variance_ratio" in ts:  # over the particles (independent noise), median of the window's rows
         vr = ts["stress_variance_ratio"][window]
-        extra["variance_reduction"] = float(np.mean(vr[np.isfinite(vr)])) if np.any(np.isfinite(vr)) else math.inf
+        finite = vr[np.isfinite(vr)]
+        extra["variance_reduction"] = float(np.median(finite)) if len(finite) else math.inf
+    if "polymer_stress_raw" in ts:  # in time, of the box means (shared noise: the error that is left)
+        raw, used = ts["polymer_stress_raw"][window, 0, 1], ts["polymer_stress"][window, 0, 1]
+        extra["variance_reduction_in_time"] = float(np.var(raw) / np.var(used)) if np.var(used) > 0 else math.inf
     extra["u_rms"] = rec.get("u_rms", math.nan)
     extra["shear_rate_sph"] = rec.get("shear_rate_sph", math.nan)
     return rec, values, extra
@@ -108,7 +115,8 @@ def main(argv=None):
             r, rse = case[q], case[q + "_se"]
             dev = v / r - 1.0
             allowed = 3.0 * math.hypot(se / r, rse / r) + TOLERANCE
-            passed = abs(dev) <= allowed
+            # a check whose 3 SE exceed 10 % of the reference resolves nothing: it fails as unresolved
+            passed = abs(dev) <= allowed and 3.0 * se / abs(r) <= UNRESOLVED
             ok &= passed
             print(f"{wi:>5g} {q:>10} {v:>12.5f} +- {se:<8.5f} {r:>12.5f} +- {rse:<8.5f} {100 * dev:>+7.2f}% "
                   f"{100 * allowed:>7.2f}%  {'PASS' if passed else 'FAIL'}")
@@ -118,8 +126,8 @@ def main(argv=None):
         print(f"{wi:>5g} {'identity':>10} {ratio:>12.5f} +- {rse:<8.5f} {'1':>12} {'':>10} {100 * (ratio - 1):>+7.2f}% "
               f"{100 * IDENTITY_TOLERANCE:>7.2f}%  {'PASS' if passed else 'FAIL'}   "
               f"(<f Qx Qy>/(gdot_SPH <Qy^2>); gdot_SPH/gdot = {extra['shear_rate_sph'] / wi:.4f})")
-        print(f"{wi:>5g} {'':>10} variance reduction {extra.get('variance_reduction', math.nan):.3g}, "
-              f"u_rms {extra['u_rms']:.3g}")
+        print(f"{wi:>5g} {'':>10} variance reduction of tau_xy: over particles {extra.get('variance_reduction', math.nan):.3g}, "
+              f"in time {extra.get('variance_reduction_in_time', math.nan):.3g}; u_rms {extra['u_rms']:.3g}")
     print("all rows pass" if ok else "some rows FAIL")
     return 0 if ok else 1
 

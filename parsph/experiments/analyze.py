@@ -63,7 +63,8 @@ def read_run_timeseries(path, retries=5, wait=0.5):
             kw = {"locking": False} if attempt == retries - 1 else {}
             with h5py.File(path, "r", **kw) as f:
                 ts = {k: f[k][()] for k in NEEDED if k in f}
-                for k in ("step", "strain", "shear_rate", "kinetic_energy_peculiar", "pressure_conservative"):
+                for k in ("step", "strain", "shear_rate", "kinetic_energy_peculiar", "pressure_conservative",
+                          "polymer_stress_raw", "stress_variance_ratio"):
                     if k in f:
                         ts[k] = f[k][()]
                 params = dict(f["parameters"].attrs) if "parameters" in f else {}
