@@ -363,6 +363,17 @@ def update_linear_samples(Q, gradv, gid, theta, factors, n, dt, C2, seed, step):
     _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors)
 
 
+@njit(cache=True, inline="always")
+def _spring_factor(Q, i, al, spring_id, Q0sq):
+    """f(Q) of sample al of row i: 1 (Hookean) or the FENE factor of its |Q|^2 (summed in order) [1]."""
+    if spring_id != FENE:
+        return 1.0
+    q2 = 0.0
+    for a in range(Q.shape[2]):
+        q2 += Q[i, al, a] * Q[i, al, a]
+    return fene_f(q2, Q0sq)
+
+
 @njit(cache=True, error_model="numpy")
 def control_variate_stress(Q, Q_shadow, conf, n, spring_id, Q0sq, tau, moments):
     """The control-variate estimates of rows [0, n) (models/polymer.ControlVariateSamples):
@@ -391,10 +402,7 @@ def control_variate_stress(Q, Q_shadow, conf, n, spring_id, Q0sq, tau, moments):
         if Q_shadow is None:
             continue
         for al in range(n_k):
-            q2 = 0.0
-            for a in range(dim):
-                q2 += Q[i, al, a] * Q[i, al, a]
-            f = fene_f(q2, Q0sq) if spring_id == FENE else 1.0
+            f = _spring_factor(Q, i, al, spring_id, Q0sq)
             for a in range(dim):
                 for b in range(dim):
                     qq = Q[i, al, a] * Q[i, al, b]
@@ -424,10 +432,7 @@ def control_variate_terms(Q, Q_shadow, conf, n, spring_id, Q0sq, columns):
         for c in range(2 * D2):
             columns[i, c] = 0.0
         for al in range(n_k):
-            q2 = 0.0
-            for a in range(dim):
-                q2 += Q[i, al, a] * Q[i, al, a]
-            f = fene_f(q2, Q0sq) if spring_id == FENE else 1.0
+            f = _spring_factor(Q, i, al, spring_id, Q0sq)
             for a in range(dim):
                 for b in range(dim):
                     columns[i, a * dim + b] += f * Q[i, al, a] * Q[i, al, b] / n_k
