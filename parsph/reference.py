@@ -230,8 +230,7 @@ def _presets_section() -> list:
         rows.append([_code(name), text])
     out += _table(["preset", "keys it sets on the default configuration"], rows)
     out += ["", "With `polymer.representation = \"samples\"` the preset sets the same solvent and "
-            "`polymer.stress_estimator = \"control_variate\"` (and, with a spring other than Hookean, "
-            "`polymer.sample_noise = \"shared\"`); it leaves out what the models refuse: "
+            "`polymer.stress_estimator = \"control_variate\"`; it leaves out what the models refuse: "
             "`polymer.conformation_diffusivity` without a conformation tensor (the sample mean), and the mean-stress subtraction "
             "and the control variate with the energy equation or polymer diffusion, the pressure offset with the "
             "ideal solvent (`energy.pressure = \"ideal\"`). The pressure offset is c_s^2 rho0 of the configuration it is applied to "

@@ -162,7 +162,7 @@ def test_conformation_diffusion_configuration_rules():
     assert raw["sph.kernel"] == "wendland_c2" and "polymer.conformation_diffusivity" not in raw
     fene = smooth("polymer.representation=samples", "polymer.spring=fene")
     assert fene["polymer.stress_estimator"] == "control_variate" and "polymer.conformation_diffusivity" in fene
-    assert fene["polymer.sample_noise"] == "shared" and "polymer.sample_noise" not in samples
+    assert "polymer.sample_noise" not in fene and "polymer.sample_noise" not in samples
     hot = smooth("polymer.representation=samples", "energy.model=non_isothermal")
     assert hot["sph.kernel"] == "wendland_c2"
     assert not {"sph.subtract_mean_stress", "polymer.stress_estimator", "polymer.conformation_diffusivity"} & set(hot)

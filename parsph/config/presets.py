@@ -12,9 +12,10 @@ diffusion): docs/physics.md. The same solvent for sample dumbbells (polymer.repr
 'samples'), whose stress is then the control-variate estimate (its noise would disorder the
 particles, which the mean-stress subtraction leaves without the lattice's restoring pressure); the
 diffusion acts on the conformation tensor (of the conformation representation, or the control variate's
-closed moment). Samples whose noise reaches the stress (a spring other than Hookean) share their deviates
-between particles (polymer.sample_noise = 'shared'): with independent noise the residual stress noise
-disorders the lattice at Wi >= 5 (FENE b = 50, K = 8), with shared noise a homogeneous flow feels none.
+closed moment). The sample noise stays independent (polymer.sample_noise): measured with FENE b = 50,
+K = 8, shared noise keeps the lattice exact but leaves the box with 8 realisations (3 SE of 10-30 % over
+80 lambda_H), while independent noise is accurate at Wi = 1 and disorders the lattice from Wi ~ 5
+(docs/validation.md#sample-dumbbells-that-push-on-the-flow).
 Keys a model refuses are left out: the mean-stress subtraction and the control variate with the
 energy equation or polymer diffusion, the pressure offset with the ideal solvent.
 """
@@ -41,7 +42,7 @@ PRESETS = {
     "smooth": {"polymer.representation": "conformation", "fluid.pressure_offset": NO_BACKGROUND_PRESSURE,
                "sph.density": "summation", "sph.subtract_mean_stress": True, "sph.kernel": "wendland_c2",
                "polymer.conformation_diffusivity": KERNEL_SCALED_DIFFUSIVITY,
-               "polymer.stress_estimator": "control_variate", "polymer.sample_noise": "shared"},
+               "polymer.stress_estimator": "control_variate"},
 }
 
 
@@ -58,8 +59,6 @@ def _applicable(values, cfg):
     if final("energy.model") != "isothermal" and final("energy.pressure") == "ideal":
         drop.add("fluid.pressure_offset")  # the ideal solvent's P = rho R T has no offset
     estimator = "sample_mean" if "polymer.stress_estimator" in drop else final("polymer.stress_estimator")
-    if not (estimator == "control_variate" and final("polymer.spring") != "hookean"):
-        drop.add("polymer.sample_noise")  # shared noise where the samples' noise reaches the stress
     if not (final("polymer.representation") == "conformation" or estimator == "control_variate"):
         drop.add("polymer.conformation_diffusivity")
     return {k: v for k, v in values.items() if k not in drop}
