@@ -37,7 +37,8 @@ def model_sums(state, models, d):
             "dumbbell_number": float(np.sum(Nd)), "fene_acts": float(polymer.counts[0])}
     # the raw sample-mean stress beside the one the momentum equation reads, and the particle scatter of
     # both (tau_xy): their ratio is the variance-reduction factor of the control variate
-    raw = polymer.raw_tensor(st, n, theta, st.scratch("tau_raw_obs", (n, D, D)), phi)[:n]
+    raw = polymer.raw_tensor(st, n, theta, st.scratch("tau_raw_obs", (n, D, D)), phi)
+    raw = tau if raw is None else raw[:n]
     raw_stress = (-d.C4 * np.einsum("i,iab->ab", nhat, raw) + d.C3 * np.sum(theta * nhat) * np.eye(D))
     txy, rxy = tau[:, 0, 1], raw[:, 0, 1]
     scatter = [np.sum(txy), np.sum(txy * txy), np.sum(rxy), np.sum(rxy * rxy)]

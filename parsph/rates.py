@@ -70,8 +70,6 @@ class Rates:
         self._near_end = np.zeros(0, np.int64)
         self.virials = np.zeros((2, d.dim, d.dim))  # conservative and friction pair virials of virials_step
         self.virials_step = None  # the step whose rate evaluation left its virials in self.virials
-        if hasattr(models.polymer, "bind_sums"):  # the control variate's regression reduces over all ranks
-            models.polymer.bind_sums(self.column_sums)
 
     def column_sums(self, values, n):
         """Column sums of values[:n] over all ranks (a collective): exact and decomposition-independent in
@@ -84,7 +82,7 @@ class Rates:
 
     def fill_aux(self):
         """aux of the owned rows (what their ghosts carry): the models' stress, temperature, number."""
-        self.models.fill_aux(self.state, self.state.scratch)
+        self.models.fill_aux(self.state, self.state.scratch, self.column_sums)
 
     def evaluate(self, step, halo=None, observed=False):
         """acc, drho/dt, grad v (and dE/dt, dN^d/dt) of the owned rows at the current state.
@@ -188,7 +186,7 @@ class Rates:
             cols[:n, 0] = st.rho_pred[:n]
             cols[:n, 1:] = st.aux[:n, :D2]
             try:
-                mean = reproducible_sums(self.comm, cols, n) / d.n_particles
+                mean = self.column_sums(cols, n) / d.n_particles
             except ValueError as err:  # raised on every rank alike
                 raise RuntimeGuardError(f"mean stress at step {step} (t = {step * d.dt:.4g}): {err} of density "
                                         f"or polymer stress: the SPH solution has broken down; reduce run.dt "

@@ -39,9 +39,12 @@ def _prescribed_shear(n, K, wi, t_end, dt=0.005, b=50.0, C2=1.0, seed=7):
                                      np.uint64(step), counts)
         conformation.update_conformation(conf, gradv, theta, n, dt, C2, conformation.FENE_P, Q0sq, factors)
         dumbbells.update_linear_samples(S, gradv, gid, theta, factors, n, dt, C2, np.uint64(seed), np.uint64(step))
+    columns = np.zeros((n, 4 * dim * dim))  # the plain control variate (beta = 1)
+    dumbbells.control_variate_terms(Q, S, conf, n, dumbbells.FENE, Q0sq, columns)
     tau_cv = np.zeros((n, dim * dim))
+    dumbbells.combine_control_variate(columns, np.ones(dim * dim), n, tau_cv)
     moments = np.zeros((n, dim, dim))
-    dumbbells.control_variate_stress(Q, S, conf, n, dumbbells.FENE, Q0sq, tau_cv, moments)
+    dumbbells.control_variate_moments(Q, S, conf, n, moments)
     tau_raw = np.zeros((n, dim, dim))
     dumbbells.polymer_tensor(Q, n, dumbbells.FENE, Q0sq, C2, theta, tau_raw, np.zeros(n))
     return Q, S, conf, tau_cv.reshape(n, dim, dim), tau_raw, moments

@@ -375,41 +375,20 @@ def _spring_factor(Q, i, al, spring_id, Q0sq):
 
 
 @njit(cache=True, error_model="numpy")
-def control_variate_stress(Q, Q_shadow, conf, n, spring_id, Q0sq, tau, moments):
-    """The control-variate estimates of rows [0, n) (models/polymer.ControlVariateSamples):
-
-        tau_i = g(c_i) + (1/K) sum_k [f(Q_k) Q_k Q_k - f_P(c_i) S_k S_k]     (into tau[i, :D*D])
-        moments_i = c_i + (1/K) sum_k [Q_k Q_k - S_k S_k]                   (into moments[i], D x D)
-
-    Q (n_rows, K, D) the samples, Q_shadow (n_rows, K, D) their shadows S_k (linear springs, driven by
-    the same deviates), conf (n_rows, D, D) c_i = E[S S]; f the spring law (spring_id), f_P = 1
-    (Hookean) or the Peterlin factor 1/(1 - tr c/Q0sq) (FENE), g(c) = f_P(c) c. E[f_P S S] = g(c)
-    exactly, so the estimates are unbiased; the closer S follows Q, the smaller their variance.
-    Q_shadow = None: the Hookean case, where S = Q and the sums vanish (tau = c). moments = None:
-    not computed. [L0^2]
-    """
+def control_variate_moments(Q, Q_shadow, conf, n, moments):
+    """moments[i] = c_i + (1/K) sum_k [Q_k Q_k - S_k S_k] for rows i < n: the control-variate estimate of
+    the particle's <Q Q> (models/polymer.ControlVariateSamples), unbiased since E[S S] = c_i. Q, Q_shadow
+    (n_rows, K, D) the samples and their shadows, conf (n_rows, D, D) [L0^2]."""
     n_k = Q.shape[1]
     dim = Q.shape[2]
-    if spring_id != HOOKEAN and spring_id != FENE:
-        raise ValueError("control_variate_stress: unknown spring_id")
     for i in range(n):
-        fp = peterlin(conf[i], Q0sq) if spring_id == FENE else 1.0
         for a in range(dim):
             for b in range(dim):
-                tau[i, a * dim + b] = fp * conf[i, a, b]
-                if moments is not None:
-                    moments[i, a, b] = conf[i, a, b]
-        if Q_shadow is None:
-            continue
+                moments[i, a, b] = conf[i, a, b]
         for al in range(n_k):
-            f = _spring_factor(Q, i, al, spring_id, Q0sq)
             for a in range(dim):
                 for b in range(dim):
-                    qq = Q[i, al, a] * Q[i, al, b]
-                    ss = Q_shadow[i, al, a] * Q_shadow[i, al, b]
-                    tau[i, a * dim + b] += (f * qq - fp * ss) / n_k
-                    if moments is not None:
-                        moments[i, a, b] += (qq - ss) / n_k
+                    moments[i, a, b] += (Q[i, al, a] * Q[i, al, b] - Q_shadow[i, al, a] * Q_shadow[i, al, b]) / n_k
 
 
 @njit(cache=True, error_model="numpy")
@@ -421,7 +400,7 @@ def control_variate_terms(Q, Q_shadow, conf, n, spring_id, Q0sq, columns):
         columns[i, 2D2:3D2]   g_i e_i,   columns[i, 3D2:4D2]   e_i e_i    (component by component)
 
     the terms of the box sums that give the coefficient beta = cov(g, e)/var(e) of tau = g - beta e
-    (combine_control_variate). Same f, f_P and sums as control_variate_stress."""
+    (combine_control_variate; beta = 1: the plain control variate f_P c + (1/K) sum (f Q Q - f_P S S))."""
     n_k = Q.shape[1]
     dim = Q.shape[2]
     D2 = dim * dim

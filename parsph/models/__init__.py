@@ -54,11 +54,12 @@ class Models:
         D2 = self.d.dim ** 2
         return (D2 + 3 if self.extended_aux else D2) + self.polymer.extra_aux_width
 
-    def fill_aux(self, state, scratch):
-        """aux of the owned rows from their Q (or c), E_pred and N^d_pred: what the ghosts of these rows carry."""
+    def fill_aux(self, state, scratch, column_sums):
+        """aux of the owned rows from their Q (or c), E_pred and N^d_pred: what the ghosts of these rows carry.
+        column_sums(values, n): column sums over all ranks (a collective; every rank calls fill_aux)."""
         n = state.n_owned
         theta = self.solvent.predicted_temperature(state, n)
-        phi = self.polymer.fill_stress(state, n, theta, scratch)
+        phi = self.polymer.fill_stress(state, n, theta, scratch, column_sums)
         if self.extended_aux:
             D2 = self.d.dim ** 2
             state.aux[:n, D2] = theta

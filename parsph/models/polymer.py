@@ -69,11 +69,14 @@ class SampleDumbbells:
         return tau
 
     def raw_tensor(self, state, n, theta, tau, phi):
-        """The sample mean (1/K) sum f(Q) Q Q of the samples (or tracers): the time series' raw stress."""
-        return SampleDumbbells.tensor(self, state, n, theta, tau, phi)
+        """The samples' own mean (1/K) sum f(Q) Q Q where the momentum equation reads another tau (the time
+        series' raw stress), else None: here it is tensor() itself."""
+        return None
 
-    def fill_stress(self, state, n, theta, scratch):
-        """tau of the owned rows into aux[:, :D*D]; returns phi (n,) or None where it is not computed."""
+    def fill_stress(self, state, n, theta, scratch, column_sums):
+        """tau of the owned rows into aux[:, :D*D]; returns phi (n,) or None where it is not computed.
+        column_sums(values, n): the rates' reduction over the ranks (a collective), for estimators that
+        need box sums."""
         if self.outer_product:
             integrate.outer_into(state.Q, n, state.aux)
             return None
@@ -126,7 +129,11 @@ class ConformationTensor(SampleDumbbells):
         conformation.conformation_stress(state.conf, n, self.law_id, self.law_parameter, flat)
         return tau
 
-    def fill_stress(self, state, n, theta, scratch):
+    def raw_tensor(self, state, n, theta, tau, phi):
+        """The tracers' sample mean."""
+        return SampleDumbbells.tensor(self, state, n, theta, tau, phi)
+
+    def fill_stress(self, state, n, theta, scratch, column_sums):
         conformation.conformation_stress(state.conf, n, self.law_id, self.law_parameter, state.aux)
         return None
 
@@ -153,15 +160,14 @@ class ControlVariateSamples(ConformationTensor):
     def __init__(self, d, spring, seed):
         super().__init__(d, spring, seed, law=None)
         self.shadowed = spring.name != "hookean"
-        D2 = d.dim * d.dim
-        self.beta = np.ones(D2)  # the regression coefficients of the last stress (1: Hookean, S = Q)
-        self.column_sums = None  # (values, n) -> global column sums, a collective (bind_sums)
         self.fields = CONFORMATION_FIELDS + (SHADOW_FIELDS if self.shadowed else ())
         if self.shadowed and self.diffusivity > 0.0:  # tau is not c: c rides in aux after tau, for lap(c)
             self.extra_aux_width = self.laplacian_offset = d.dim * d.dim
 
+    # Hookean springs: every method is the conformation tensor's (S = Q, tau = c)
+
     def update(self, state, n, dt, step, theta, rates):
-        if not self.shadowed:  # the conformation tensor with its tracers, exactly
+        if not self.shadowed:
             super().update(state, n, dt, step, theta, rates)
             return
         SampleDumbbells.update(self, state, n, dt, step, theta, rates)
@@ -178,60 +184,39 @@ class ControlVariateSamples(ConformationTensor):
         if self.shadowed:  # the shadows deform with the fluid as the samples do
             state.Q_shadow[:n, :, 0] += jump * state.Q_shadow[:n, :, 1]
 
-    def _estimates(self, state, n, tau_rows, moments):
-        dumbbells.control_variate_stress(state.Q, state.Q_shadow if self.shadowed else None, state.conf, n,
-                                         self.spring_id, self.d.Q0sq, tau_rows, moments)
-
-    def bind_sums(self, column_sums):
-        """column_sums(values, n): column sums of values[:n] over all ranks (the rates' reduction: bitwise
-        reproducible in deterministic mode); a collective that fill_stress calls on every rank."""
-        self.column_sums = column_sums
-
-    def _regression(self, state, n, tau_rows):
-        """tau = g - beta e with beta = cov(g, e)/var(e) over all particles, component by component: the
-        least-variance multiple of the shadows' error (beta = 1 is the plain control variate). beta is a box
-        average over N K samples, so its correlation with one particle's error biases tau by O(1/(N K))."""
+    def fill_stress(self, state, n, theta, scratch, column_sums):
+        """tau = g - beta e into aux, with beta = cov(g, e)/var(e) over all particles, component by
+        component (column_sums: the rates' reduction over the ranks, a collective): the least-variance
+        multiple of the shadows' error (beta = 1 is the plain control variate; also with shared noise,
+        where the particles' samples are nearly alike and there is no ensemble to regress over). beta is a
+        box average over N K samples, so its correlation with one particle's error biases tau by
+        O(1/(N K))."""
+        if not self.shadowed:
+            return super().fill_stress(state, n, theta, scratch, column_sums)
         D2 = self.d.dim ** 2
-        columns = state.scratch("control_variate_columns", (n, 4 * D2))
+        columns = scratch("control_variate_columns", (n, 4 * D2))
         dumbbells.control_variate_terms(state.Q, state.Q_shadow, state.conf, n, self.spring_id, self.d.Q0sq,
                                         columns)
-        if self.shared_noise:  # every particle's samples nearly alike: no ensemble to regress over
-            self.beta[:] = 1.0
-            dumbbells.combine_control_variate(columns, self.beta, n, tau_rows)
-            return
-        sums = self.column_sums(columns, n) / self.d.n_particles
-        g, e, ge, ee = sums[:D2], sums[D2:2 * D2], sums[2 * D2:3 * D2], sums[3 * D2:]
-        var = ee - e * e
-        with np.errstate(divide="ignore", invalid="ignore"):
-            beta = np.where(var > 0.0, (ge - g * e) / var, 1.0)
-        self.beta[:] = np.where(np.isfinite(beta), beta, 1.0)
-        dumbbells.combine_control_variate(columns, self.beta, n, tau_rows)
-
-    def tensor(self, state, n, theta, tau, phi):
-        """The control-variate tau of the last fill_stress (what the momentum equation read); phi of the
-        samples."""
-        SampleDumbbells.tensor(self, state, n, theta, tau, phi)
-        D = self.d.dim
-        tau_rows = tau.reshape(tau.shape[0], D * D)
-        if self.shadowed:
-            tau_rows[:n] = state.aux[:n, :D * D]
-        else:
-            self._estimates(state, n, tau_rows, None)
-        return tau
-
-    def raw_tensor(self, state, n, theta, tau, phi):
-        """The sample mean (1/K) sum f(Q) Q Q (the time series' raw stress)."""
-        return SampleDumbbells.tensor(self, state, n, theta, tau, phi)
-
-    def fill_stress(self, state, n, theta, scratch):
-        if self.shadowed:
-            self._regression(state, n, state.aux)
-        else:
-            self._estimates(state, n, state.aux, None)
+        beta = np.ones(D2)
+        if not self.shared_noise:
+            sums = column_sums(columns, n) / self.d.n_particles
+            g, e, ge, ee = sums[:D2], sums[D2:2 * D2], sums[2 * D2:3 * D2], sums[3 * D2:]
+            var = ee - e * e
+            with np.errstate(divide="ignore", invalid="ignore"):
+                fitted = np.where(var > 0.0, (ge - g * e) / var, 1.0)
+            beta = np.where(np.isfinite(fitted), fitted, 1.0)
+        dumbbells.combine_control_variate(columns, beta, n, state.aux)
         if self.laplacian_offset:
-            D2 = self.d.dim ** 2
             state.aux[:n, D2:2 * D2] = state.conf[:n].reshape(n, D2)
         return None
+
+    def tensor(self, state, n, theta, tau, phi):
+        """The tau the momentum equation read: the last fill_stress's (aux)."""
+        if not self.shadowed:
+            return super().tensor(state, n, theta, tau, phi)
+        D2 = self.d.dim ** 2
+        tau.reshape(tau.shape[0], D2)[:n] = state.aux[:n, :D2]
+        return tau
 
     def moment_sums(self, state, n):
         """sum_i of the control-variate estimate of <Q Q>: c_i + (1/K) sum_k (Q_k Q_k - S_k S_k)."""
@@ -239,7 +224,7 @@ class ControlVariateSamples(ConformationTensor):
             return super().moment_sums(state, n)
         D = self.d.dim
         moments = state.scratch("moments_obs", (n, D, D))
-        self._estimates(state, n, state.scratch("tau_cv_obs", (n, D * D)), moments)
+        dumbbells.control_variate_moments(state.Q, state.Q_shadow, state.conf, n, moments)
         return moments[:n].sum(axis=0)
 
 
