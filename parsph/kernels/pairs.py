@@ -237,48 +237,31 @@ def distance2(x, i, j, dim):
 
 
 @njit(inline="always")
-def compact_near_2d(X, nbr_rows, lo, hi, i, rc2, near_row, near_dx0, near_dx1, near_r2):
-    """The entries [lo, hi) of row i within rc (0 < r^2 < rc^2), X[:, 0:2] = (x, y), into the near_*
-    scratch in list order, without a branch (the cut-off test is unpredictable once particles are
-    disordered); returns their number."""
+def compact_row_2d(X, entries, i, rc2, keep_self, near_row, near_r2, near_dx0=None, near_dx1=None, near_dv0=None,
+                   near_dv1=None):
+    """The entries (a row's slice of the list) of row i within rc, in list order, into the near_* scratch,
+    without a branch (the cut-off test is unpredictable once particles are disordered); returns their
+    number. X[:, 0:2] = (x, y), and X[:, 2:4] = (v_x, v_y) when near_dv0/near_dv1 are given (the packed rows
+    of pack_rows_2d: v_ij on the same cache line as x_j). keep_self: r^2 = 0 counts too (the summation
+    density), else 0 < r^2 < rc^2 (the pair terms). An output given as None is not written (numba prunes
+    it). Rows are taken unsigned: no negative-index wraparound code (18 % of the density loop)."""
     xi0 = X[i, 0]
     xi1 = X[i, 1]
     m = 0
-    for k in range(lo, hi):
-        j = nbr_rows[k]
+    for k in range(entries.shape[0]):
+        j = np.uint32(entries[k])
         dx0 = xi0 - X[j, 0]
         dx1 = xi1 - X[j, 1]
         r2 = dx0 * dx0 + dx1 * dx1
         near_row[m] = j
-        near_dx0[m] = dx0
-        near_dx1[m] = dx1
         near_r2[m] = r2
-        m += 1 if (r2 < rc2 and r2 > 0.0) else 0
-    return m
-
-
-@njit(inline="always")
-def compact_near_rows_2d(P, entries, i, rc2, near_row, near_dx0, near_dx1, near_r2, near_dv0, near_dv1):
-    """compact_near_2d over packed rows (pack_rows_2d: P[:, 0:4] = x, y, v_x, v_y) and a row's slice of
-    the list, with the velocity differences v_ij too (the same cache line as x_j): the inputs of the
-    row's vectorised loop. Unsigned rows (near_row uint32) as in compact_within_2d."""
-    xi0 = P[i, 0]
-    xi1 = P[i, 1]
-    vi0 = P[i, 2]
-    vi1 = P[i, 3]
-    m = 0
-    for k in range(entries.shape[0]):
-        j = np.uint32(entries[k])
-        dx0 = xi0 - P[j, 0]
-        dx1 = xi1 - P[j, 1]
-        r2 = dx0 * dx0 + dx1 * dx1
-        near_row[m] = j
-        near_dx0[m] = dx0
-        near_dx1[m] = dx1
-        near_r2[m] = r2
-        near_dv0[m] = vi0 - P[j, 2]
-        near_dv1[m] = vi1 - P[j, 3]
-        m += 1 if (r2 < rc2 and r2 > 0.0) else 0
+        if near_dx0 is not None:
+            near_dx0[m] = dx0
+            near_dx1[m] = dx1
+        if near_dv0 is not None:
+            near_dv0[m] = X[i, 2] - X[j, 2]
+            near_dv1[m] = X[i, 3] - X[j, 3]
+        m += 1 if (r2 < rc2 and (keep_self or r2 > 0.0)) else 0
     return m
 
 
@@ -508,8 +491,8 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
                 lap[i, 1] = O[i, 9]
                 lap[i, 2] = O[i, 10]
             continue
-        m = compact_near_rows_2d(P, nbr_rows[begin[i]:end[i]], i, rc2, near_row, near_dx0, near_dx1, near_r2,
-                                 near_dv0, near_dv1)
+        m = compact_row_2d(P, nbr_rows[begin[i]:end[i]], i, rc2, False, near_row, near_r2, near_dx0, near_dx1,
+                           near_dv0, near_dv1)
         # the square roots and divisions of the row's pairs (F, friction_e) in a loop over contiguous
         # scratch, which vectorises: the same operations on the same operands, so the same values
         for q in range((m + VECTOR_PAD - 1) & -VECTOR_PAD):
@@ -985,8 +968,8 @@ def _rates_gather_2d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
     near_r2 = np.empty(longest)
     vrow = np.zeros((2, 2, 2))  # virial sums of row i: conservative, friction
     for i in range(n_owned):
-        m = compact_near_2d(x, nbr_rows, nbr_start[i], nbr_start[i + 1], i, rc2, near_row, near_dx0, near_dx1,
-                            near_r2)
+        m = compact_row_2d(x, nbr_rows[nbr_start[i]:nbr_start[i + 1]], i, rc2, False, near_row, near_r2, near_dx0,
+                           near_dx1)
         vi0 = v[i, 0]
         vi1 = v[i, 1]
         rhoi = rho[i]
@@ -1170,25 +1153,6 @@ def _rates_gather_3d(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, c
 
 # --- summation density (Eq. 1) ------------------------------------------------------------
 
-@njit(inline="always")
-def compact_within_2d(x, entries, i, rc2, near_row, near_r2):
-    """The entries (a row's slice of the list) of row i with r^2 < rc^2 (r^2 = 0 included: the summation
-    density's test), x[:, 0:2] = (x, y), into near_row, near_r2 in list order, without a branch; returns
-    their number. Indices from 0 and unsigned rows: no negative-index wraparound code (18 % of the loop)."""
-    xi0 = x[i, 0]
-    xi1 = x[i, 1]
-    m = 0
-    for k in range(entries.shape[0]):
-        j = np.uint32(entries[k])
-        dx0 = xi0 - x[j, 0]
-        dx1 = xi1 - x[j, 1]
-        r2 = dx0 * dx0 + dx1 * dx1
-        near_row[m] = j
-        near_r2[m] = r2
-        m += 1 if r2 < rc2 else 0
-    return m
-
-
 @njit(cache=True, error_model="numpy")
 def compute_density_sum(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rho, near_rows=None,
                         near_mid=None, near_end=None):
@@ -1245,7 +1209,7 @@ def _density_sum_2d(x, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, rh
     for i in range(n_owned):
         lo = nbr_start[i]
         rows = near_row if near_rows is None else near_rows[lo:nbr_start[i + 1]]
-        m = compact_within_2d(x, nbr_rows[lo:nbr_start[i + 1]], i, rc2, rows, near_r2)
+        m = compact_row_2d(x, nbr_rows[lo:nbr_start[i + 1]], i, rc2, True, rows, near_r2)
         for q in range((m + VECTOR_PAD - 1) & -VECTOR_PAD):
             near_w[q] = density_pair(mass, near_r2[q], inv_rc, cw, kernel_id)
         s = 0.0
