@@ -3,16 +3,14 @@ solver run against the lattice-corrected Newtonian solution (docs/validation.md#
 
 The script is imported by path (importlib), so these tests run the code that made the documented table.
 """
-import importlib.util
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from parsph.kernels.sph import kernel_factors
+from util import load_script
 
-SCRIPT = Path(__file__).resolve().parents[1] / "tools" / "body_force_lattice.py"
 K = 2.0 * math.pi
 RC = 0.08
 ETA = 0.01
@@ -20,10 +18,7 @@ ETA = 0.01
 
 @pytest.fixture(scope="module")
 def bfl():
-    spec = importlib.util.spec_from_file_location("body_force_lattice_under_test", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("body_force_lattice")
 
 
 def square_lattice_factors(bfl, kernel, n, density="summation", form="dimension", dim=2, k=K):

@@ -14,16 +14,15 @@ bound; the extra 2 % of the quick-mode checks is the allowance the brief asks fo
 fudge for a known bias (the biases there are < 0.5 % and listed in the test docstrings).
 Run time: a few seconds (the quick BD runs use 3000 dumbbells).
 """
-import importlib.util
 import json
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+from util import load_script
 
 ROOT = Path(__file__).resolve().parent.parent
-SCRIPT = ROOT / "tools" / "fene_bd.py"
 DATA = ROOT / "tests" / "data" / "fene_bd_reference.json"
 B = 50.0
 K_SE = 3.0
@@ -31,10 +30,7 @@ K_SE = 3.0
 
 @pytest.fixture(scope="module")
 def bd():
-    spec = importlib.util.spec_from_file_location("fene_bd_under_test", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("fene_bd")
 
 
 @pytest.fixture(scope="module")

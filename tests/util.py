@@ -1,5 +1,7 @@
-"""Helpers shared by the tests: small reduced-unit configurations."""
+"""Helpers shared by the tests: small reduced-unit configurations, the tools/ scripts as modules."""
+import importlib.util
 import math
+from pathlib import Path
 
 from parsph import config
 
@@ -132,3 +134,13 @@ def launcher_env():
     """The environment for a child mpiexec: without this (singleton) process's MPI variables."""
     import os
     return {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
+
+
+def load_script(name):
+    """tools/<name>.py imported by path as a module (the scripts are not a package), so that a test runs
+    the code that made a documented table or a stored reference."""
+    path = Path(__file__).resolve().parents[1] / "tools" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"{name}_under_test", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

@@ -26,7 +26,6 @@ class SampleDumbbells:
     fields = ()
     dt_limits = ("relaxation",)
     snapshot_fields = ()
-    carries_conformation = False
     # aux columns after tau (and the full model's), and where the tensor that the conformation diffusion
     # acts on starts in aux (tau itself: 0)
     extra_aux_width = 0
@@ -98,7 +97,6 @@ class ConformationTensor(SampleDumbbells):
     name = "conformation"
     fields = CONFORMATION_FIELDS
     snapshot_fields = ("conformation",)
-    carries_conformation = True
 
     def __init__(self, d, spring, seed, law):
         super().__init__(d, spring, seed, plain_aux=True)
@@ -155,7 +153,6 @@ class ControlVariateSamples(ConformationTensor):
     then what the conformation tensor's tracers are. FENE: the shadows Q_shadow start as copies of Q.
     """
     name = "samples"
-    snapshot_fields = ("conformation",)
 
     def __init__(self, d, spring, seed):
         super().__init__(d, spring, seed, law=None)
