@@ -281,7 +281,7 @@ class Rates:
         begin, end = (split[:n], stop[:n]) if ghosts else (dom.nbr_start[:n], split[:n])
         pairs.pair_pass_2d(*self._packed_rows(), entries, begin, end, n, ghosts,
                            d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length,
-                           virials, lap)
+                           virials, lap, True if self.evolve_rho else None)
 
     def pair_virials(self):
         """The pair virials of the current list and rate inputs (x, v_pred, rho_pred and Pi/rho^2 of the last

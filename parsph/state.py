@@ -27,7 +27,7 @@ Fields (reduced units, D = dim):
   rho      f8 ()        density [rho0]
   rho_pred f8 ()        density read by the pair terms [rho0]
   acc      f8 (D,)      dv/dt of owned rows [v0/lambda_H]
-  drhodt   f8 ()        drho/dt of owned rows [rho0/lambda_H]
+  drhodt   f8 ()        drho/dt of owned rows [rho0/lambda_H] (0 with the summation density)
   gradv    f8 (D, D)    SPH velocity gradient (a, b) = d_a v_b of owned rows [1/lambda_H]
   stress_rho2 f8 (D,D)  Pi/rho^2 of every row (scratch)
 """

@@ -73,10 +73,10 @@ def full_list(dom, st, sort=True):
     k = cells.build_full_list_sorted(st.x, n, cell_of, owned_start, ghost_start, ghost_rows, dom.n_cells,
                                      dom.width, start, rows)
     assert k < 0, "16 entries cannot hold the list"
-    rows = np.zeros(-k, np.int32)
+    rows = np.zeros(-k, np.int32)  # -k: an upper bound of the entries needed
     k2 = cells.build_full_list_sorted(st.x, n, cell_of, owned_start, ghost_start, ghost_rows, dom.n_cells,
                                       dom.width, start, rows)
-    assert k2 == -k == start[n]
+    assert 0 <= k2 <= -k and k2 == start[n]
     if sort:
         cells.sort_rows_by_gid(start, rows, st.gid, n)
     return start, rows

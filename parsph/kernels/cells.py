@@ -51,6 +51,36 @@ def half_stencil(dim):
     return out
 
 
+@njit(inline="always")
+def append_within(x, lo, hi, ghost_rows, skip, xi0, xi1, xi2, dim, r2max, nbr_rows, k):
+    """Append the candidates p in [lo, hi) (rows p, or ghost_rows[p] when ghost_rows is not None) that
+    lie within r_list of (xi0, xi1, xi2) and are not row skip, in order, at nbr_rows[k:]; returns the new
+    k. Without a branch on the distance (accepted or not is unpredictable: a third of the candidates are
+    taken): every candidate is written at k and k advances only for an accepted one, so nbr_rows must
+    have room for hi - lo entries from k (append_or_count checks). Bitwise the list of the plain loop."""
+    for p in range(lo, hi):
+        j = p if ghost_rows is None else ghost_rows[p]
+        d0 = xi0 - x[j, 0]
+        d1 = xi1 - x[j, 1]
+        r2 = d0 * d0 + d1 * d1
+        if dim == 3:
+            d2 = xi2 - x[j, 2]
+            r2 += d2 * d2
+        nbr_rows[k] = j
+        k += 1 if (r2 < r2max and j != skip) else 0
+    return k
+
+
+@njit(inline="always")
+def append_or_count(x, lo, hi, ghost_rows, skip, xi0, xi1, xi2, dim, r2max, nbr_rows, k, cap):
+    """append_within where nbr_rows has room for every candidate; else (the list is too small) k grows by
+    the number of candidates, an upper bound of what they need, so that a list of the returned size
+    has room for them all (the builders return -k and are called again on a larger list)."""
+    if k + (hi - lo) <= cap:
+        return append_within(x, lo, hi, ghost_rows, skip, xi0, xi1, xi2, dim, r2max, nbr_rows, k), False
+    return k + (hi - lo), True
+
+
 @njit(cache=True)
 def build_half_list_sorted(x, n_owned, cell_of, owned_start, ghost_start, ghost_rows, n_cells, r_list,
                            nbr_start, nbr_rows):
@@ -60,7 +90,8 @@ def build_half_list_sorted(x, n_owned, cell_of, owned_start, ghost_start, ghost_
     cells, so each owned pair is visited once. Ghosts (binned apart, only near
     the box faces) are searched in all neighbour cells. Row i lists owned j > i
     and every ghost within r_list (half the candidate checks of a full
-    stencil). Returns the number of entries, or -needed when nbr_rows is too small.
+    stencil). Returns the number of entries, or, when nbr_rows is too small, -k with k an upper bound
+    of the entries needed (append_or_count): a list of k entries holds them.
     """
     dim = x.shape[1]
     r2max = r_list * r_list
@@ -99,39 +130,16 @@ def build_half_list_sorted(x, n_owned, cell_of, owned_start, ghost_start, ghost_
                 cf = (a * nc1 + b) * nc2 + e
                 lo = owned_start[cf]
                 hi = owned_start[cf + 1]
-            for j in range(lo, hi):
-                d0 = xi0 - x[j, 0]
-                d1 = xi1 - x[j, 1]
-                r2 = d0 * d0 + d1 * d1
-                if dim == 3:
-                    d2 = xi2 - x[j, 2]
-                    r2 += d2 * d2
-                if r2 < r2max:
-                    if k < cap:
-                        nbr_rows[k] = j
-                    else:
-                        overflow = True
-                    k += 1
-        # ghost rows in all neighbour cells (the distance test is written out twice on
-        # purpose: an inlined helper made this kernel 1.65x slower, measured)
+            k, full = append_or_count(x, lo, hi, None, -1, xi0, xi1, xi2, dim, r2max, nbr_rows, k, cap)
+            overflow |= full
+        # ghost rows in all neighbour cells
         for a in range(max(ca - 1, 0), min(ca + 1, n_cells[0] - 1) + 1):
             for b in range(max(cb - 1, 0), min(cb + 1, nc1 - 1) + 1):
                 for e in range(max(ce - 1, 0), min(ce + 1, nc2 - 1) + 1):
                     cf = (a * nc1 + b) * nc2 + e
-                    for p in range(ghost_start[cf], ghost_start[cf + 1]):
-                        j = ghost_rows[p]
-                        d0 = xi0 - x[j, 0]
-                        d1 = xi1 - x[j, 1]
-                        r2 = d0 * d0 + d1 * d1
-                        if dim == 3:
-                            d2 = xi2 - x[j, 2]
-                            r2 += d2 * d2
-                        if r2 < r2max:
-                            if k < cap:
-                                nbr_rows[k] = j
-                            else:
-                                overflow = True
-                            k += 1
+                    k, full = append_or_count(x, ghost_start[cf], ghost_start[cf + 1], ghost_rows, -1, xi0, xi1,
+                                              xi2, dim, r2max, nbr_rows, k, cap)
+                    overflow |= full
     nbr_start[n_owned] = k
     if overflow:
         return -k
@@ -163,7 +171,7 @@ def build_full_list_sorted(x, n_owned, cell_of, owned_start, ghost_start, ghost_
     all 3^D neighbour cells (never i itself): each owned pair appears in both
     rows. The entries come in cell order; sort_rows_by_gid puts them in the
     order that makes a gather kernel's sums independent of the storage order.
-    Returns the number of entries, or -needed when nbr_rows is too small.
+    Returns the number of entries, or -k as build_half_list_sorted does.
     """
     dim = x.shape[1]
     r2max = r_list * r_list
@@ -191,35 +199,12 @@ def build_full_list_sorted(x, n_owned, cell_of, owned_start, ghost_start, ghost_
                 for e in range(max(ce - 1, 0), min(ce + 1, nc2 - 1) + 1):
                     cf = (a * nc1 + b) * nc2 + e
                     # owned rows of cell cf (contiguous), then its ghosts
-                    for j in range(owned_start[cf], owned_start[cf + 1]):
-                        if j == i:
-                            continue
-                        d0 = xi0 - x[j, 0]
-                        d1 = xi1 - x[j, 1]
-                        r2 = d0 * d0 + d1 * d1
-                        if dim == 3:
-                            d2 = xi2 - x[j, 2]
-                            r2 += d2 * d2
-                        if r2 < r2max:
-                            if k < cap:
-                                nbr_rows[k] = j
-                            else:
-                                overflow = True
-                            k += 1
-                    for p in range(ghost_start[cf], ghost_start[cf + 1]):
-                        j = ghost_rows[p]
-                        d0 = xi0 - x[j, 0]
-                        d1 = xi1 - x[j, 1]
-                        r2 = d0 * d0 + d1 * d1
-                        if dim == 3:
-                            d2 = xi2 - x[j, 2]
-                            r2 += d2 * d2
-                        if r2 < r2max:
-                            if k < cap:
-                                nbr_rows[k] = j
-                            else:
-                                overflow = True
-                            k += 1
+                    k, full = append_or_count(x, owned_start[cf], owned_start[cf + 1], None, i, xi0, xi1, xi2,
+                                              dim, r2max, nbr_rows, k, cap)
+                    overflow |= full
+                    k, full = append_or_count(x, ghost_start[cf], ghost_start[cf + 1], ghost_rows, -1, xi0, xi1,
+                                              xi2, dim, r2max, nbr_rows, k, cap)
+                    overflow |= full
     nbr_start[n_owned] = k
     if overflow:
         return -k

@@ -437,7 +437,7 @@ def pack_rows_2d(x, v, rho, stress_rho2, r_begin, r_end, rows_in, field=None):
 
 @njit(cache=True, error_model="numpy")
 def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_id, mass, visc_a, visc_ab,
-                 max_row_length, virials=None, lap=None):
+                 max_row_length, virials=None, lap=None, continuity=True):
     """The 2D pair terms of the list entries [begin[i], end[i]) of every owned row i (MUL form).
 
     P: packed rows (pack_rows_2d) of every row the entries name. O[j]: the
@@ -455,6 +455,7 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
     x, rho and field: the same pairs (0 < r^2 < rc^2), the same F, 1/rho_j and terms, and the same order
     (row i starts from what rows < i gave it, all of it through owned entries, hence complete in the
     first part, then adds its own entries in list order).
+    continuity None: drho/dt is not summed (the summation density; column 2 of O and S stays 0).
     """
     rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
     if lap is not None and O.shape[1] < 11:
@@ -553,7 +554,8 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
             h11 = gradient_pair(F, dx1, dv1)
             a0 += f0x
             a1 += f1y
-            dri += continuity_pair(t, rhoi, rhoj, inv_rhoj, MUL)
+            if continuity is not None:
+                dri += continuity_pair(t, rhoi, rhoj, inv_rhoj, MUL)
             g00 += h00
             g01 += h01
             g10 += h10
@@ -561,7 +563,8 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
             if j < n_owned:
                 O[j, 0] -= f0x
                 O[j, 1] -= f1y
-                O[j, 2] += continuity_pair(t, rhoj, rhoi, inv_rhoi, MUL)
+                if continuity is not None:
+                    O[j, 2] += continuity_pair(t, rhoj, rhoi, inv_rhoi, MUL)
                 O[j, 3] += h00
                 O[j, 4] += h01
                 O[j, 5] += h10
