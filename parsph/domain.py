@@ -393,7 +393,11 @@ class SlabDomain:
                       ghost_rows, self.n_cells, self.width, self.nbr_start, self.nbr_rows)
             if k >= 0:
                 break
-            self.nbr_rows = np.zeros(int(-k * 1.2) + 16, np.int32)
+            self.nbr_rows = np.zeros(-k, np.int32)  # -k: an upper bound (its untouched pages cost no memory)
+        widest = max(np.max(np.diff(self.owned_start), initial=0), np.max(np.diff(self.cell_start), initial=0))
+        room = int(k * 1.2) + int(widest) + 16  # an append writes up to a cell's candidates ahead
+        if len(self.nbr_rows) > 1.5 * room:  # trimmed after a grown list: ~1.2 entries of memory per entry
+            self.nbr_rows = self.nbr_rows[:room].copy()
         if self.deterministic:
             cells.sort_rows_by_gid(self.nbr_start, self.nbr_rows, state.gid, n)
         else:  # owned entries before ghost entries in every row: the overlapped step's split
