@@ -406,3 +406,15 @@ def test_startup_smooth_discretisation_passes_the_preset_under_the_user_keys(tmp
                  "run.t_end=5.0"):
         assert all(item in c for c in cmds), item
     assert all("kernel" not in c for c in commands())
+
+
+def test_startup_verdict_of_a_deterministic_estimator():
+    # replicas that agree to round-off have no chi^2: the verdict is the largest relative deviation
+    import numpy as np
+    from parsph.experiments import startup
+    t = np.linspace(0.0, 5.0, 251)
+    theory = 1.0 - np.exp(-t)
+    close = startup.deterministic_stats(t, theory * (1 + 0.005), theory)
+    assert close["passed"] and abs(close["deviation"] - 0.005) < 1e-12
+    far = startup.deterministic_stats(t, theory + 0.02, theory)
+    assert not far["passed"] and abs(far["deviation"] - 0.02 / np.max(theory)) < 1e-12

@@ -138,6 +138,23 @@ def chi2_stats(t, mean, se, theory, R, spacing):
     return out
 
 
+# A deterministic estimator (the conformation tensor; Hookean samples with the control variate, whose
+# stress is the conformation tensor) gives every replica the same A to round-off: the SE is ~0 and a
+# chi^2 is undefined. Its verdict is the largest deviation from the theory over t > 0, relative to the
+# largest |theory|, against this tolerance (the 1 % that A_yy/C2^2 - 1 is held to).
+DETERMINISTIC_TOLERANCE = 0.01
+ROUND_OFF_SPREAD = 1e-12  # replicas within this relative SE of each other count as one deterministic result
+
+
+def deterministic_stats(t, mean, theory):
+    """The verdict of a deterministic estimator: max |mean - theory| over t > 0 / max |theory|."""
+    ok = t > 0
+    scale = float(np.max(np.abs(theory[ok]))) if ok.any() else math.nan
+    deviation = float(np.max(np.abs(mean[ok] - theory[ok])) / scale) if ok.any() and scale > 0 else math.nan
+    return {"deterministic": True, "deviation": deviation, "limit": DETERMINISTIC_TOLERANCE,
+            "passed": bool(deviation <= DETERMINISTIC_TOLERANCE) if math.isfinite(deviation) else None}
+
+
 def analyse_startup(directory, spacing=1.0, figure=True):
     from parsph.analysis import startup_theory
     d = Path(directory)
@@ -162,8 +179,14 @@ def analyse_startup(directory, spacing=1.0, figure=True):
         a = data[k] / C2sq
         mean[k] = a.mean(axis=0)
         se[k] = a.std(axis=0, ddof=1) / math.sqrt(R)
-        stats[k] = chi2_stats(t, mean[k], se[k], theory[k], R, spacing)
+    deterministic = all(np.all(se[k] <= ROUND_OFF_SPREAD * np.max(np.abs(mean[k]))) for k in mean)
+    for k in mean:
+        stats[k] = (deterministic_stats(t, mean[k], theory[k]) if deterministic
+                    else chi2_stats(t, mean[k], se[k], theory[k], R, spacing))
+    res["deterministic"] = deterministic
     verdict_q = [stats["Axy"]["passed"], stats["Axx"]["passed"]]
+    if deterministic:  # A_yy = C2^2 exactly is part of the verdict then (it has no noise to excuse it)
+        verdict_q.append(stats["Ayy"]["passed"])
     res["verdict"] = "FAIL" if False in verdict_q else ("PASS" if all(v is True for v in verdict_q) else "n/a")
     res.update(t=t, mean=mean, se=se, theory=theory, stats=stats)
     text = format_startup(res)
@@ -197,8 +220,21 @@ def format_startup(res):
         f"# {'quantity':8s} {'chi2/dof(all)':>13s} {'dof':>5s} {'within 2SE':>10s}   {'chi2/dof':>8s} {'dof':>4s} "
         f"{'limit':>6s}  result",
     ]
+    if res.get("deterministic"):
+        lines[-5:] = [
+            "#",
+            "# deterministic estimator: the replicas agree to round-off (SE ~ 0), so no chi^2; verdict: the largest",
+            f"# |mean - theory| over t > 0 relative to the largest |theory|, PASS if <= {DETERMINISTIC_TOLERANCE:g} "
+            "for A_xy, A_xx and A_yy",
+            "#",
+            f"# {'quantity':8s} {'max deviation':>13s} {'limit':>6s}  result",
+        ]
     for k, lab in (("Axy", "A_xy"), ("Axx", "A_xx"), ("Ayy", "A_yy")):
         s = st[k]
+        if s.get("deterministic"):
+            res_s = "n/a" if s["passed"] is None else ("ok" if s["passed"] else "FAIL")
+            lines.append(f"# {lab:8s} {s['deviation']:13.3e} {s['limit']:6.3f}  {res_s}")
+            continue
         res_s = "n/a" if s["passed"] is None else ("ok" if s["passed"] else "FAIL")
         if k == "Ayy":
             res_s += " (information)"
@@ -234,13 +270,17 @@ def plot_startup(path, res):
         ax.plot(t, th[k], "-", color="k", lw=1.5, label=thlab)
         ax.errorbar(t[sel], m[k][sel], yerr=se[k][sel], fmt="o", ms=3, color="C0", capsize=2,
                     label=f"mean of {res['R']} replicas ± SE")
-        vt = np.isin(t, st[k]["verdict_times"])
+        s = st[k]
+        vt = np.isin(t, s.get("verdict_times", []))
         if vt.any() and res["spacing"]:
             ax.plot(t[vt], m[k][vt], "s", mfc="none", mec="C3", ms=8, label="points of the verdict")
-        s = st[k]
         tag = "" if s["passed"] is None else ("ok" if s["passed"] else "FAIL")
-        ax.set_title(f"{ylab}: chi2/dof = {s['chi2']:.2f} (limit {s['limit']:.2f}, {s['dof']} dof) {tag}"
-                     + (" [info]" if k == "Ayy" else ""), fontsize=9)
+        if s.get("deterministic"):
+            ax.set_title(f"{ylab}: max deviation {s['deviation']:.2e} (limit {s['limit']:g}, deterministic) {tag}",
+                         fontsize=9)
+        else:
+            ax.set_title(f"{ylab}: chi2/dof = {s['chi2']:.2f} (limit {s['limit']:.2f}, {s['dof']} dof) {tag}"
+                         + (" [info]" if k == "Ayy" else ""), fontsize=9)
         ax.set_xlabel(r"time $t$ [$\lambda_H$]")
         ax.set_ylabel(ylab)
         ax.grid(True, alpha=0.3)

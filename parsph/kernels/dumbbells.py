@@ -28,7 +28,7 @@ from numba import njit
 
 from .conformation import peterlin
 from .integrate import ou_coefficients
-from .rng import box_muller, normals, splitmix64, stream_key, uniform_open
+from .rng import normal_pair, normals, splitmix64, stream_key, uniform_open
 
 HOOKEAN = 0
 FENE = 1
@@ -135,6 +135,16 @@ def fene_corrector_length(r, Q0, c):
 
 
 @njit(cache=True, error_model="numpy")
+def fill_normal_pairs(z0, z1, gid, n, seed, step):
+    """(z0[al, i], z1[al, i]) = the first two deviates of sample al of row i < n, normals(sample_key(seed,
+    step, gid[i], al)), for every al < z0.shape[0]. Sample-major, the innermost loop over the particles
+    with contiguous stores: it vectorises for any K (rng.normal_pair has no call and no branch)."""
+    for al in range(z0.shape[0]):
+        for i in range(n):
+            z0[al, i], z1[al, i] = normal_pair(sample_key(seed, step, gid[i], al), 0)
+
+
+@njit(cache=True, error_model="numpy")
 def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors):
     """Linear-spring samples: the Strang/OU update per sample (relax rate f_i/2, f_i = factors[i], or 1
     for Hookean springs when factors is None), noise C2 sqrt(theta_i)."""
@@ -145,7 +155,11 @@ def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors):
     decay, root = ou_coefficients(dt, 0.5, 1.0)  # sig = (C2 sqrt(theta)) root, as ou_coefficients forms it
     xi = np.empty(dim)
     if dim == 2:
-        # the 2D form: scalar locals, the same arithmetic in the same order as the general loop
+        # the 2D form: scalar locals, the same arithmetic in the same order as the general loop; the
+        # deviates first, in a loop that vectorises (rng.normal_pair has no call and no branch)
+        z0 = np.empty((n_k, n))
+        z1 = np.empty((n_k, n))
+        fill_normal_pairs(z0, z1, gid, n, seed, step)
         for i in range(n):
             if factors is not None:  # pruned by numba for the Hookean samples (factors = None)
                 decay, root = ou_coefficients(dt, 0.5 * factors[i], 1.0)
@@ -164,10 +178,9 @@ def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors):
                     s1 = t0 * a01 + t1 * a11
                     q0 += h * t0 + hh * s0
                     q1 += h * t1 + hh * s1
-                    if half == 0:  # normals(key, xi) for D = 2, inlined
-                        rad, ang = box_muller(sample_key(seed, step, gid[i], al), 0)
-                        q0 = decay * q0 + sig * (rad * math.cos(ang))
-                        q1 = decay * q1 + sig * (rad * math.sin(ang))
+                    if half == 0:  # normals(sample_key(seed, step, gid[i], al), xi) for D = 2
+                        q0 = decay * q0 + sig * z0[al, i]
+                        q1 = decay * q1 + sig * z1[al, i]
                 Q[i, al, 0] = q0
                 Q[i, al, 1] = q1
         return
@@ -215,7 +228,10 @@ def _fene_k(Q, gradv, gid, theta, n, dt, C2, Q0sq, seed, step):
     p = np.empty(dim)
     rhs = np.empty(dim)
     acted = 0
-    if dim == 2:  # the same arithmetic with scalar locals
+    if dim == 2:  # the same arithmetic with scalar locals; the deviates first (fill_normal_pairs)
+        z0 = np.empty((n_k, n))
+        z1 = np.empty((n_k, n))
+        fill_normal_pairs(z0, z1, gid, n, seed, step)
         for i in range(n):
             amp = C2 * math.sqrt(theta[i]) * sdt
             a00 = gradv[i, 0, 0]
@@ -226,9 +242,8 @@ def _fene_k(Q, gradv, gid, theta, n, dt, C2, Q0sq, seed, step):
                 q0 = Q[i, al, 0]
                 q1 = Q[i, al, 1]
                 fq = fene_f(q0 * q0 + q1 * q1, Q0sq)
-                normals(sample_key(seed, step, gid[i], al), xi)
-                w0 = amp * xi[0]
-                w1 = amp * xi[1]
+                w0 = amp * z0[al, i]
+                w1 = amp * z1[al, i]
                 qa0 = q0 * a00 + q1 * a10
                 qa1 = q0 * a01 + q1 * a11
                 p0 = q0 + (qa0 - 0.5 * fq * q0) * dt + w0
@@ -480,18 +495,16 @@ def polymer_tensor(Q, n, spring_id, Q0sq, C2, theta, tau, phi):
 def _gamma_variate(shape, key, counter):
     """Gamma(shape, 1) for shape >= 1 (Marsaglia & Tsang 2000) from words counter, counter+1, ... of `key`.
 
-    Each trial uses three uniforms: a Box-Muller normal (cosine branch) and the
+    Each trial uses three words: a normal (the first of rng.normal_pair) and the
     acceptance uniform; acceptance >= 95 %, so the loop is short.
     """
     d = shape - 1.0 / 3.0
     cc = 1.0 / math.sqrt(9.0 * d)
     ctr = counter
     while True:
-        u1 = uniform_open(key, ctr)
-        u2 = uniform_open(key, ctr + 1)
+        x = normal_pair(key, ctr)[0]
         u3 = uniform_open(key, ctr + 2)
         ctr += 3
-        x = math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
         v = 1.0 + cc * x
         if v <= 0.0:
             continue
