@@ -63,26 +63,21 @@ _MANTISSA = np.int64(0x000FFFFFFFFFFFFF)
 _ONE_BITS = np.int64(0x3FF0000000000000)
 
 
-@intrinsic
-def _float_bits(typingctx, x):
-    """The IEEE bits of the float64 x as an int64 (a bit cast, free in vector code)."""
-    if x != types.float64:
-        return None
+def _bit_cast(source, target):
+    """An intrinsic that reinterprets the bits of a `source` scalar as a `target` one (free in vector code)."""
+    @intrinsic
+    def cast(typingctx, x):
+        if x != source:
+            return None
 
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], context.get_value_type(types.int64))
-    return types.int64(types.float64), codegen
+        def codegen(context, builder, signature, args):
+            return builder.bitcast(args[0], context.get_value_type(target))
+        return target(source), codegen
+    return cast
 
 
-@intrinsic
-def _bits_float(typingctx, b):
-    """The float64 whose IEEE bits are the int64 b."""
-    if b != types.int64:
-        return None
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], context.get_value_type(types.float64))
-    return types.float64(types.int64), codegen
+_float_bits = _bit_cast(types.float64, types.int64)  # the IEEE bits of a float64 as an int64
+_bits_float = _bit_cast(types.int64, types.float64)  # the float64 of those bits
 
 
 @njit(cache=True, inline="always")
