@@ -144,8 +144,19 @@ def fill_normal_pairs(z0, z1, gid, n, seed, step):
             z0[al, i], z1[al, i] = normal_pair(sample_key(seed, step, gid[i], al), 0)
 
 
+@njit(inline="always")
+def deviate_rows(deviates, n_k, n):
+    """(z0, z1), each (n_k, n): the scratch of fill_normal_pairs, views into deviates (float64, at least
+    2 n_k n long, kept by the caller so that a step allocates nothing), or new arrays when it is None."""
+    if deviates is None:
+        z = np.empty((2, n_k, n))
+    else:
+        z = deviates[:2 * n_k * n].reshape((2, n_k, n))
+    return z[0], z[1]
+
+
 @njit(cache=True, error_model="numpy")
-def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors):
+def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors, deviates):
     """Linear-spring samples: the Strang/OU update per sample (relax rate f_i/2, f_i = factors[i], or 1
     for Hookean springs when factors is None), noise C2 sqrt(theta_i)."""
     n_k = Q.shape[1]
@@ -157,8 +168,7 @@ def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors):
     if dim == 2:
         # the 2D form: scalar locals, the same arithmetic in the same order as the general loop; the
         # deviates first, in a loop that vectorises (rng.normal_pair has no call and no branch)
-        z0 = np.empty((n_k, n))
-        z1 = np.empty((n_k, n))
+        z0, z1 = deviate_rows(deviates, n_k, n)
         fill_normal_pairs(z0, z1, gid, n, seed, step)
         for i in range(n):
             if factors is not None:  # pruned by numba for the Hookean samples (factors = None)
@@ -214,7 +224,7 @@ def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors):
 
 
 @njit(cache=True, error_model="numpy")
-def _fene_k(Q, gradv, gid, theta, n, dt, C2, Q0sq, seed, step):
+def _fene_k(Q, gradv, gid, theta, n, dt, C2, Q0sq, seed, step, deviates):
     """FENE samples by Oettinger's semi-implicit predictor-corrector; returns the predictor overshoots."""
     n_k = Q.shape[1]
     dim = Q.shape[2]
@@ -229,8 +239,7 @@ def _fene_k(Q, gradv, gid, theta, n, dt, C2, Q0sq, seed, step):
     rhs = np.empty(dim)
     acted = 0
     if dim == 2:  # the same arithmetic with scalar locals; the deviates first (fill_normal_pairs)
-        z0 = np.empty((n_k, n))
-        z1 = np.empty((n_k, n))
+        z0, z1 = deviate_rows(deviates, n_k, n)
         fill_normal_pairs(z0, z1, gid, n, seed, step)
         for i in range(n):
             amp = C2 * math.sqrt(theta[i]) * sdt
@@ -328,7 +337,7 @@ def _fene_k(Q, gradv, gid, theta, n, dt, C2, Q0sq, seed, step):
 
 
 @njit(cache=True, error_model="numpy")
-def update_dumbbells_k(Q, gradv, gid, theta, n, dt, C2, spring_id, Q0sq, seed, step, counts):
+def update_dumbbells_k(Q, gradv, gid, theta, n, dt, C2, spring_id, Q0sq, seed, step, counts, deviates=None):
     """Advance the K samples of rows [0, n) by one step of
     dQ = Q.gradv_i dt - (1/2) f(Q) Q dt + C2 sqrt(theta_i) dU.
 
@@ -336,7 +345,7 @@ def update_dumbbells_k(Q, gradv, gid, theta, n, dt, C2, spring_id, Q0sq, seed, s
     held fixed over the step; gid (n_rows,) int64; theta (n_rows,) = T_i/T0 [1]
     (all ones for the isothermal model); dt [lambda_H]; C2 [1]; Q0sq = b C2^2 [L0^2]
     (FENE only); seed, step: integers keying the deviates (sample_key); counts: int64,
-    length >= 2.
+    length >= 2; deviates: float64 scratch of >= 2 K n (deviate_rows) or None (allocated).
 
     HOOKEAN (0): per sample the Strang scheme (advection dt/2,
     exact Ornstein-Uhlenbeck step with relax rate 1/2 and amplitude C2 sqrt(theta_i),
@@ -357,10 +366,10 @@ def update_dumbbells_k(Q, gradv, gid, theta, n, dt, C2, spring_id, Q0sq, seed, s
     would have failed; always 0 for Hookean); counts[1] += samples updated (n K).
     """
     if spring_id == HOOKEAN:
-        _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, None)
+        _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, None, deviates)
         acted = 0
     elif spring_id == FENE:
-        acted = _fene_k(Q, gradv, gid, theta, n, dt, C2, Q0sq, seed, step)
+        acted = _fene_k(Q, gradv, gid, theta, n, dt, C2, Q0sq, seed, step, deviates)
     else:
         raise ValueError("update_dumbbells_k: unknown spring_id")
     counts[0] += acted
@@ -368,14 +377,14 @@ def update_dumbbells_k(Q, gradv, gid, theta, n, dt, C2, spring_id, Q0sq, seed, s
 
 
 @njit(cache=True, error_model="numpy")
-def update_linear_samples(Q, gradv, gid, theta, factors, n, dt, C2, seed, step):
+def update_linear_samples(Q, gradv, gid, theta, factors, n, dt, C2, seed, step, deviates=None):
     """Advance samples of the linear SDE dQ = Q.gradv_i dt - (f_i/2) Q dt + C2 sqrt(theta_i) dU, f_i =
     factors[i] fixed over the step, by the Hookean scheme (update_dumbbells_k: advection dt/2, exact OU
     step, advection dt/2) with the deviates of sample_key(seed, step, gid, alpha), the same as the
     samples' own. The control variate's shadow samples: with f_i the factor that
     conformation.update_conformation relaxed c_i with, c_i stays their exact second moment, step by
     step: c <- M^T (e^{-f dt} M^T c M + (s/f)(1 - e^{-f dt}) 1) M is E[Q Q] of this update."""
-    _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors)
+    _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors, deviates)
 
 
 @njit(cache=True, inline="always")

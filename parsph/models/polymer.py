@@ -57,7 +57,12 @@ class SampleDumbbells:
     def update(self, state, n, dt, step, theta, rates):
         """Q^n -> Q^{n+1} with grad v^n (kernels/dumbbells.py; the exact OU step for Hookean springs)."""
         dumbbells.update_dumbbells_k(state.Q, state.gradv, self.noise_ids(state, n), theta, n, dt, self.d.C2,
-                                     self.spring_id, self.d.Q0sq, self.seed, np.uint64(step), self.counts)
+                                     self.spring_id, self.d.Q0sq, self.seed, np.uint64(step), self.counts,
+                                     self.deviates(state))
+
+    def deviates(self, state):
+        """The scratch of the samples' deviates (dumbbells.deviate_rows), kept between steps."""
+        return state.scratch("deviates", (2 * state.Q.shape[1] * state.capacity,))
 
     def strain(self, state, n, jump):
         """A step strain: Q moved with the particles by integrate.strain_particles; nothing more."""
@@ -174,7 +179,7 @@ class ControlVariateSamples(ConformationTensor):
         conformation.update_conformation(state.conf, state.gradv, theta, n, dt, self.d.C2, self.law_id,
                                          self.law_parameter, factors)
         dumbbells.update_linear_samples(state.Q_shadow, state.gradv, self.noise_ids(state, n), theta, factors, n,
-                                        dt, self.d.C2, self.seed, np.uint64(step))
+                                        dt, self.d.C2, self.seed, np.uint64(step), self.deviates(state))
 
     def strain(self, state, n, jump):
         super().strain(state, n, jump)
