@@ -31,15 +31,17 @@ def model_sums(state, models, d):
     tau = polymer.tensor(st, n, theta, st.scratch("tau_obs", (n, D, D)), phi)[:n]
     Nd = number.dumbbell_number(st, n)
     nhat = Nd * st.rho[:n] if models.particle_number_density else st.ones(n)
-    stress = (-d.C4 * np.einsum("i,iab->ab", nhat, tau) + d.C3 * np.sum(theta * nhat) * np.eye(D))
+
+    def pressure_sum(t):  # sum_i C3 theta nhat 1 - C4 nhat t_i
+        return -d.C4 * np.einsum("i,iab->ab", nhat, t) + d.C3 * np.sum(theta * nhat) * np.eye(D)
+    stress = pressure_sum(tau)
     vals = {"internal_energy": solvent.internal_energy(st, n), "temperature": float(np.sum(theta)),
             "entropy": solvent.entropy(st, n, theta, Nd, nhat, phi),
             "dumbbell_number": float(np.sum(Nd)), "fene_acts": float(polymer.counts[0])}
     # the raw sample-mean stress beside the one the momentum equation reads, and the particle scatter of
     # both (tau_xy): their ratio is the variance-reduction factor of the control variate
     raw = polymer.raw_tensor(st, n, theta, st.scratch("tau_raw_obs", (n, D, D)), phi)
-    raw = tau if raw is None else raw[:n]
-    raw_stress = (-d.C4 * np.einsum("i,iab->ab", nhat, raw) + d.C3 * np.sum(theta * nhat) * np.eye(D))
+    raw, raw_stress = (tau, stress) if raw is None else (raw[:n], pressure_sum(raw[:n]))
     txy, rxy = tau[:, 0, 1], raw[:, 0, 1]
     scatter = [np.sum(txy), np.sum(txy * txy), np.sum(rxy), np.sum(rxy * rxy)]
     return np.concatenate([[vals[k] for k in MODEL_SUMS], scatter, raw_stress.reshape(D * D),

@@ -26,6 +26,7 @@ class Rates:
         self.dim = d.dim
         self.deterministic = bool(cfg["run"]["deterministic"])
         self.evolve_rho = cfg["sph"]["density"] == "continuity"
+        self._continuity = True if self.evolve_rho else None  # pair_pass_2d's flag (None: drho/dt not summed)
         # polymer stress (C4) and osmotic pressure (C3) in the momentum equation; 0 and 0 leave the
         # dumbbells passive (polymer.stress_feedback = false: advected by the flow, no force on it)
         feedback = cfg['polymer']['stress_feedback']
@@ -281,7 +282,7 @@ class Rates:
         begin, end = (split[:n], stop[:n]) if ghosts else (dom.nbr_start[:n], split[:n])
         pairs.pair_pass_2d(*self._packed_rows(), entries, begin, end, n, ghosts,
                            d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length,
-                           virials, lap, True if self.evolve_rho else None)
+                           virials, lap, self._continuity)
 
     def pair_virials(self):
         """The pair virials of the current list and rate inputs (x, v_pred, rho_pred and Pi/rho^2 of the last

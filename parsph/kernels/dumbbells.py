@@ -164,7 +164,6 @@ def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors, deviates):
     h = 0.5 * dt
     hh = 0.5 * h * h
     decay, root = ou_coefficients(dt, 0.5, 1.0)  # sig = (C2 sqrt(theta)) root, as ou_coefficients forms it
-    xi = np.empty(dim)
     if dim == 2:
         # the 2D form: scalar locals, the same arithmetic in the same order as the general loop; the
         # deviates first, in a loop that vectorises (rng.normal_pair has no call and no branch)
@@ -195,6 +194,7 @@ def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors, deviates):
                 Q[i, al, 1] = q1
         return
     # advection h q.A + h^2/2 (q.A).A, OU step, advection (tests/reference_dumbbells.py writes it out)
+    xi = np.empty(dim)
     q = np.empty(dim)
     t1 = np.empty(dim)
     for i in range(n):
@@ -232,11 +232,6 @@ def _fene_k(Q, gradv, gid, theta, n, dt, C2, Q0sq, seed, step, deviates):
     q2max = Q0sq * _Q2_MARGIN
     c = 0.25 * dt
     sdt = math.sqrt(dt)
-    xi = np.empty(dim)
-    q = np.empty(dim)
-    qa = np.empty(dim)
-    p = np.empty(dim)
-    rhs = np.empty(dim)
     acted = 0
     if dim == 2:  # the same arithmetic with scalar locals; the deviates first (fill_normal_pairs)
         z0, z1 = deviate_rows(deviates, n_k, n)
@@ -276,6 +271,11 @@ def _fene_k(Q, gradv, gid, theta, n, dt, C2, Q0sq, seed, step, deviates):
                 Q[i, al, 0] = q0
                 Q[i, al, 1] = q1
         return acted
+    xi = np.empty(dim)
+    q = np.empty(dim)
+    qa = np.empty(dim)
+    p = np.empty(dim)
+    rhs = np.empty(dim)
     for i in range(n):
         amp = C2 * math.sqrt(theta[i]) * sdt
         for al in range(n_k):

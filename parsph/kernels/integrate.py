@@ -188,10 +188,17 @@ def second_half_scalar(value, rate, n, dt):
 def strain_particles(x, Q, n, strain, y_mid):
     """Impulsive affine shear by `strain` (step-strain protocol): x += strain (y - y_mid) e_x and
     every sample dumbbell Q_x += strain Q_y (the dumbbells deform with the fluid)."""
-    K = Q.shape[1]
     for i in range(n):
         x[i, 0] += strain * (x[i, 1] - y_mid)
-        for s in range(K):
+    strain_dumbbells(Q, n, strain)
+
+
+@njit(cache=True, error_model="numpy")
+def strain_dumbbells(Q, n, strain):
+    """Q_x += strain Q_y for every sample of rows [0, n) (Q (n_rows, K, D)): the dumbbells' part of
+    strain_particles, also for the control variate's shadow samples."""
+    for i in range(n):
+        for s in range(Q.shape[1]):
             Q[i, s, 0] += strain * Q[i, s, 1]
 
 

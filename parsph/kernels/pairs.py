@@ -247,6 +247,10 @@ def compact_row_2d(X, entries, i, rc2, keep_self, near_row, near_r2, near_dx0=No
     it). Rows are taken unsigned: no negative-index wraparound code (18 % of the density loop)."""
     xi0 = X[i, 0]
     xi1 = X[i, 1]
+    vi0 = vi1 = 0.0
+    if near_dv0 is not None:  # read once: the scratch stores could alias X, so the loop would reload them
+        vi0 = X[i, 2]
+        vi1 = X[i, 3]
     m = 0
     for k in range(entries.shape[0]):
         j = np.uint32(entries[k])
@@ -259,8 +263,8 @@ def compact_row_2d(X, entries, i, rc2, keep_self, near_row, near_r2, near_dx0=No
             near_dx0[m] = dx0
             near_dx1[m] = dx1
         if near_dv0 is not None:
-            near_dv0[m] = X[i, 2] - X[j, 2]
-            near_dv1[m] = X[i, 3] - X[j, 3]
+            near_dv0[m] = vi0 - X[j, 2]
+            near_dv1[m] = vi1 - X[j, 3]
         m += 1 if (r2 < rc2 and (keep_self or r2 > 0.0)) else 0
     return m
 

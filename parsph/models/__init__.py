@@ -15,7 +15,6 @@ fields; the step calls the hooks that exist, chosen here, with no per-step tests
 """
 from __future__ import annotations
 
-from .constitutive import law_of
 from .forcing import forcing_of
 from .number import number_of
 from .polymer import polymer_of
@@ -33,7 +32,7 @@ class Models:
         # aux rows [tau | theta | Nd_pred | phi] when the pair terms read the temperature or number
         # (the full model's loops); else tau alone
         self.extended_aux = self.solvent.evolves_energy or self.number.evolves_number
-        self.polymer = polymer_of(d, cfg, spring_of(cfg), law_of(cfg), plain_aux=not self.extended_aux)
+        self.polymer = polymer_of(d, cfg, spring_of(cfg), plain_aux=not self.extended_aux)
         self.forcing = forcing_of(d, cfg)
         # models that evolve a scalar by the kick-drift-kick (energy, dumbbell number), in this order
         self.scalars = tuple(m for m in (self.solvent, self.number) if hasattr(m, "first_half"))

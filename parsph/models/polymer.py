@@ -103,9 +103,8 @@ class ConformationTensor(SampleDumbbells):
     fields = CONFORMATION_FIELDS
     snapshot_fields = ("conformation",)
 
-    def __init__(self, d, spring, seed, law):
+    def __init__(self, d, spring, seed):
         super().__init__(d, spring, seed, plain_aux=True)
-        self.law = law
         self.law_id = d.constitutive_id
         self.law_parameter = d.constitutive_parameter
         self.diffusivity = d.conformation_diffusivity
@@ -117,7 +116,11 @@ class ConformationTensor(SampleDumbbells):
         if self.diffusivity > 0.0:  # explicit Euler with lap(c^n), before the update of c^n
             dumbbells.add_symmetric_rows(state.conf, rates.conformation_laplacian, n, dt * self.diffusivity)
         conformation.update_conformation(state.conf, state.gradv, theta, n, dt, self.d.C2, self.law_id,
-                                         self.law_parameter)
+                                         self.law_parameter, self.relaxation_factors(state, n))
+
+    def relaxation_factors(self, state, n):
+        """Where update_conformation leaves each row's relaxation factor, or None (not kept)."""
+        return None
 
     def strain(self, state, n, jump):
         """c <- F c F^T, F = 1 + jump e_x e_y."""
@@ -146,45 +149,38 @@ class ConformationTensor(SampleDumbbells):
 
 
 class ControlVariateSamples(ConformationTensor):
-    """K sample dumbbells whose stress estimate has its noise taken out by a control variate
+    """K FENE sample dumbbells whose stress estimate has its noise taken out by a control variate
     (polymer.stress_estimator = 'control_variate'; docs/physics.md#variance-reduced-polymer-stress).
 
-    Each sample Q_k has a shadow S_k: a linear spring (Hookean, or FENE-P's mean-field f_P(c_i)) driven by
+    Each sample Q_k has a shadow S_k: a linear spring with FENE-P's mean-field factor f_P(c_i), driven by
     the same deviates, whose second moment E[S S] = c_i the particle carries and updates exactly by the
     same discrete map (kernels/conformation.update_conformation with the spring's closed law). The pair
     terms read tau_i = f_P c_i + (1/K) sum_k [f(Q_k) Q_k Q_k - f_P S_k S_k]: its mean is that of the
     sample mean (1/K) sum f(Q) Q Q, and its noise is that of the difference of two correlated samples.
-    Hookean springs: S_k = Q_k, the sum vanishes and tau = c (no shadow is stored); the samples are
-    then what the conformation tensor's tracers are. FENE: the shadows Q_shadow start as copies of Q.
+    The shadows Q_shadow start as copies of Q. (Hookean springs: S_k = Q_k, the sum vanishes and tau = c:
+    the control variate is the conformation tensor with its tracers, polymer_of.)
     """
     name = "samples"
+    fields = CONFORMATION_FIELDS + SHADOW_FIELDS
 
     def __init__(self, d, spring, seed):
-        super().__init__(d, spring, seed, law=None)
-        self.shadowed = spring.name != "hookean"
-        self.fields = CONFORMATION_FIELDS + (SHADOW_FIELDS if self.shadowed else ())
-        if self.shadowed and self.diffusivity > 0.0:  # tau is not c: c rides in aux after tau, for lap(c)
+        super().__init__(d, spring, seed)
+        if self.diffusivity > 0.0:  # tau is not c: c rides in aux after tau, for lap(c)
             self.extra_aux_width = self.laplacian_offset = d.dim * d.dim
 
-    # Hookean springs: every method is the conformation tensor's (S = Q, tau = c)
-
     def update(self, state, n, dt, step, theta, rates):
-        if not self.shadowed:
-            super().update(state, n, dt, step, theta, rates)
-            return
-        SampleDumbbells.update(self, state, n, dt, step, theta, rates)
-        if self.diffusivity > 0.0:  # explicit Euler with lap(c^n), before the update of c^n (as c alone)
-            dumbbells.add_symmetric_rows(state.conf, rates.conformation_laplacian, n, dt * self.diffusivity)
-        factors = state.scratch("relaxation_factors", (n,))
-        conformation.update_conformation(state.conf, state.gradv, theta, n, dt, self.d.C2, self.law_id,
-                                         self.law_parameter, factors)
-        dumbbells.update_linear_samples(state.Q_shadow, state.gradv, self.noise_ids(state, n), theta, factors, n,
-                                        dt, self.d.C2, self.seed, np.uint64(step), self.deviates(state))
+        super().update(state, n, dt, step, theta, rates)  # the samples and c, keeping c's relaxation factors
+        dumbbells.update_linear_samples(state.Q_shadow, state.gradv, self.noise_ids(state, n), theta,
+                                        self.relaxation_factors(state, n), n, dt, self.d.C2, self.seed,
+                                        np.uint64(step), self.deviates(state))
+
+    def relaxation_factors(self, state, n):
+        """The factors the shadows relax with, so that c stays their exact second moment."""
+        return state.scratch("relaxation_factors", (n,))
 
     def strain(self, state, n, jump):
         super().strain(state, n, jump)
-        if self.shadowed:  # the shadows deform with the fluid as the samples do
-            state.Q_shadow[:n, :, 0] += jump * state.Q_shadow[:n, :, 1]
+        integrate.strain_dumbbells(state.Q_shadow, n, jump)  # the shadows deform with the fluid as Q does
 
     def fill_stress(self, state, n, theta, scratch, column_sums):
         """tau = g - beta e into aux, with beta = cov(g, e)/var(e) over all particles, component by
@@ -193,8 +189,6 @@ class ControlVariateSamples(ConformationTensor):
         where the particles' samples are nearly alike and there is no ensemble to regress over). beta is a
         box average over N K samples, so its correlation with one particle's error biases tau by
         O(1/(N K))."""
-        if not self.shadowed:
-            return super().fill_stress(state, n, theta, scratch, column_sums)
         D2 = self.d.dim ** 2
         columns = scratch("control_variate_columns", (n, 4 * D2))
         dumbbells.control_variate_terms(state.Q, state.Q_shadow, state.conf, n, self.spring_id, self.d.Q0sq,
@@ -214,16 +208,12 @@ class ControlVariateSamples(ConformationTensor):
 
     def tensor(self, state, n, theta, tau, phi):
         """The tau the momentum equation read: the last fill_stress's (aux)."""
-        if not self.shadowed:
-            return super().tensor(state, n, theta, tau, phi)
         D2 = self.d.dim ** 2
         tau.reshape(tau.shape[0], D2)[:n] = state.aux[:n, :D2]
         return tau
 
     def moment_sums(self, state, n):
         """sum_i of the control-variate estimate of <Q Q>: c_i + (1/K) sum_k (Q_k Q_k - S_k S_k)."""
-        if not self.shadowed:
-            return super().moment_sums(state, n)
         D = self.d.dim
         moments = state.scratch("moments_obs", (n, D, D))
         dumbbells.control_variate_moments(state.Q, state.Q_shadow, state.conf, n, moments)
@@ -275,10 +265,10 @@ def check_polymer(cfg, n_particles, max_samples):
                           "'control_variate' (whose closed moment it diffuses), or the diffusivity to 0")
 
 
-def polymer_of(d, cfg, spring, law, plain_aux):
+def polymer_of(d, cfg, spring, plain_aux):
     seed = cfg["run"]["seed"]
-    if d.control_variate:
+    if d.control_variate and spring.name != "hookean":
         return ControlVariateSamples(d, spring, seed)
-    if d.conformation:
-        return ConformationTensor(d, spring, seed, law)
+    if d.closed_moment:  # the Hookean control variate too: its shadows are the samples, tau = c
+        return ConformationTensor(d, spring, seed)
     return SampleDumbbells(d, spring, seed, plain_aux)
