@@ -26,7 +26,7 @@ import math
 import numpy as np
 
 from .config import max_ranks
-from .errors import ConfigError
+from .errors import ConfigError, RuntimeGuardError
 from .kernels import cells, integrate
 from .parallel.comm import SelfComm, float_as_ids, ids_as_float
 
@@ -91,8 +91,10 @@ class SlabDomain:
       (results independent of the decomposition, bitwise).
     """
 
-    def __init__(self, box: LeesEdwardsBox, cutoff, skin, comm=None, deterministic=False):
+    def __init__(self, box: LeesEdwardsBox, cutoff, skin, comm=None, deterministic=False, walls=None):
         self.box = box
+        # solid boundaries (models/walls.py), or None: then y is periodic (with the Lees-Edwards images)
+        self.walls = walls
         self.comm = comm if comm is not None else SelfComm()
         self.deterministic = bool(deterministic)
         self.cutoff = float(cutoff)
@@ -140,6 +142,15 @@ class SlabDomain:
         self.copy_src = np.zeros(0, np.int64)
         self.copy_shift = np.zeros((0, dim))
         self.ghost_iy = np.zeros(0, np.int64)  # y image index of every ghost row (tests, diagnostics)
+        # solid rows (walls): rows [n_owned + n_halo, + n_solid), placed at every build, before the
+        # periodic copies (which copy them too); per ghost row its body (-1: fluid); per solid row its
+        # fluid neighbours within rc + skin (solid_start, solid_rows: a full list in particle-id order)
+        self.n_solid = 0
+        self.solid_x_build = np.zeros((0, dim))
+        self.solid_velocity = np.zeros((0, dim))
+        self.ghost_body = np.zeros(0, np.int64)
+        self.solid_start = np.zeros(1, np.int64)
+        self.solid_rows = np.zeros(0, np.int32)
 
     # --- rebuild decision -------------------------------------------------
     def must_rebuild(self, state, step, pending=None):
@@ -162,6 +173,8 @@ class SlabDomain:
             m2 = self.comm.allreduce_max(integrate.max_peculiar_displacement2(
                 state.x, state.x_build, state.n_owned, strain, 0.5 * self.box.lengths[1]))
         m = math.sqrt(m2)
+        if self.walls is not None:  # a moving wall's particles move as much as the fastest one
+            m = max(m, self.walls.max_displacement(step, self.step_build))
         return 2.0 * m * (1.0 + abs(strain)) + abs(strain) * self.width > self.skin
 
     def start_next_criterion(self, state, step, dt):
@@ -180,6 +193,8 @@ class SlabDomain:
         """Wrap, migrate, sort, halo and list at `step` (a collective)."""
         box = self.box
         offset = box.offset(step)
+        if self.walls is not None:
+            self._check_inside_walls(state, step)
         up, down = integrate.wrap_lees_edwards(state.x, state.v, state.v_pred, state.n_owned,
                                                box.lengths, offset, box.shear_velocity_at(step))
         self.crossings_up += up
@@ -192,6 +207,27 @@ class SlabDomain:
         state.x_build[:n] = state.x[:n]
         self.step_build = step
         self.n_builds += 1
+
+    def _check_inside_walls(self, state, step):
+        """RuntimeGuardError on every rank when an owned fluid particle has left 0 <= y < Ly through a
+        wall (a collective), naming the particles."""
+        n = state.n_owned
+        Ly = self.box.lengths[1]
+        y = state.x[:n, 1]
+        out = np.nonzero((y < 0.0) | (y >= Ly))[0]
+        found = [(int(state.gid[i]), float(y[i])) for i in out[:5]]
+        gathered = self.comm.gather((len(out), found))
+        message = None
+        if self.comm.rank == 0:
+            total = sum(k for k, _ in gathered)
+            if total:
+                named = ", ".join(f"{g} (y = {yy:.4g})" for _, f in gathered for g, yy in f)
+                message = (f"{total} fluid particle(s) crossed a wall by step {step} (t = {step * self.box.dt:.4g}), "
+                           f"ids {named}: the flow is too fast for the wall's pressure (raise fluid.c_s or reduce "
+                           f"the driving) or the time step too large")
+        message = self.comm.bcast(message)
+        if message:
+            raise RuntimeGuardError(message)
 
     def owner_of(self, y):
         """Rank owning each y (positions inside [0, Ly); edges clamp)."""
@@ -272,8 +308,10 @@ class SlabDomain:
         y = state.x[:n, 1]
         top = comm.rank == comm.size - 1
         bottom = comm.rank == 0
-        self.send_up = np.ascontiguousarray(np.nonzero(y >= self.y_hi - w)[0])
-        self.send_down = np.ascontiguousarray(np.nonzero(y < self.y_lo + w)[0])
+        walled = self.walls is not None  # no image across a wall: the top sends nothing up, the bottom down
+        self.send_up = np.ascontiguousarray(np.nonzero(y >= self.y_hi - w)[0] if not (walled and top) else [], np.int64)
+        self.send_down = np.ascontiguousarray(np.nonzero(y < self.y_lo + w)[0] if not (walled and bottom) else [],
+                                              np.int64)
         # going up through the top the image lands below the box (sign -1), and vice versa
         msg_up = self._halo_message(state, self.send_up, -1 if top else 0, offset)
         msg_down = self._halo_message(state, self.send_down, +1 if bottom else 0, offset)
@@ -293,12 +331,28 @@ class SlabDomain:
                               box.shear_velocity_at(step))
         gid = [state.gid[:n], halo_gid]
         iy_all = [np.zeros(n, np.int64), self.halo_iy]
-        src_all, shift_all = [], []
+        body_all = [np.full(n, -1, np.int64), np.full(self.n_halo, -1, np.int64)]
         n_rows = n + self.n_halo
+        if self.walls is not None:  # this rank's solid rows, then copied like every other row
+            sx, sgid, sbody, svel = self.walls.rows_of_rank(comm.rank, comm.size, step)
+            self.n_solid = len(sgid)
+            self.solid_x_build, self.solid_velocity = sx, svel
+            state.reserve(n_rows + self.n_solid)
+            rows = slice(n_rows, n_rows + self.n_solid)
+            state.x[rows] = sx
+            state.v_pred[rows] = svel
+            state.rho_pred[rows] = 1.0
+            state.aux[rows] = 0.0
+            gid.append(sgid)
+            iy_all.append(np.zeros(self.n_solid, np.int64))
+            body_all.append(sbody)
+            n_rows += self.n_solid
+        src_all, shift_all = [], []
         for axis in [0] + ([2] if dim == 3 else []):
             pos = state.x[:n_rows, axis]
             iy_rows = np.concatenate(iy_all)
             gid_rows = np.concatenate(gid)
+            body_rows = np.concatenate(body_all)
             new_src, new_shift = [], []
             for sign, mask in ((+1, pos < w), (-1, pos >= L[axis] - w)):
                 idx = np.nonzero(mask)[0]
@@ -314,12 +368,14 @@ class SlabDomain:
             shift_all.append(sh)
             gid.append(gid_rows[src])
             iy_all.append(iy_rows[src])
+            body_all.append(body_rows[src])
             n_rows += len(src)
         self.copy_src = np.ascontiguousarray(np.concatenate(src_all))
         self.copy_shift = np.ascontiguousarray(np.concatenate(shift_all))
         state.n_ghost = n_rows - n
         state.gid[n:n_rows] = np.concatenate(gid)[n:]
         self.ghost_iy = np.concatenate(iy_all)[n:]
+        self.ghost_body = np.concatenate(body_all)[n:]
 
     def update(self, state, step):
         """Refresh the ghost rows (x, v_pred, rho_pred, aux) with the current image transform (a collective)."""
@@ -350,8 +406,21 @@ class SlabDomain:
                               self.halo_shift[:nb], self.halo_iy[:nb], slide, shear_velocity)
         integrate.unpack_halo(from_above, state.x, state.v_pred, state.rho_pred, state.aux, n + nb,
                               self.halo_shift[nb:], self.halo_iy[nb:], slide, shear_velocity)
-        integrate.copy_images(state.x, state.v_pred, state.rho_pred, state.aux, n + self.n_halo,
-                              self.copy_src, self.copy_shift)
+        if self.n_solid:  # the walls' closed-form positions (x0 + U t from the build)
+            rows = slice(n + self.n_halo, n + self.n_halo + self.n_solid)
+            state.x[rows] = self.solid_x_build + self.solid_velocity * ((step - self.step_build) * self.box.dt)
+        self.copy_images(state)
+
+    def copy_images(self, state):
+        """The periodic copies from their source rows (x, v_pred, rho_pred, aux), in creation order (a z copy
+        may copy an x copy); also after the solid rows got their extrapolated fields."""
+        integrate.copy_images(state.x, state.v_pred, state.rho_pred, state.aux,
+                              state.n_owned + self.n_halo + self.n_solid, self.copy_src, self.copy_shift)
+
+    def solid_range(self, state):
+        """(first, end): the rows of this rank's solid particles (not their periodic copies)."""
+        first = state.n_owned + self.n_halo
+        return first, first + self.n_solid
 
     def refresh_density(self, state):
         """Copy rho_pred of owned rows to their ghosts (after a summation-density pass; a collective)."""
@@ -364,8 +433,7 @@ class SlabDomain:
         state.rho_pred[n:n + nb] = from_below[:, 0]
         state.rho_pred[n + nb:n + self.n_halo] = from_above[:, 0]
         # the periodic copies in creation order (a z copy may copy an x copy); x, v, Q come out unchanged
-        integrate.copy_images(state.x, state.v_pred, state.rho_pred, state.aux, n + self.n_halo,
-                              self.copy_src, self.copy_shift)
+        self.copy_images(state)
 
     def _build_list(self, state):
         n = state.n_owned
@@ -405,4 +473,33 @@ class SlabDomain:
                 self.nbr_split = np.zeros(int(n * 1.5) + 16, np.int64)
             cells.ghost_split(self.nbr_start, self.nbr_rows, n, self.nbr_split)
         self.max_row_length = int(np.max(np.diff(self.nbr_start[:n + 1]))) if n else 0
+        if self.walls is not None:
+            self._build_solid_list(state)
+
+    def _build_solid_list(self, state):
+        """solid_start, solid_rows: every fluid row (owned or ghost) within rc + skin of each solid row, in
+        particle-id order (the extrapolation's sums are then those of any decomposition, bitwise)."""
+        n = state.n_owned
+        first, end = self.solid_range(state)
+        if len(self.solid_start) < self.n_solid + 1:
+            self.solid_start = np.zeros(self.n_solid + 1, np.int64)
+        fluid_ghosts = np.nonzero(self.ghost_body < 0)[0]
+        n_cells_total = len(self.cell_start) - 1
+        fluid_start = np.zeros(n_cells_total + 1, np.int64)
+        order = np.zeros(len(fluid_ghosts), np.int64)
+        cells.bin_rows(self.cell_of[n + fluid_ghosts], len(fluid_ghosts), n_cells_total, fluid_start, order)
+        fluid_rows = fluid_ghosts[order] + n
+        while True:
+            k = cells.build_full_list_sorted(state.x, end, self.cell_of, self.owned_start, fluid_start, fluid_rows,
+                                             self.n_cells, self.width, self.solid_start, self.solid_rows, first)
+            if k >= 0:
+                break
+            self.solid_rows = np.zeros(-k, np.int32)
+        cells.sort_rows_by_gid(self.solid_start, self.solid_rows, state.gid, self.n_solid)
+
+    def row_body(self, state):
+        """Per row of the state (owned and ghost): the body of a solid row (also of its copies), else -1."""
+        body = np.full(state.n_total, -1, np.int64)
+        body[state.n_owned:] = self.ghost_body
+        return body
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import RuntimeGuardError
-from .kernels import integrate, pairs
+from .kernels import cells, integrate, pairs
 from .kernels.sph import KERNEL_IDS, kernel_norm
 from .parallel.comm import reproducible_sums
 
@@ -70,6 +70,10 @@ class Rates:
         self._near_mid = np.zeros(0, np.int64)
         self._near_end = np.zeros(0, np.int64)
         self.virials = np.zeros((2, d.dim, d.dim))  # conservative and friction pair virials of virials_step
+        # walls: the solid rows' fields from the fluid before every pass; g at the walls (the hydrostatic
+        # term of their pressure) from the body forces
+        self.walls = domain.walls
+        self._wall_sublists = (None, None)  # (list build, per-body (start, rows)) of wall_forces
         self.virials_step = None  # the step whose rate evaluation left its virials in self.virials
 
     def column_sums(self, values, n):
@@ -97,6 +101,8 @@ class Rates:
         near = None
         if self._density is not None:  # summation density at the new positions, then the ghosts' rho
             near = self.summation_density()
+        if self.walls is not None:
+            self.fill_solids()
         observed = observed and self.shifting == 0.0
         virials = self.virials if observed else None
         if self._mean_stress is not None:
@@ -127,6 +133,45 @@ class Rates:
         st.rho_pred[:n] = st.rho[:n]
         dom.refresh_density(st)
         return near
+
+    def fill_solids(self):
+        """v_pred, rho_pred and the stress columns of aux of this rank's solid rows, extrapolated from the
+        current fluid rows (pairs.extrapolate_solid_rows), then of their periodic copies."""
+        st, d, dom = self.state, self.d, self.domain
+        first, end = dom.solid_range(st)
+        gravity = st.scratch("wall_gravity", (end - first, self.dim))[:end - first]
+        gravity[:] = 0.0
+        for force in self.models.forcing:  # g(y) at each solid row: the forcing's acceleration there
+            force.acceleration_at(st.x[first:end], gravity)
+        pairs.extrapolate_solid_rows(st.x, st.v_pred, st.rho_pred, st.aux, first, end, dom.solid_start,
+                                     dom.solid_rows, dom.solid_velocity, gravity, d.cutoff, self.cw, self.kernel_id,
+                                     d.mass, 1.0 / d.C5, d.rho0, st.aux_width)
+        dom.copy_images(st)
+
+    def wall_forces(self):
+        """The force of the fluid on each body (n_bodies, D) [M L T^-2] (2D: per unit depth) at the last rate
+        evaluation: minus the sum over fluid rows of their pair forces with the body's solid rows, by the
+        gather loop over the list's entries of that body (the same pair terms as the step; a collective)."""
+        st, d, dom = self.state, self.d, self.domain
+        n = st.n_owned
+        if self._wall_sublists[0] != dom.n_builds:
+            body = dom.row_body(st)
+            lists = []
+            for b in range(self.walls.n_bodies):
+                start = np.zeros(n + 1, np.int64)
+                rows = np.zeros(max(int(np.count_nonzero(body[dom.nbr_rows[:dom.nbr_start[n]]] == b)), 1), np.int32)
+                cells.select_entries(dom.nbr_start, dom.nbr_rows, n, body, b, start, rows)
+                lists.append((start, rows))
+            self._wall_sublists = (dom.n_builds, lists)
+        acc = st.scratch("wall_acc", (n, self.dim))
+        drhodt = st.scratch("wall_drhodt", (n,))
+        gradv = st.scratch("wall_gradv", (n, self.dim, self.dim))
+        forces = np.zeros((self.walls.n_bodies, self.dim))
+        for b, (start, rows) in enumerate(self._wall_sublists[1]):
+            pairs.compute_rates_gather(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, start, rows, d.cutoff, self.cw,
+                                       self.kernel_id, d.mass, d.visc_a, d.visc_ab, acc, drhodt, gradv)
+            forces[b] = -d.mass * self.column_sums(acc, n)
+        return forces
 
     def laplacian(self):
         """lap(c) of the owned rows from the current positions, densities and ghost conformations (aux)."""

@@ -24,6 +24,7 @@ from .guards import StateGuard
 from .initial import make_initial
 from .kernels import integrate
 from .models import Models
+from .models.walls import walls_of
 from .observables import observables
 from .parallel.comm import make_comm
 from .rates import Rates
@@ -60,7 +61,8 @@ class Simulation:
         self.models = Models(d, cfg)
         self.protocol = config_mod.shear_protocol(cfg)
         self.box = LeesEdwardsBox(d.lengths, d.shear_rate if self.protocol.kind == "steady" else self.protocol, d.dt)
-        self.domain = SlabDomain(self.box, d.cutoff, d.skin, self.comm, self.deterministic)
+        self.walls = walls_of(d, cfg)
+        self.domain = SlabDomain(self.box, d.cutoff, d.skin, self.comm, self.deterministic, self.walls)
         self.state = ParticleState(d.dim, capacity=int(d.n_particles / self.comm.size * 1.6) + 16,
                                    dumbbells_per_particle=self.K, aux_width=self.models.aux_width,
                                    optional_fields=self.models.fields)

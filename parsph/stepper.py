@@ -43,7 +43,8 @@ class Stepper:
         # the overlapped step (2D half lists, continuity density): the halo refresh and the next
         # rebuild decision travel while the owned pairs are summed; bitwise the same result
         # (not with step strain: the jump moves x after the decision was posted)
-        self.overlap = rates.packed_2d and self.evolve_rho
+        # (not with walls: the solid rows are extrapolated from the refreshed ghosts before the pass)
+        self.overlap = rates.packed_2d and self.evolve_rho and domain.walls is None
         self._criterion_ahead = not step_strain
         # virials_at(step) is True when the time series observes `step`: the rate evaluation of that
         # step then also sums the pair virials (the runner sets it)

@@ -325,3 +325,43 @@ def body_force_decay_time(kind, nu, Ly, R=1.0):
         raise ValueError("a uniform body force never reaches a steady state in a periodic box")
     k = 2.0 * math.pi / Ly
     return 1.0 / (nu * k * k * _factor(R, k))
+
+
+# --- Newtonian flows between plane walls (walls.kind = 'channel') -----------------------------
+
+def channel_startup_profile(y, t, H, nu, g=0.0, u_bottom=0.0, u_top=0.0, n_modes=2000):
+    """Velocity u_x(y, t) [L0/lambda_H] between no-slip walls at y = 0 (speed u_bottom) and y = H (u_top),
+    fluid at rest for t < 0, the body force g [L0/lambda_H^2] along x and the walls' motion switched on at
+    t = 0 (start-up of plane Poiseuille flow, of plane Couette flow, or both); t = None: the steady state.
+
+    du/dt = nu u'' + g, u(0) = u_bottom, u(H) = u_top. The steady state is
+    u_s = u_bottom + (u_top - u_bottom) y/H + g y (H - y)/(2 nu); the transient u - u_s solves the heat
+    equation with u - u_s = -u_s at t = 0, by separation of variables in sin(n pi y/H):
+      u_s's sine coefficients: b_n = 2/(n pi) [u_bottom - (-1)^n u_top] + [n odd] 4 g H^2/(nu (n pi)^3),
+      u = u_s - sum_n b_n sin(n pi y/H) exp(-nu (n pi/H)^2 t).
+    The wall terms' series converges as 1/n (use it for t > 0; at t = 0 it gives 0 up to Gibbs ripple at
+    the walls), the body force's as 1/n^3. y: positions in [0, H] [L0]; nu = eta/rho [L0^2/lambda_H].
+    """
+    y = np.asarray(y, dtype=float)
+    if not (H > 0 and nu > 0):
+        raise ValueError(f"H = {H!r} and nu = {nu!r} must be > 0")
+    steady = u_bottom + (u_top - u_bottom) * y / H + g * y * (H - y) / (2.0 * nu)
+    if t is None:
+        return steady
+    if not (np.isfinite(t) and t >= 0):
+        raise ValueError(f"t = {t!r}: give t >= 0 [lambda_H] or None (steady state)")
+    n = np.arange(1, n_modes + 1, dtype=float)
+    kn = n * math.pi / H
+    sign = np.where(n % 2 == 1, -1.0, 1.0)  # (-1)^n
+    b = 2.0 / (n * math.pi) * (u_bottom - sign * u_top) + np.where(n % 2 == 1, 4.0 * g / (nu * kn ** 3 * H), 0.0)
+    return steady - np.sin(np.multiply.outer(y, kn)) @ (b * np.exp(-nu * kn * kn * t))
+
+
+def channel_wall_shear_stress(eta, H, g=0.0, u_bottom=0.0, u_top=0.0, rho=1.0):
+    """Steady x force per unit area [rho0 v0^2] that the fluid exerts on the (bottom, top) wall:
+    eta du/dy at y = 0 and -eta du/dy at y = H of channel_startup_profile's steady state
+    (Poiseuille: each wall carries half the body force rho g H; Couette: +-eta (u_top - u_bottom)/H)."""
+    nu = eta / rho
+    slope_bottom = (u_top - u_bottom) / H + g * H / (2.0 * nu)
+    slope_top = (u_top - u_bottom) / H - g * H / (2.0 * nu)
+    return eta * slope_bottom, -eta * slope_top

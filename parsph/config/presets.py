@@ -17,7 +17,7 @@ K = 8, shared noise keeps the lattice exact but leaves the box with 8 realisatio
 80 lambda_H), while independent noise is accurate at Wi = 1 and disorders the lattice from Wi ~ 5
 (docs/validation.md#sample-dumbbells-that-push-on-the-flow).
 Keys a model refuses are left out: the mean-stress subtraction and the control variate with the
-energy equation or polymer diffusion, the pressure offset with the ideal solvent.
+energy equation, polymer diffusion or walls, the pressure offset with the ideal solvent.
 """
 from __future__ import annotations
 
@@ -54,7 +54,7 @@ def _applicable(values, cfg):
     drop = set()
     if final("polymer.representation") == "conformation":
         drop.add("polymer.stress_estimator")  # no sample noise to reduce
-    if final("energy.model") != "isothermal" or final("polymer.diffusion"):
+    if final("energy.model") != "isothermal" or final("polymer.diffusion") or cfg.get("walls", {}).get("kind", "none") != "none":
         drop |= {"sph.subtract_mean_stress", "polymer.stress_estimator"}
     if final("energy.model") != "isothermal" and final("energy.pressure") == "ideal":
         drop.add("fluid.pressure_offset")  # the ideal solvent's P = rho R T has no offset

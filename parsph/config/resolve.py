@@ -72,6 +72,8 @@ class Derived:
     diffusivity: float
     particle_number_density: bool
     max_shear_rate: float
+    walls: str        # walls.kind ('none' or 'channel')
+    wall_layers: int  # solid lattice rows per wall (0 without walls)
     dt: float
     dt_limit: float
     dt_limits: str  # the names of the limits of config/timestep.py that apply (finite), comma-separated
@@ -105,6 +107,7 @@ def _resolve(cfg: dict) -> Derived:
     protocol = shear_protocol(cfg)
     polymer = _polymer(cfg, particles["n_particles"], C2, box["dim"])
     energy = _energy(cfg, si)
+    walls = _walls(cfg, particles, protocol)
     step = _time_step(cfg, box, particles["cutoff"], c_s, C5, viscosity, polymer, energy, protocol.max_shear_rate())
     run = _run_length(cfg, step)
     d = box["dim"]
@@ -112,7 +115,7 @@ def _resolve(cfg: dict) -> Derived:
                    **viscosity, c_s=c_s, C1=5.0 * eta / 3.0, C2=C2, C3=C3,
                    pressure_offset=cfg["fluid"]["pressure_offset"], C4=C4, C5=C5, eta_p=C3, psi_1=2.0 * C3,
                    Q2_eq=d * C2 ** 2, shear_rate=protocol.shear_rate, **polymer, **energy,
-                   max_shear_rate=protocol.max_shear_rate(), dt=step["dt"], dt_limit=step["dt_limit"],
+                   max_shear_rate=protocol.max_shear_rate(), **walls, dt=step["dt"], dt_limit=step["dt_limit"],
                    dt_limits=",".join(k for k, v in step["automatic"].items() if math.isfinite(v)), **run, si=si)
 
 
@@ -168,6 +171,41 @@ def _viscosity(cfg, dim, eta, zeta_b, src):
     units.in_range("the friction a + a b", lambda: visc_a + visc_ab, f"{src['eta']}, fluid.bulk_viscosity",
                    positive=False)
     return {"bulk_viscosity": zeta_b, "visc_a": visc_a, "visc_ab": visc_ab}
+
+
+def _walls(cfg, particles, protocol):
+    """walls.*: the channel's solid rows per wall, and the models that do not (yet) work next to a wall refused."""
+    w = cfg["walls"]
+    if w["kind"] == "none":
+        moving = [k for k in ("velocity_bottom", "velocity_top") if w[k] != 0.0]
+        if moving:
+            raise ConfigError(f"walls.{moving[0]} = {w[moving[0]]}: a wall velocity needs walls.kind = 'channel'")
+        return {"walls": "none", "wall_layers": 0}
+    if w["layers"] < 0:
+        raise ConfigError(f"walls.layers = {w['layers']}: give a positive number of solid rows, or 0 (automatic)")
+    if protocol.kind != "steady" or protocol.max_shear_rate() != 0.0:
+        raise ConfigError("walls.kind = 'channel' and Lees-Edwards shear are exclusive along y (both set the y "
+                          "boundary): set lees_edwards.shear_rate = 0 and lees_edwards.protocol = 'steady', and drive "
+                          "the flow by the walls (walls.velocity_bottom, walls.velocity_top) or a body force")
+    po, en, sph = cfg["polymer"], cfg["energy"], cfg["sph"]
+    refused = {"sph.subtract_mean_stress = true": (sph["subtract_mean_stress"],
+                                                   "a uniform stress is not force-free next to a wall"),
+               "energy.model = 'non_isothermal'": (en["model"] != "isothermal", "no wall temperature or heat flux yet"),
+               "polymer.diffusion = true": (po["diffusion"], "no wall flux condition for the dumbbell number yet"),
+               "sph.shifting > 0": (sph["shifting"] > 0.0, "shifting would push fluid into the wall"),
+               "polymer.stress_estimator = 'control_variate'": (
+                   po["representation"] == "samples" and po["stress_estimator"] == "control_variate",
+                   "its regression over the box assumes a homogeneous flow")}
+    for what, (bad, why) in refused.items():
+        if bad:
+            raise ConfigError(f"{what} does not work with walls.kind = 'channel' ({why}): leave it at its default")
+    dy = particles["spacing"][1]
+    layers = w["layers"] or int(math.ceil(particles["cutoff"] / dy - 1e-9))
+    if layers * dy < particles["cutoff"] * (1.0 - 1e-9):
+        raise ConfigError(f"walls.layers = {layers}: {layers} rows of spacing {dy:.4g} do not fill the kernel "
+                          f"support rc = {particles['cutoff']:.4g} next to the wall: use 0 (automatic) or at least "
+                          f"{int(math.ceil(particles['cutoff'] / dy - 1e-9))}")
+    return {"walls": w["kind"], "wall_layers": layers}
 
 
 def _polymer(cfg, n, C2, dim):

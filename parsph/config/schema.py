@@ -191,6 +191,17 @@ SCHEMA: dict[str, dict[str, Param]] = {
                   ("none", "uniform", "sinusoidal", "reverse_poiseuille")),
         "magnitude": P(0.0, float, "L0/lambda_H^2", "g"),
     },
+    "walls": {
+        "kind": P("none", str, "-",
+                  "solid boundaries: 'none' (periodic in y); 'channel' = plane walls normal to y at y = 0 and y = Ly, "
+                  "the fluid filling the box between them, each wall `layers` lattice rows of fixed solid particles "
+                  "that carry the velocity, density and polymer stress extrapolated from the fluid (no slip, no "
+                  "penetration; docs/physics.md#walls); exclusive with Lees-Edwards shear (lees_edwards.shear_rate = 0)",
+                  ("none", "channel")),
+        "layers": P(0, int, "1", "solid lattice rows per wall; 0 = enough to fill the kernel support, ceil(rc/dy)"),
+        "velocity_bottom": P(0.0, float, "v0", "x velocity of the wall at y = 0 (plane Couette: the plates' speeds)"),
+        "velocity_top": P(0.0, float, "v0", "x velocity of the wall at y = Ly"),
+    },
     "output": {
         "timeseries_every": P(0.02, float, "lambda_H", "time-series interval (rounded to a whole number of steps)"),
         "snapshot_every": P(0.0, float, "lambda_H", "particle snapshot interval; 0 = none (see snapshot_times)"),

@@ -164,7 +164,7 @@ def ghost_split(nbr_start, nbr_rows, n_owned, split):
 
 @njit(cache=True)
 def build_full_list_sorted(x, n_owned, cell_of, owned_start, ghost_start, ghost_rows, n_cells, r_list,
-                           nbr_start, nbr_rows):
+                           nbr_start, nbr_rows, row_begin=0):
     """Verlet full list (deterministic mode); the inputs are those of build_half_list_sorted.
 
     Row i lists every other owned row and every ghost row within r_list, found in
@@ -172,6 +172,9 @@ def build_full_list_sorted(x, n_owned, cell_of, owned_start, ghost_start, ghost_
     rows. The entries come in cell order; sort_rows_by_gid puts them in the
     order that makes a gather kernel's sums independent of the storage order.
     Returns the number of entries, or -k as build_half_list_sorted does.
+    row_begin > 0: the list of rows [row_begin, n_owned) instead, entry range i - row_begin (the solid
+    rows' fluid neighbours: then n_owned is their end, owned_start the fluid's cells and the ghosts
+    the fluid ghosts).
     """
     dim = x.shape[1]
     r2max = r_list * r_list
@@ -180,8 +183,8 @@ def build_full_list_sorted(x, n_owned, cell_of, owned_start, ghost_start, ghost_
     nc2 = n_cells[2] if dim == 3 else 1
     k = 0
     overflow = False
-    for i in range(n_owned):
-        nbr_start[i] = k
+    for i in range(row_begin, n_owned):
+        nbr_start[i - row_begin] = k
         c = cell_of[i]
         if dim == 3:
             ca = c // (nc1 * nc2)
@@ -205,9 +208,25 @@ def build_full_list_sorted(x, n_owned, cell_of, owned_start, ghost_start, ghost_
                     k, full = append_or_count(x, ghost_start[cf], ghost_start[cf + 1], ghost_rows, -1, xi0, xi1,
                                               xi2, dim, r2max, nbr_rows, k, cap)
                     overflow |= full
-    nbr_start[n_owned] = k
+    nbr_start[n_owned - row_begin] = k
     if overflow:
         return -k
+    return k
+
+
+@njit(cache=True)
+def select_entries(nbr_start, nbr_rows, n_rows, row_kind, kind, out_start, out_rows):
+    """The sublist of the entries j of rows [0, n_rows) with row_kind[j] == kind, in order (out_rows needs
+    room for them); returns their number."""
+    k = 0
+    for i in range(n_rows):
+        out_start[i] = k
+        for e in range(nbr_start[i], nbr_start[i + 1]):
+            j = nbr_rows[e]
+            if row_kind[j] == kind:
+                out_rows[k] = j
+                k += 1
+    out_start[n_rows] = k
     return k
 
 

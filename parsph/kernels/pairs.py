@@ -1401,3 +1401,59 @@ def compute_field_laplacian_gather(rows, dim, n_owned, nbr_start, nbr_rows, rc, 
             F = pair_f(r2, inv_rc, f0, kernel_id)
             for c in range(n_comp):
                 out[i, c] += laplacian_pair(mass, F, rows[j, dim], rows[j, dim + 1 + c], rows[i, dim + 1 + c])
+
+
+# --- solid boundary particles (walls) -------------------------------------------------------
+
+@njit(cache=True, error_model="numpy")
+def extrapolate_solid_rows(x, v, rho, aux, s_begin, s_end, list_start, list_rows, wall_velocity, gravity, rc, cw,
+                           kernel_id, mass, inv_c2, rho_alone, n_tensor):
+    """The fields that solid rows s in [s_begin, s_end) carry for the fluid's pair terms, extrapolated from
+    their fluid neighbours f (entries list_start[s - s_begin] ... of list_rows) with the kernel weights
+    W_sf = W(r_sf) (Adami, Hu & Adams, J. Comput. Phys. 231, 7057, 2012):
+      v_s   = 2 U_s - sum_f v_f W_sf / sum_f W_sf               no slip and no penetration at the wall speed U_s;
+      rho_s = [sum_f rho_f W_sf + g_s . sum_f rho_f x_sf W_sf / c^2] / sum_f W_sf
+                                                                the pressure P = c^2 rho + const extrapolated,
+                                                                with the hydrostatic part of the body force g_s;
+      aux_s[:n_tensor] = sum_f aux_f W_sf / sum_f W_sf          the polymer stress (zero normal gradient).
+    A solid row with no fluid within rc gets U_s, rho_alone and 0. Sums in list order (particle-id order:
+    the same values on any decomposition). v [L/T], rho [M L^-D], gravity (rows, D) [L T^-2], inv_c2 = 1/c^2.
+    """
+    dim = x.shape[1]
+    rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
+    vs = np.zeros(dim)
+    ts = np.zeros(max(n_tensor, 1))
+    for s in range(s_begin, s_end):
+        row = s - s_begin
+        w_sum = 0.0
+        rho_sum = 0.0
+        head = 0.0  # g_s . sum_f rho_f x_sf W_sf
+        for a in range(dim):
+            vs[a] = 0.0
+        for c in range(n_tensor):
+            ts[c] = 0.0
+        for k in range(list_start[row], list_start[row + 1]):
+            f = list_rows[k]
+            r2 = distance2(x, s, f, dim)
+            if r2 >= rc2:
+                continue
+            W = density_pair(mass, r2, inv_rc, cw, kernel_id)  # m W: the mass cancels in the ratios
+            w_sum += W
+            rho_sum += rho[f] * W
+            for a in range(dim):
+                vs[a] += v[f, a] * W
+                head += gravity[row, a] * rho[f] * (x[s, a] - x[f, a]) * W
+            for c in range(n_tensor):
+                ts[c] += aux[f, c] * W
+        if w_sum > 0.0:
+            for a in range(dim):
+                v[s, a] = 2.0 * wall_velocity[row, a] - vs[a] / w_sum
+            rho[s] = (rho_sum + head * inv_c2) / w_sum
+            for c in range(n_tensor):
+                aux[s, c] = ts[c] / w_sum
+        else:
+            for a in range(dim):
+                v[s, a] = wall_velocity[row, a]
+            rho[s] = rho_alone
+            for c in range(n_tensor):
+                aux[s, c] = 0.0

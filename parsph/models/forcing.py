@@ -19,6 +19,10 @@ class BodyForce:
     def add_acceleration(self, state, n):
         forces.add_body_force(state.x, state.acc, n, self.kind_id, self.magnitude, self.box_height)
 
+    def acceleration_at(self, x, out):
+        """out += g at the positions x (rows, D): what a particle there would feel (the walls' hydrostatic term)."""
+        forces.add_body_force(x, out, x.shape[0], self.kind_id, self.magnitude, self.box_height)
+
 
 def forcing_of(d, cfg):
     """The body forces of cfg (a tuple; empty without one)."""
