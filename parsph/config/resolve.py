@@ -193,12 +193,16 @@ def _walls(cfg, particles, protocol):
                "energy.model = 'non_isothermal'": (en["model"] != "isothermal", "no wall temperature or heat flux yet"),
                "polymer.diffusion = true": (po["diffusion"], "no wall flux condition for the dumbbell number yet"),
                "sph.shifting > 0": (sph["shifting"] > 0.0, "shifting would push fluid into the wall"),
+               "sph.kernel = 'lucy'": (sph["kernel"] == "lucy",
+                                       "its pairing instability grows at the wall and fluid particles cross it within "
+                                       "a few hundred steps, measured; use sph.kernel = 'wendland_c2', or "
+                                       "--discretisation smooth, the one validated next to walls"),
                "polymer.stress_estimator = 'control_variate'": (
                    po["representation"] == "samples" and po["stress_estimator"] == "control_variate",
                    "its regression over the box assumes a homogeneous flow")}
     for what, (bad, why) in refused.items():
         if bad:
-            raise ConfigError(f"{what} does not work with walls.kind = 'channel' ({why}): leave it at its default")
+            raise ConfigError(f"{what} does not work with walls.kind = 'channel' ({why})")
     dy = particles["spacing"][1]
     layers = w["layers"] or int(math.ceil(particles["cutoff"] / dy - 1e-9))
     if layers * dy < particles["cutoff"] * (1.0 - 1e-9):
