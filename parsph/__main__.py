@@ -46,7 +46,8 @@ def _parser():
 EXPERIMENTS = {"sweep": "shear-rate sweep with its table and figures (what ./run shear runs)",
                "analyze": "the table and figures of a sweep folder or run folder, again",
                "startup": "start-up of shear against theory, from replicas",
-               "stability": "growth rates of lattice-scale modes of the sheared SPH lattice (linearised model)"}
+               "stability": "growth rates of lattice-scale modes of the sheared SPH lattice (linearised model)",
+               "channel": "start-up of Poiseuille and Couette flow between walls against the series solutions"}
 
 
 def main(argv=None):

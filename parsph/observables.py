@@ -79,6 +79,10 @@ def observables(state, box, rates, models, comm, d, step, wall_seconds):
     rho_min = comm.allreduce_min(float(rho.min()) if n else math.inf)
     rho_max = comm.allreduce_max(float(rho.max()) if n else -math.inf)
     N = d.n_particles
+    walls = {}
+    if rates.walls is not None:  # the force on each body from the pair terms of the last rate evaluation
+        forces = rates.wall_forces()
+        walls = {"wall_force": forces, "wall_shear_stress": forces[:, 0] / rates.walls.area}
     QQ = s[:D2].reshape(D, D) / N
     var_model = t_sq / N - (t_sum / N) ** 2
     var_raw = r_sq / N - (r_sum / N) ** 2
@@ -104,5 +108,5 @@ def observables(state, box, rates, models, comm, d, step, wall_seconds):
         "pressure_kinetic": kin / V, "pressure_conservative": vir_c / V + rates.left_out_stress(),
         "pressure_friction": vir_v / V,
         "density_min": rho_min, "density_max": rho_max,
-        "n_particles": n_global, "wall_seconds": wall_seconds,
+        "n_particles": n_global, "wall_seconds": wall_seconds, **walls,
     }

@@ -8,7 +8,7 @@ Sources, each read where it is defined, so a page cannot drift from the code:
                     choices), the SI and reduced input groups, the discretisation presets,
                     and what `python -m parsph check` prints for the defaults;
                     RESTART_MAY_CHANGE of parsph/io/restart.py (read from the source);
-  output.md         parsph.io.schema: TIMESERIES, SNAPSHOT, SNAPSHOT_OPTIONAL (name, units,
+  output.md         parsph.io.schema: TIMESERIES, TIMESERIES_WALLS, SNAPSHOT, SNAPSHOT_OPTIONAL (name, units,
                     description, shape); the fields of parsph.config.Derived (the time
                     series' `parameters` group); the constants of parsph/io/particles.py
                     and the module docstring of parsph/io/checkpoint.py (read from the
@@ -314,6 +314,10 @@ def _timeseries_section():
         dtype = "int64" if name in schema.TIMESERIES_INTEGER else "float64"
         rows.append([_code(name), _timeseries_shape(name), dtype, _cell(units), _cell(desc)])
     out += _table(["dataset", "shape", "type", "units", "description"], rows)
+    out += ["", "With walls (`walls.kind`), also (B solid bodies):", ""]
+    out += _table(["dataset", "shape", "type", "units", "description"],
+                  [[_code(name), "(n, B, D)" if name == "wall_force" else "(n, B)", "float64", _cell(units), _cell(desc)]
+                   for name, (units, desc) in schema.TIMESERIES_WALLS.items()])
     out += [
         "",
         "Root attributes: `schema` (`\"parsph.timeseries\"`), `schema_version`, `parsph_version`, "

@@ -55,6 +55,7 @@ class TimeSeriesOutput:
                  if k != "si" and v is not None}
         flush = sim.cfg["output"]["flush_seconds"]
         root = {"run_id": sim.run_id, "n_ranks": sim.comm.size}
+        bodies = sim.walls.n_bodies if sim.walls is not None else 0
         if sim.restart_attrs is not None:
             a = sim.restart_attrs
             n_rows = int(a["timeseries_rows"]) if "timeseries_rows" in a else None
@@ -65,7 +66,7 @@ class TimeSeriesOutput:
             if not start_new:
                 self.writer = TimeSeriesWriter(path, sim.dim, toml_text, attrs, flush,
                                                resume={"step": sim.step, "rows": n_rows, "run_id": sim.run_id,
-                                                       "last_step": last_step})
+                                                       "last_step": last_step}, bodies=bodies)
                 self.new_series = False
                 for k in self.rows:
                     self.rows[k] = list(self.writer.kept[k])
@@ -82,7 +83,7 @@ class TimeSeriesOutput:
             self.warnings.append(f"this restart starts a new time series at step {sim.step} (t = {sim.time:.6g}); "
                                  f"the rows before it are in the time series of the checkpoint's run {sim.run_id}")
             root["first_step"] = sim.step
-        self.writer = TimeSeriesWriter(path, sim.dim, toml_text, attrs, flush, root_attrs=root)
+        self.writer = TimeSeriesWriter(path, sim.dim, toml_text, attrs, flush, root_attrs=root, bodies=bodies)
 
     def position(self):
         """(rows on disk, step of the last) for the checkpoint, or the restart's (other ranks: None)."""

@@ -43,14 +43,27 @@ TIMESERIES = {
     "wall_seconds": ("s", "wall-clock seconds since the run started"),
 }
 
+# written when the run has walls (walls.kind != 'none'); B = the number of solid bodies (channel: 2,
+# bottom then top)
+TIMESERIES_WALLS = {
+    "wall_force": ("rho0 L0^(D+1) / lambda_H^2", "force of the fluid on each solid body (pressure, polymer and "
+                   "friction pair terms; 2D: per unit depth L0), shape (n, B, D); channel: [bottom, top]"),
+    "wall_shear_stress": ("rho0 v0^2", "x force of the fluid on each wall over its area, shape (n, B); the "
+                          "steady plane Couette value is +-eta U/H"),
+}
+
 # rank of one time-series row beyond the scalar: 1 = (D,), 2 = (D, D); integer datasets
 TIMESERIES_ROW_RANK = {"polymer_stress": 2, "polymer_stress_raw": 2, "QQ_mean": 2, "momentum": 1, "pressure_kinetic": 2,
                        "pressure_conservative": 2, "pressure_friction": 2}
 TIMESERIES_INTEGER = ("step", "n_particles")
 
 
-def timeseries_row_shape(name, dim):
-    """Shape of one row of time-series dataset `name` in `dim` dimensions."""
+def timeseries_row_shape(name, dim, bodies=0):
+    """Shape of one row of time-series dataset `name` in `dim` dimensions (with `bodies` solid bodies)."""
+    if name == "wall_force":
+        return (bodies, dim)
+    if name == "wall_shear_stress":
+        return (bodies,)
     return (dim,) * TIMESERIES_ROW_RANK.get(name, 0)
 
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..version import __version__
 from ..errors import CheckpointError
-from .schema import SCHEMA_VERSION, TIMESERIES, TIMESERIES_INTEGER, timeseries_row_shape
+from .schema import SCHEMA_VERSION, TIMESERIES, TIMESERIES_INTEGER, TIMESERIES_WALLS, timeseries_row_shape
 
 
 class TimeSeriesError(CheckpointError):
@@ -44,8 +44,11 @@ class TimeSeriesWriter:
     count was checked against the checkpoint.
     """
 
-    def __init__(self, path, dim, config_toml, derived_attrs, flush_seconds=10.0, root_attrs=None, resume=None):
+    def __init__(self, path, dim, config_toml, derived_attrs, flush_seconds=10.0, root_attrs=None, resume=None,
+                 bodies=0):
         self.path = path
+        # bodies > 0: the run has walls, and its rows the datasets of TIMESERIES_WALLS
+        self.names = dict(TIMESERIES, **(TIMESERIES_WALLS if bodies else {}))
         self.flush_seconds = flush_seconds
         self.rows = []
         self.last_flush = time.monotonic()
@@ -70,8 +73,8 @@ class TimeSeriesWriter:
             par = f.create_group("parameters")
             for k, v in derived_attrs.items():
                 par.attrs[k] = v
-            for name, (units, desc) in TIMESERIES.items():
-                shape = timeseries_row_shape(name, dim)
+            for name, (units, desc) in self.names.items():
+                shape = timeseries_row_shape(name, dim, bodies)
                 dtype = np.int64 if name in TIMESERIES_INTEGER else np.float64
                 ds = f.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape, dtype=dtype,
                                       chunks=(512,) + shape)
@@ -85,7 +88,7 @@ class TimeSeriesWriter:
         kept = check_resumable(self.path, dim, step, n_rows, last_step, run_id)
         keep = len(kept["step"])
         with _open(self.path, "a") as f:
-            for name in TIMESERIES:
+            for name in self.names:
                 f[name].resize(keep, axis=0)
         self.verified = n_rows is not None
         return kept
@@ -120,7 +123,7 @@ class TimeSeriesWriter:
         with _open(self.path, "a") as f:
             n0 = f["step"].shape[0]
             n1 = n0 + len(self.rows)
-            for name in TIMESERIES:
+            for name in self.names:
                 ds = f[name]
                 ds.resize(n1, axis=0)
                 ds[n0:n1] = np.asarray([r[name] for r in self.rows])
@@ -154,7 +157,8 @@ def check_resumable(path, dim, step, n_rows=None, last_step=None, run_id=None):
                                   f"would mix two runs")
         try:
             steps = f["step"][()]
-            lengths = {f[name].shape[0] for name in TIMESERIES}
+            present = [name for name in dict(TIMESERIES, **TIMESERIES_WALLS) if name in f]
+            lengths = {f[name].shape[0] for name in present}
         except (OSError, KeyError) as e:
             raise TimeSeriesError(f"{path} is damaged ({e})") from None
         if len(lengths) != 1:
@@ -180,7 +184,7 @@ def check_resumable(path, dim, step, n_rows=None, last_step=None, run_id=None):
                     + (f"after step {after}" if after is not None else "from the start")
                     + f" up to step {last_step} are missing ({keep - have} rows)")
         try:
-            kept = {name: f[name][:keep] for name in TIMESERIES}
+            kept = {name: f[name][:keep] for name in present}
         except OSError as e:
             raise TimeSeriesError(f"{path} is damaged ({e})") from None
     return kept
