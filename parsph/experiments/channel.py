@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Newtonian channel flows between walls against their series solutions: docs/validation.md#walls-and-channel-flows.
 
-usage: python -m parsph channel [--case poiseuille|couette|all] [--sides 20,40,80] [--out DIR]
+usage: python -m parsph channel [--case poiseuille|couette|all] [--sides 40,80] [--out DIR]
        mpiexec -n P python -m parsph channel ...   (the same runs on P ranks)
 
 Start-up from rest of plane Poiseuille flow (a uniform body force g, walls at rest) and of plane Couette
@@ -113,7 +113,7 @@ def table(results):
 def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m parsph channel", description=__doc__.split("\n")[0])
     p.add_argument("--case", default="all", choices=("poiseuille", "couette", "all"))
-    p.add_argument("--sides", default="20,40,80", help="particles per side, comma-separated (default 20,40,80)")
+    p.add_argument("--sides", default="40,80", help="particles per side, comma-separated (default 40,80)")
     p.add_argument("--out", default="runs/channel", help="folder of channel.txt (default runs/channel)")
     args = p.parse_args(argv)
     try:
