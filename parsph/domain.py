@@ -148,6 +148,7 @@ class SlabDomain:
         self.n_solid = 0
         self.solid_x_build = np.zeros((0, dim))
         self.solid_velocity = np.zeros((0, dim))
+        self.solid_surface = np.zeros((0, dim + 1))
         self.ghost_body = np.zeros(0, np.int64)
         self.solid_start = np.zeros(1, np.int64)
         self.solid_rows = np.zeros(0, np.int32)
@@ -334,7 +335,7 @@ class SlabDomain:
         body_all = [np.full(n, -1, np.int64), np.full(self.n_halo, -1, np.int64)]
         n_rows = n + self.n_halo
         if self.walls is not None:  # this rank's solid rows, then copied like every other row
-            sx, sgid, sbody, svel = self.walls.rows_of_rank(comm.rank, comm.size, step)
+            sx, sgid, sbody, svel, self.solid_surface = self.walls.rows_of_rank(comm.rank, comm.size, step)
             self.n_solid = len(sgid)
             self.solid_x_build, self.solid_velocity = sx, svel
             state.reserve(n_rows + self.n_solid)

@@ -144,7 +144,7 @@ class Rates:
         for force in self.models.forcing:  # g(y) at each solid row: the forcing's acceleration there
             force.acceleration_at(st.x[first:end], gravity)
         pairs.extrapolate_solid_rows(st.x, st.v_pred, st.rho_pred, st.aux, first, end, dom.solid_start,
-                                     dom.solid_rows, dom.solid_velocity, gravity, d.cutoff, self.cw, self.kernel_id,
+                                     dom.solid_rows, dom.solid_velocity, dom.solid_surface, gravity, d.cutoff, self.cw, self.kernel_id,
                                      d.mass, 1.0 / d.C5, d.rho0, st.aux_width)
         dom.copy_images(st)
 

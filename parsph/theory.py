@@ -365,3 +365,39 @@ def channel_wall_shear_stress(eta, H, g=0.0, u_bottom=0.0, u_top=0.0, rho=1.0):
     slope_bottom = (u_top - u_bottom) / H + g * H / (2.0 * nu)
     slope_top = (u_top - u_bottom) / H - g * H / (2.0 * nu)
     return eta * slope_bottom, -eta * slope_top
+
+
+def oldroyd_b_channel_startup(y, t, H, rho, eta_s, eta_p, lam, g, n_modes=400):
+    """Start-up from rest of plane Poiseuille flow of an Oldroyd-B fluid (Waters & King, Rheol. Acta 9, 345,
+    1970): u_x(y, t) [L0/lambda_H] and the polymer shear stress tau_xy(y, t) [rho0 v0^2] between no-slip
+    walls at y = 0 and H at rest, under the body force g [L0/lambda_H^2] switched on at t = 0.
+
+    Unidirectional flow: rho du/dt = rho g + eta_s u'' + dtau/dy, lam dtau/dt + tau = eta_p u' (the shear
+    component of the upper-convected model; the normal stresses do not act back on u). In the modes
+    u = sum_n u_n sin(k_n y), tau = sum_n s_n cos(k_n y), k_n = n pi/H (n odd: g's sine series
+    4 g/(n pi)), each mode is a linear 2 x 2 system
+      du_n/dt = g_n - nu_s k^2 u_n - (k/rho) s_n,   ds_n/dt = (eta_p k u_n - s_n)/lam,
+    solved here exactly from rest: the steady amplitudes g_n/(nu k^2), eta_p k u_n^steady (nu = (eta_s +
+    eta_p)/rho) minus the decay of the initial deviation by the 2 x 2 matrix exponential (eigenvalues
+    real or complex: the damped oscillation of the centre-line velocity). t: a number >= 0.
+    """
+    y = np.asarray(y, dtype=float)
+    if not (H > 0 and rho > 0 and eta_s >= 0 and eta_p >= 0 and lam > 0 and eta_s + eta_p > 0):
+        raise ValueError("H, rho, lam > 0, eta_s, eta_p >= 0 with eta_s + eta_p > 0")
+    if not (np.isfinite(t) and t >= 0):
+        raise ValueError(f"t = {t!r}: give t >= 0 [lambda_H]")
+    n = 2 * np.arange(n_modes) + 1.0
+    k = n * math.pi / H
+    g_n = 4.0 * g / (n * math.pi)
+    u_steady = g_n * rho / ((eta_s + eta_p) * k * k)
+    s_steady = eta_p * k * u_steady
+    u_n = np.empty(n_modes)
+    s_n = np.empty(n_modes)
+    for m in range(n_modes):
+        M = np.array([[-eta_s / rho * k[m] ** 2, -k[m] / rho], [eta_p * k[m] / lam, -1.0 / lam]])
+        w, V = np.linalg.eig(M.astype(complex))
+        deviation = np.linalg.solve(V, np.array([-u_steady[m], -s_steady[m]], complex))
+        now = (V @ (np.exp(w * t) * deviation)).real
+        u_n[m] = u_steady[m] + now[0]
+        s_n[m] = s_steady[m] + now[1]
+    return np.sin(np.multiply.outer(y, k)) @ u_n, np.cos(np.multiply.outer(y, k)) @ s_n

@@ -1405,33 +1405,53 @@ def compute_field_laplacian_gather(rows, dim, n_owned, nbr_start, nbr_rows, rc, 
 
 # --- solid boundary particles (walls) -------------------------------------------------------
 
+# damping of the slopes of the stress fit, relative to sum_f W rc^2 (a solid row far in the wall sees one or
+# two rows of fluid: its slope normal to them is undetermined, and the damped fit falls back to the mean)
+STRESS_FIT_DAMPING = 1e-3
+
+
 @njit(cache=True, error_model="numpy")
-def extrapolate_solid_rows(x, v, rho, aux, s_begin, s_end, list_start, list_rows, wall_velocity, gravity, rc, cw,
-                           kernel_id, mass, inv_c2, rho_alone, n_tensor):
+def extrapolate_solid_rows(x, v, rho, aux, s_begin, s_end, list_start, list_rows, wall_velocity, surface, gravity, rc,
+                           cw, kernel_id, mass, inv_c2, rho_alone, n_tensor):
     """The fields that solid rows s in [s_begin, s_end) carry for the fluid's pair terms, extrapolated from
     their fluid neighbours f (entries list_start[s - s_begin] ... of list_rows) with the kernel weights
-    W_sf = W(r_sf) (Adami, Hu & Adams, J. Comput. Phys. 231, 7057, 2012):
-      v_s   = 2 U_s - sum_f v_f W_sf / sum_f W_sf               no slip and no penetration at the wall speed U_s;
+    W_sf = W(r_sf) (after Adami, Hu & Adams, J. Comput. Phys. 231, 7057, 2012):
+      v_s   = U_s + (vbar - U_s) phi_s/phibar,  vbar = sum_f v_f W_sf / sum_f W_sf, phibar = sum_f phi_f W_sf /
+              sum_f W_sf, with phi the signed distance from the body's surface (> 0 in the fluid): the line
+              through U_s at the surface and the fluid's mean velocity at its mean distance, continued into
+              the wall (no slip and no penetration, exact for a velocity linear in the distance; Adami's
+              2 U_s - vbar is the case phi_s = -phibar, first order: measured 1 % slip in Oldroyd-B Poiseuille
+              flow at 40 x 40);
       rho_s = [sum_f rho_f W_sf + g_s . sum_f rho_f x_sf W_sf / c^2] / sum_f W_sf
                                                                 the pressure P = c^2 rho + const extrapolated,
                                                                 with the hydrostatic part of the body force g_s;
-      aux_s[:n_tensor] = sum_f aux_f W_sf / sum_f W_sf          the polymer stress (zero normal gradient).
+      aux_s[:n_tensor] = a, the value at x_s of the linear fit a + b.(x - x_s) of the polymer stress
+                         that minimises sum_f W_sf (aux_f - a - b.x_fs)^2 + damping |b|^2 (a stress that
+                         varies linearly across the wall, as in channel flow, is continued exactly; the
+                         plain mean would leave the wall's stress at the fluid's mean, measured 1.7 %
+                         too fast in Oldroyd-B Poiseuille flow at 40 x 40).
     A solid row with no fluid within rc gets U_s, rho_alone and 0. Sums in list order (particle-id order:
-    the same values on any decomposition). v [L/T], rho [M L^-D], gravity (rows, D) [L T^-2], inv_c2 = 1/c^2.
+    the same values on any decomposition). v [L/T], rho [M L^-D], gravity (rows, D) [L T^-2], inv_c2 = 1/c^2;
+    surface (rows, D + 1): the solid row's body surface as a plane phi(x) = n.x - offset, [n | offset].
     """
     dim = x.shape[1]
     rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
     vs = np.zeros(dim)
-    ts = np.zeros(max(n_tensor, 1))
+    p = np.zeros(dim + 1)
+    M = np.zeros((dim + 1, dim + 1))
+    R = np.zeros((dim + 1, max(n_tensor, 1)))
     for s in range(s_begin, s_end):
         row = s - s_begin
         w_sum = 0.0
         rho_sum = 0.0
         head = 0.0  # g_s . sum_f rho_f x_sf W_sf
+        phi_sum = 0.0
+        phi_s = -surface[row, dim]
         for a in range(dim):
-            vs[a] = 0.0
-        for c in range(n_tensor):
-            ts[c] = 0.0
+            phi_s += surface[row, a] * x[s, a]
+        vs[:] = 0.0
+        M[:, :] = 0.0
+        R[:, :] = 0.0
         for k in range(list_start[row], list_start[row + 1]):
             f = list_rows[k]
             r2 = distance2(x, s, f, dim)
@@ -1440,20 +1460,61 @@ def extrapolate_solid_rows(x, v, rho, aux, s_begin, s_end, list_start, list_rows
             W = density_pair(mass, r2, inv_rc, cw, kernel_id)  # m W: the mass cancels in the ratios
             w_sum += W
             rho_sum += rho[f] * W
+            p[0] = 1.0
+            phi_f = -surface[row, dim]
+            for a in range(dim):
+                phi_f += surface[row, a] * x[f, a]
+            phi_sum += phi_f * W
             for a in range(dim):
                 vs[a] += v[f, a] * W
                 head += gravity[row, a] * rho[f] * (x[s, a] - x[f, a]) * W
-            for c in range(n_tensor):
-                ts[c] += aux[f, c] * W
+                p[a + 1] = x[f, a] - x[s, a]
+            for a in range(dim + 1):
+                for b in range(dim + 1):
+                    M[a, b] += W * p[a] * p[b]
+                for c in range(n_tensor):
+                    R[a, c] += W * p[a] * aux[f, c]
         if w_sum > 0.0:
+            ratio = phi_s / phi_sum * w_sum  # phi_s / phibar (phibar > 0: the fluid lies on its side)
             for a in range(dim):
-                v[s, a] = 2.0 * wall_velocity[row, a] - vs[a] / w_sum
+                v[s, a] = wall_velocity[row, a] + (vs[a] / w_sum - wall_velocity[row, a]) * ratio
             rho[s] = (rho_sum + head * inv_c2) / w_sum
+            for a in range(1, dim + 1):
+                M[a, a] += STRESS_FIT_DAMPING * w_sum * rc2
+            solve_in_place(M, R, dim + 1, n_tensor)
             for c in range(n_tensor):
-                aux[s, c] = ts[c] / w_sum
+                aux[s, c] = R[0, c]
         else:
             for a in range(dim):
                 v[s, a] = wall_velocity[row, a]
             rho[s] = rho_alone
             for c in range(n_tensor):
                 aux[s, c] = 0.0
+
+
+@njit(inline="always")
+def solve_in_place(M, R, n, m):
+    """R[:n, :m] <- M^-1 R by Gaussian elimination with partial pivoting (M[:n, :n] is overwritten; for
+    the small symmetric positive definite systems of the stress fit)."""
+    for col in range(n):
+        pivot = col
+        for r in range(col + 1, n):
+            if abs(M[r, col]) > abs(M[pivot, col]):
+                pivot = r
+        if pivot != col:
+            for c in range(n):
+                M[col, c], M[pivot, c] = M[pivot, c], M[col, c]
+            for c in range(m):
+                R[col, c], R[pivot, c] = R[pivot, c], R[col, c]
+        for r in range(col + 1, n):
+            factor = M[r, col] / M[col, col]
+            for c in range(col, n):
+                M[r, c] -= factor * M[col, c]
+            for c in range(m):
+                R[r, c] -= factor * R[col, c]
+    for col in range(n - 1, -1, -1):
+        for c in range(m):
+            total = R[col, c]
+            for k in range(col + 1, n):
+                total -= M[col, k] * R[k, c]
+            R[col, c] = total / M[col, col]

@@ -44,6 +44,11 @@ class ChannelWalls:
         self.gid = self.gid_base + np.arange(self.n_solid, dtype=np.int64)
         self.velocity = np.zeros((self.n_solid, self.dim))
         self.velocity[:, 0] = self.wall_speed[self.body]
+        # each solid particle's body surface as a plane [n | offset], phi = n.x - offset > 0 in the fluid:
+        # bottom phi = y, top phi = Ly - y
+        self.surface = np.zeros((self.n_solid, self.dim + 1))
+        self.surface[:, 1] = np.where(self.body == 0, 1.0, -1.0)
+        self.surface[:, self.dim] = np.where(self.body == 0, 0.0, -self.lengths[1])
 
     @property
     def n_bodies(self):
@@ -55,7 +60,7 @@ class ChannelWalls:
         return float(np.prod(self.lengths) / self.lengths[1])
 
     def rows_of_rank(self, rank, size, step):
-        """The solid rows rank `rank` of `size` holds at `step`: (x, gid, body, velocity).
+        """The solid rows rank `rank` of `size` holds at `step`: (x, gid, body, velocity, surface).
 
         The bottom wall lies next to the first slab and the top wall next to the last (their particles
         are nearer to no other slab than the halo width, as the slabs are at least that thick)."""
@@ -64,7 +69,8 @@ class ChannelWalls:
             keep |= self.body == 0
         if rank == size - 1:
             keep |= self.body == 1
-        return self.positions(step)[keep], self.gid[keep], self.body[keep], self.velocity[keep]
+        return (self.positions(step)[keep], self.gid[keep], self.body[keep], self.velocity[keep],
+                self.surface[keep])
 
     def positions(self, step):
         """Every solid particle's position at integer step: x0 + U t, x in [0, Lx) (a closed form, never
