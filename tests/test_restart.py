@@ -29,7 +29,10 @@ FULL_MODEL = ("energy.model=non_isothermal", "energy.c_v_reduced=50.0", "energy.
 # the solvent of ./run shear (python -m parsph sweep --discretisation smooth) with the noisy sample dumbbells
 # (the conformation tensor's restart is tested in test_conformation.py)
 SMOOTH = ("fluid.pressure_offset=100.0", "sph.density=summation", "sph.subtract_mean_stress=true", "run.seed=3")
-MODELS = {"paper": (), "full": FULL_MODEL, "smooth": SMOOTH}
+# walls (issue 16): Poiseuille under g with a moving top wall; the solid particles are placed anew, not stored
+CHANNEL = ("lees_edwards.shear_rate=0.0", "walls.kind=channel", "sph.kernel=wendland_c2", "sph.density=summation",
+           "body_force.kind=uniform", "body_force.magnitude=2.0", "walls.velocity_top=0.5", "run.seed=5")
+MODELS = {"paper": (), "full": FULL_MODEL, "smooth": SMOOTH, "channel": CHANNEL}
 
 
 def present(sim):
@@ -62,13 +65,13 @@ def timeseries(path):
         return {k: f[k][()] for k in TIMESERIES}
 
 
-@pytest.mark.parametrize("model", ["paper", "full", "smooth"])
+@pytest.mark.parametrize("model", ["paper", "full", "smooth", "channel"])
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("deterministic", [True, False], ids=["deterministic", "half-lists"])
 def test_restart_equals_uninterrupted_run_bitwise(ranks, shared_tmp_path, deterministic, dim, model):
     """N steps, checkpoint, restart, N steps == 2N steps, bitwise, on the same rank count (both modes;
     the paper's model and the full model with every option of issue 4)."""
-    if model in ("full", "smooth") and dim == 3 and not deterministic:
+    if model in ("full", "smooth", "channel") and dim == 3 and not deterministic:
         pytest.skip("one 3D case of this model (deterministic) is enough")
     N = 60
     extra = MODELS[model]
@@ -102,7 +105,7 @@ def _subcomm(comm, size):
 @pytest.mark.parametrize("writers, readers", [
     pytest.param(2, 1, marks=pytest.mark.mpi(min_size=2)), pytest.param(1, 2, marks=pytest.mark.mpi(min_size=2)),
     pytest.param(2, 3, marks=pytest.mark.mpi3), pytest.param(3, 1, marks=pytest.mark.mpi3)])
-@pytest.mark.parametrize("model", ["paper", "full", "smooth"])
+@pytest.mark.parametrize("model", ["paper", "full", "smooth", "channel"])
 def test_restart_on_another_rank_count(comm, shared_tmp_path, writers, readers, model):
     """Checkpoint on `writers` ranks, continue on `readers`: equals the uninterrupted run to 1e-10."""
     extra = MODELS[model]

@@ -117,13 +117,16 @@ def test_a_particle_through_the_wall_stops_the_run_with_its_id():
 
 @pytest.mark.mpi(min_size=2)
 @pytest.mark.mpi3
-def test_channel_on_several_ranks_equals_one_rank(comm):
+@pytest.mark.parametrize("dim", [2, 3])
+def test_channel_on_several_ranks_equals_one_rank(comm, dim):
     """Poiseuille under g with a moving top wall, deterministic mode: 300 steps on P ranks equal one rank
-    bitwise per particle id, and so do the wall forces."""
+    bitwise per particle id, and so do the wall forces (2D, and 3D with a z period)."""
     from mpi4py import MPI
     from util import gather_state
+    shape = [] if dim == 2 else ["box.dim=3", f"box.lengths=[{H}, {H}, 0.75]", f"sph.n_particles={12 * 12 * 9}",
+                                 f"sph.cutoff={3.0 / 12}", f"sph.skin={0.5 / 12}"]
     cfg = channel(24, ["body_force.kind=uniform", "body_force.magnitude=0.8", "walls.velocity_top=0.5",
-                       "run.deterministic=true"])
+                       "run.deterministic=true", *shape])
     ref = Simulation(cfg, comm=MPI.COMM_SELF, **quiet)
     par = Simulation(cfg, comm=comm, **quiet)
     for _ in range(3):
@@ -133,3 +136,83 @@ def test_channel_on_several_ranks_equals_one_rank(comm):
     a, b = gather_state(ref), gather_state(par)
     assert par.domain.n_builds == ref.domain.n_builds > 3
     assert all(np.array_equal(a[f], b[f]) for f in ("gid", "x", "v", "rho", "acc"))
+
+
+def finite_difference_oldroyd_b(t_end, H, rho, eta_s, eta_p, lam, g, cells=200, steps=4000):
+    """Start-up of Oldroyd-B Poiseuille flow by Crank-Nicolson on a staggered grid (u at the nodes,
+    tau_xy between them): an independent check of theory.oldroyd_b_channel_startup. Returns u(H/2, t_end)."""
+    h = H / cells
+    nu, nu_ = cells - 1, cells  # interior velocity nodes, stress cells
+    A = np.zeros((nu + nu_, nu + nu_))
+    for i in range(nu):  # du_i/dt = g + (eta_s/rho) (u_{i+1} - 2 u_i + u_{i-1})/h^2 + (tau_{i+1/2} - tau_{i-1/2})/(rho h)
+        A[i, i] = -2.0 * eta_s / (rho * h * h)
+        if i > 0:
+            A[i, i - 1] = eta_s / (rho * h * h)
+        if i < nu - 1:
+            A[i, i + 1] = eta_s / (rho * h * h)
+        A[i, nu + i + 1] = 1.0 / (rho * h)
+        A[i, nu + i] = -1.0 / (rho * h)
+    for c in range(nu_):  # dtau_c/dt = (eta_p (u_{c+1} - u_c)/h - tau_c)/lam, u = 0 at the walls
+        if c < nu:
+            A[nu + c, c] += eta_p / (lam * h)
+        if c > 0:
+            A[nu + c, c - 1] -= eta_p / (lam * h)
+        A[nu + c, nu + c] = -1.0 / lam
+    b = np.zeros(nu + nu_)
+    b[:nu] = g
+    dt = t_end / steps
+    eye = np.eye(nu + nu_)
+    step = np.linalg.solve(eye - 0.5 * dt * A, eye + 0.5 * dt * A)
+    forcing = np.linalg.solve(eye - 0.5 * dt * A, dt * b)
+    z = np.zeros(nu + nu_)
+    for _ in range(steps):
+        z = step @ z + forcing
+    return z[cells // 2 - 1]
+
+
+@pytest.mark.parametrize("t", [0.25, 0.5, 1.5])
+def test_oldroyd_b_reference_against_finite_differences(t):
+    """The mode solution against an independent Crank-Nicolson solution (E = 1, beta = 0.5), and its
+    Newtonian limit against channel_startup_profile."""
+    H, rho, eta_s, eta_p, lam, g = 1.0, 1.0, 0.5, 0.5, 1.0, 8.0
+    u_modes = theory.oldroyd_b_channel_startup([0.5], t, H, rho, eta_s, eta_p, lam, g)[0][0]
+    assert u_modes == pytest.approx(finite_difference_oldroyd_b(t, H, rho, eta_s, eta_p, lam, g), rel=2e-4)
+    newtonian = theory.oldroyd_b_channel_startup([0.3, 0.5], t, H, rho, 1.0, 0.0, lam, g)[0]
+    assert np.allclose(newtonian, theory.channel_startup_profile(np.array([0.3, 0.5]), t, H, 1.0, g=g), rtol=1e-6)
+
+
+def test_oldroyd_b_poiseuille_startup_conformation():
+    """Oldroyd-B (conformation tensor) start-up at E = lam eta/(rho H^2) = 1, beta = eta_s/eta = 0.5,
+    Re = Wi = 1: the centre-line velocity within 2 % of u_steady of Waters & King's solution at every
+    0.05 lambda_H to t = 3 (its overshoot to 1.56 u_steady at t = 0.46 and the damped oscillation), and
+    the overshoot's height and time within 2 %."""
+    side = 40
+    eta_s, eta_p, C2, g = 0.5, 0.5, 0.1, 8.0
+    sim = Simulation(channel(side, ["polymer.stress_feedback=true", f"fluid.eta={eta_s}", f"polymer.C2={C2}",
+                                    f"polymer.C4={eta_p / C2 ** 2}", "body_force.kind=uniform",
+                                    f"body_force.magnitude={g}"]), **quiet)
+    assert sim.cfg["polymer"]["representation"] == "conformation" and sim.d.eta_p == pytest.approx(eta_p)
+    u_steady = g * H * H / (8.0 * (eta_s + eta_p))
+    times, measured, exact = [], [], []
+    for k in range(1, 301):
+        t = 0.01 * k
+        sim.advance(int(round(t / sim.dt)) - sim.step)
+        y, u = row_profile(sim, side)
+        times.append(sim.time)
+        measured.append(u[side // 2 - 1:side // 2 + 1].mean())
+        exact.append(theory.oldroyd_b_channel_startup(y[side // 2 - 1:side // 2 + 1], sim.time, H, 1.0, eta_s,
+                                                      eta_p, 1.0, g)[0].mean())
+    times, measured, exact = np.array(times), np.array(measured), np.array(exact)
+    assert np.max(np.abs(measured - exact)) < 0.02 * u_steady
+    peak_measured, peak_exact = peak(times, measured), peak(times, exact)
+    assert peak_exact[1] / u_steady > 1.5  # a clear overshoot
+    assert peak_measured[1] == pytest.approx(peak_exact[1], rel=0.02)
+    assert peak_measured[0] == pytest.approx(peak_exact[0], rel=0.02)
+
+
+def peak(t, u):
+    """(time, value) of the maximum of samples u(t): the vertex of the parabola through the largest sample
+    and its two neighbours."""
+    i = int(np.argmax(u))
+    a, b, c = np.polyfit(t[i - 1:i + 2], u[i - 1:i + 2], 2)
+    return -b / (2 * a), c - b * b / (4 * a)

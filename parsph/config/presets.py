@@ -17,7 +17,8 @@ K = 8, shared noise keeps the lattice exact but leaves the box with 8 realisatio
 80 lambda_H), while independent noise is accurate at Wi = 1 and disorders the lattice from Wi ~ 5
 (docs/validation.md#sample-dumbbells-that-push-on-the-flow).
 Keys a model refuses are left out: the mean-stress subtraction and the control variate with the
-energy equation, polymer diffusion or walls, the pressure offset with the ideal solvent.
+energy equation, polymer diffusion or walls; the pressure offset with the ideal solvent. Next to walls,
+sample dumbbells keep a tenth of the background pressure (WALL_SAMPLES_BACKGROUND_FRACTION).
 """
 from __future__ import annotations
 
@@ -37,6 +38,12 @@ SMOOTH_CONFORMATION_DIFFUSION_NUMBER = 0.15625
 KERNEL_SCALED_DIFFUSIVITY = object()
 # the value that stands for "c_s^2 rho0 of the configuration as the preset makes it"
 NO_BACKGROUND_PRESSURE = object()
+# sample dumbbells next to walls: a background pressure of this fraction of c_s^2 rho0 is kept. Their
+# stress noise disorders the particles without one (K = 8, independent noise, Oldroyd-B Poiseuille flow at
+# 40 x 40: a particle crossed the wall at t = 2.9); with the whole c_s^2 rho0 the transient is 2 % off
+# (the conformation tensor too), with 0.1 of it 0.95 % (conformation tensor), measured
+WALL_SAMPLES_BACKGROUND_FRACTION = 0.1
+WALL_SAMPLES_BACKGROUND_PRESSURE = object()
 PRESETS = {
     "paper": {},
     "smooth": {"polymer.representation": "conformation", "fluid.pressure_offset": NO_BACKGROUND_PRESSURE,
@@ -54,8 +61,11 @@ def _applicable(values, cfg):
     drop = set()
     if final("polymer.representation") == "conformation":
         drop.add("polymer.stress_estimator")  # no sample noise to reduce
-    if final("energy.model") != "isothermal" or final("polymer.diffusion") or cfg.get("walls", {}).get("kind", "none") != "none":
+    walls = cfg.get("walls", {}).get("kind", "none") != "none"
+    if final("energy.model") != "isothermal" or final("polymer.diffusion") or walls:
         drop |= {"sph.subtract_mean_stress", "polymer.stress_estimator"}
+    if walls and final("polymer.representation") == "samples" and "fluid.pressure_offset" in values:
+        values = {**values, "fluid.pressure_offset": WALL_SAMPLES_BACKGROUND_PRESSURE}
     if final("energy.model") != "isothermal" and final("energy.pressure") == "ideal":
         drop.add("fluid.pressure_offset")  # the ideal solvent's P = rho R T has no offset
     estimator = "sample_mean" if "polymer.stress_estimator" in drop else final("polymer.stress_estimator")
@@ -84,9 +94,12 @@ def preset_values(name: str, cfg: dict, assignments=(), extra=()) -> dict:
     if values.get("polymer.conformation_diffusivity") is KERNEL_SCALED_DIFFUSIVITY:
         rc = values.get("sph.cutoff", cfg["sph"]["cutoff"])
         values["polymer.conformation_diffusivity"] = SMOOTH_CONFORMATION_DIFFUSION_NUMBER * rc ** 2
-    if values.get("fluid.pressure_offset") is NO_BACKGROUND_PRESSURE:
+    fraction = {NO_BACKGROUND_PRESSURE: 0.0, WALL_SAMPLES_BACKGROUND_PRESSURE: WALL_SAMPLES_BACKGROUND_FRACTION}
+    offset = values.get("fluid.pressure_offset")
+    if offset in fraction:
         others = {k: v for k, v in values.items() if k != "fluid.pressure_offset"}
-        values["fluid.pressure_offset"] = resolve(merge(cfg, _nested(others), "the preset")).C5
+        values["fluid.pressure_offset"] = (1.0 - fraction[offset]) * resolve(merge(cfg, _nested(others),
+                                                                                   "the preset")).C5
     return values
 
 
