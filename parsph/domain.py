@@ -142,13 +142,22 @@ class SlabDomain:
         self.copy_src = np.zeros(0, np.int64)
         self.copy_shift = np.zeros((0, dim))
         self.ghost_iy = np.zeros(0, np.int64)  # y image index of every ghost row (tests, diagnostics)
-        # solid rows (walls): rows [n_owned + n_halo, + n_solid), placed at every build, before the
-        # periodic copies (which copy them too); per ghost row its body (-1: fluid); per solid row its
-        # fluid neighbours within rc + skin (solid_start, solid_rows: a full list in particle-id order)
+        # solid rows (walls, cylinders): this rank's own, rows [n_owned + n_halo, + n_solid) (the solid
+        # particles in its slab), then n_solid_halo received from the neighbour slabs like the fluid's
+        # halo, all placed at every build, before the periodic copies (which copy them too); per ghost
+        # row its body (-1: fluid); per own solid row its fluid neighbours within rc + skin (solid_start,
+        # solid_rows: a full list in particle-id order)
         self.n_solid = 0
-        self.solid_x_build = np.zeros((0, dim))
-        self.solid_velocity = np.zeros((0, dim))
-        self.solid_surface = np.zeros((0, dim + 1))
+        self.n_solid_halo = 0
+        self.n_solid_from_below = 0
+        self.solid_send_up = np.zeros(0, np.int64)
+        self.solid_send_down = np.zeros(0, np.int64)
+        self.solid_halo_shift = np.zeros((0, dim))
+        self.solid_halo_iy = np.zeros(0, np.int64)
+        self.solid_x_build = np.zeros((0, dim))  # every solid row (own, then received) at the build
+        self.solid_row_velocity = np.zeros((0, dim))
+        self.solid_velocity = np.zeros((0, dim))  # own solid rows: the body's velocity and surface
+        self.solid_surface = np.zeros((0, 2 * dim + 2))
         self.ghost_body = np.zeros(0, np.int64)
         self.solid_start = np.zeros(1, np.int64)
         self.solid_rows = np.zeros(0, np.int32)
@@ -213,9 +222,8 @@ class SlabDomain:
         """RuntimeGuardError on every rank when an owned fluid particle has left 0 <= y < Ly through a
         wall (a collective), naming the particles."""
         n = state.n_owned
-        Ly = self.box.lengths[1]
         y = state.x[:n, 1]
-        out = np.nonzero((y < 0.0) | (y >= Ly))[0]
+        out = np.nonzero(self.walls.fluid_inside(state.x[:n]))[0]
         found = [(int(state.gid[i]), float(y[i])) for i in out[:5]]
         gathered = self.comm.gather((len(out), found))
         message = None
@@ -223,7 +231,7 @@ class SlabDomain:
             total = sum(k for k, _ in gathered)
             if total:
                 named = ", ".join(f"{g} (y = {yy:.4g})" for _, f in gathered for g, yy in f)
-                message = (f"{total} fluid particle(s) crossed a wall by step {step} (t = {step * self.box.dt:.4g}), "
+                message = (f"{total} fluid particle(s) entered a solid body by step {step} (t = {step * self.box.dt:.4g}), "
                            f"ids {named}: the flow is too fast for the wall's pressure (raise fluid.c_s or reduce "
                            f"the driving) or the time step too large")
         message = self.comm.bcast(message)
@@ -309,7 +317,8 @@ class SlabDomain:
         y = state.x[:n, 1]
         top = comm.rank == comm.size - 1
         bottom = comm.rank == 0
-        walled = self.walls is not None  # no image across a wall: the top sends nothing up, the bottom down
+        walled = self.walls is not None and self.walls.channel  # no image across a wall: the top sends nothing
+        #                                                          up, the bottom nothing down
         self.send_up = np.ascontiguousarray(np.nonzero(y >= self.y_hi - w)[0] if not (walled and top) else [], np.int64)
         self.send_down = np.ascontiguousarray(np.nonzero(y < self.y_lo + w)[0] if not (walled and bottom) else [],
                                               np.int64)
@@ -334,20 +343,8 @@ class SlabDomain:
         iy_all = [np.zeros(n, np.int64), self.halo_iy]
         body_all = [np.full(n, -1, np.int64), np.full(self.n_halo, -1, np.int64)]
         n_rows = n + self.n_halo
-        if self.walls is not None:  # this rank's solid rows, then copied like every other row
-            sx, sgid, sbody, svel, self.solid_surface = self.walls.rows_of_rank(comm.rank, comm.size, step)
-            self.n_solid = len(sgid)
-            self.solid_x_build, self.solid_velocity = sx, svel
-            state.reserve(n_rows + self.n_solid)
-            rows = slice(n_rows, n_rows + self.n_solid)
-            state.x[rows] = sx
-            state.v_pred[rows] = svel
-            state.rho_pred[rows] = 1.0
-            state.aux[rows] = 0.0
-            gid.append(sgid)
-            iy_all.append(np.zeros(self.n_solid, np.int64))
-            body_all.append(sbody)
-            n_rows += self.n_solid
+        if self.walls is not None:  # this rank's solid rows and its neighbours', then copied like every row
+            n_rows = self._place_solids(state, n_rows, offset, step, gid, iy_all, body_all, walled)
         src_all, shift_all = [], []
         for axis in [0] + ([2] if dim == 3 else []):
             pos = state.x[:n_rows, axis]
@@ -378,6 +375,70 @@ class SlabDomain:
         self.ghost_iy = np.concatenate(iy_all)[n:]
         self.ghost_body = np.concatenate(body_all)[n:]
 
+    def _place_solids(self, state, first, offset, step, gid, iy_all, body_all, walled):
+        """The solid particles of this slab as rows from `first`, then those of the neighbour slabs within
+        the halo width (a collective); returns the next free row."""
+        walls, comm, w = self.walls, self.comm, self.width
+        owner, x = walls.owned_by(self.bounds, step)
+        mine = np.nonzero(owner == comm.rank)[0]
+        self.n_solid = len(mine)
+        self.solid_velocity, self.solid_surface = walls.velocity[mine], walls.surface[mine]
+        state.reserve(first + self.n_solid)
+        rows = slice(first, first + self.n_solid)
+        state.x[rows] = x[mine]
+        state.v_pred[rows] = walls.velocity[mine]
+        state.rho_pred[rows] = 1.0
+        state.aux[rows] = 0.0
+        state.gid[rows] = walls.gid[mine]
+        y = x[mine, 1]
+        top, bottom = comm.rank == comm.size - 1, comm.rank == 0
+        up = np.nonzero(y >= self.y_hi - w)[0] if not (walled and top) else np.zeros(0, np.int64)
+        down = np.nonzero(y < self.y_lo + w)[0] if not (walled and bottom) else np.zeros(0, np.int64)
+        self.solid_send_up = np.ascontiguousarray(first + up)
+        self.solid_send_down = np.ascontiguousarray(first + down)
+        from_below, from_above = comm.exchange(self._halo_message(state, self.solid_send_up, -1 if top else 0, offset),
+                                               self._halo_message(state, self.solid_send_down, +1 if bottom else 0,
+                                                                  offset), kind="halo")
+        received = np.vstack([from_below, from_above])
+        self.n_solid_from_below = from_below.shape[0]
+        self.n_solid_halo = received.shape[0]
+        c, dim = self._data_columns(state), self.box.dim
+        self.solid_halo_shift = np.ascontiguousarray(received[:, c:c + dim])
+        self.solid_halo_iy = np.ascontiguousarray(received[:, c + dim]).astype(np.int64)
+        halo_gid = float_as_ids(received[:, c + dim + 1])
+        start = first + self.n_solid
+        state.reserve(start + self.n_solid_halo)
+        integrate.unpack_halo(np.ascontiguousarray(received[:, :c]), state.x, state.v_pred, state.rho_pred,
+                              state.aux, start, self.solid_halo_shift, self.solid_halo_iy, 0.0, 0.0)
+        end = start + self.n_solid_halo
+        self.solid_x_build = state.x[first:end].copy()
+        body = walls.body[np.concatenate([walls.gid[mine], halo_gid]) - walls.gid_base] if end > first else \
+            np.zeros(0, np.int64)
+        self.solid_row_velocity = walls.velocity[body] if end > first else np.zeros((0, dim))
+        gid.append(np.concatenate([walls.gid[mine], halo_gid]))
+        iy_all.append(np.concatenate([np.zeros(self.n_solid, np.int64), self.solid_halo_iy]))
+        body_all.append(body)
+        return end
+
+    def refresh_solids(self, state):
+        """Send the own solid rows' current fields (after their extrapolation) to the neighbour slabs' solid
+        ghosts, then make the periodic copies (a collective)."""
+        ncol = self._data_columns(state)
+        msg_up = np.empty((len(self.solid_send_up), ncol))
+        msg_down = np.empty((len(self.solid_send_down), ncol))
+        integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.aux, self.solid_send_up, msg_up)
+        integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.aux, self.solid_send_down, msg_down)
+        nb = self.n_solid_from_below
+        from_below, from_above = self.comm.exchange_start(msg_up, msg_down, (nb, self.n_solid_halo - nb),
+                                                          kind="halo").wait()
+        self.comm.complete_sends()
+        start = state.n_owned + self.n_halo + self.n_solid
+        integrate.unpack_halo(from_below, state.x, state.v_pred, state.rho_pred, state.aux, start,
+                              self.solid_halo_shift[:nb], self.solid_halo_iy[:nb], 0.0, 0.0)
+        integrate.unpack_halo(from_above, state.x, state.v_pred, state.rho_pred, state.aux, start + nb,
+                              self.solid_halo_shift[nb:], self.solid_halo_iy[nb:], 0.0, 0.0)
+        self.copy_images(state)
+
     def update(self, state, step):
         """Refresh the ghost rows (x, v_pred, rho_pred, aux) with the current image transform (a collective)."""
         self.update_finish(state, self.update_start(state), step)
@@ -407,16 +468,17 @@ class SlabDomain:
                               self.halo_shift[:nb], self.halo_iy[:nb], slide, shear_velocity)
         integrate.unpack_halo(from_above, state.x, state.v_pred, state.rho_pred, state.aux, n + nb,
                               self.halo_shift[nb:], self.halo_iy[nb:], slide, shear_velocity)
-        if self.n_solid:  # the walls' closed-form positions (x0 + U t from the build)
-            rows = slice(n + self.n_halo, n + self.n_halo + self.n_solid)
-            state.x[rows] = self.solid_x_build + self.solid_velocity * ((step - self.step_build) * self.box.dt)
+        if self.n_solid + self.n_solid_halo:  # the walls' closed-form positions (x0 + U t from the build)
+            rows = slice(n + self.n_halo, n + self.n_halo + self.n_solid + self.n_solid_halo)
+            state.x[rows] = self.solid_x_build + self.solid_row_velocity * ((step - self.step_build) * self.box.dt)
         self.copy_images(state)
 
     def copy_images(self, state):
         """The periodic copies from their source rows (x, v_pred, rho_pred, aux), in creation order (a z copy
         may copy an x copy); also after the solid rows got their extrapolated fields."""
         integrate.copy_images(state.x, state.v_pred, state.rho_pred, state.aux,
-                              state.n_owned + self.n_halo + self.n_solid, self.copy_src, self.copy_shift)
+                              state.n_owned + self.n_halo + self.n_solid + self.n_solid_halo, self.copy_src,
+                              self.copy_shift)
 
     def solid_range(self, state):
         """(first, end): the rows of this rank's solid particles (not their periodic copies)."""

@@ -5,17 +5,11 @@ Particles get global ids in lattice order; initial Q deviates are keyed by
 """
 import numpy as np
 
+from .config.lattice import inside_cylinders, lattice_positions  # noqa: F401 (lattice_positions: re-exported)
 from .kernels import dumbbells
 from .kernels.dumbbells import equilibrium_dumbbells
 
 INITIAL_STEP_KEY = int(dumbbells.INITIAL_STEP_KEY)  # step key reserved for the initial dumbbell draw
-
-
-def lattice_positions(shape, lengths):
-    """Cell-centred simple square/cubic lattice, gid order = C order of the index grid."""
-    axes = [(np.arange(k) + 0.5) * (L / k) for k, L in zip(shape, lengths)]
-    grids = np.meshgrid(*axes, indexing="ij")
-    return np.stack([g.ravel() for g in grids], axis=1)
 
 
 def make_initial(derived, cfg):
@@ -23,6 +17,8 @@ def make_initial(derived, cfg):
     take their configured uniform values in Simulation)."""
     d = derived
     x = lattice_positions(d.lattice, d.lengths)
+    if d.cylinders:  # the sites inside a cylinder are solid (models/walls.py), the fluid's ids stay 0 ... n-1
+        x = x[~inside_cylinders(x, d.cylinders, d.lengths)]
     n = len(x)
     gid = np.arange(n, dtype=np.int64)
     v = np.zeros((n, d.dim))

@@ -136,7 +136,8 @@ class Rates:
 
     def fill_solids(self):
         """v_pred, rho_pred and the stress columns of aux of this rank's solid rows, extrapolated from the
-        current fluid rows (pairs.extrapolate_solid_rows), then of their periodic copies."""
+        current fluid rows (pairs.extrapolate_solid_rows), then of their copies in the neighbour slabs and
+        the periodic copies (a collective)."""
         st, d, dom = self.state, self.d, self.domain
         first, end = dom.solid_range(st)
         gravity = st.scratch("wall_gravity", (end - first, self.dim))[:end - first]
@@ -146,7 +147,7 @@ class Rates:
         pairs.extrapolate_solid_rows(st.x, st.v_pred, st.rho_pred, st.aux, first, end, dom.solid_start,
                                      dom.solid_rows, dom.solid_velocity, dom.solid_surface, gravity, d.cutoff, self.cw, self.kernel_id,
                                      d.mass, 1.0 / d.C5, d.rho0, st.aux_width)
-        dom.copy_images(st)
+        dom.refresh_solids(st)
 
     def wall_forces(self):
         """The force of the fluid on each body (n_bodies, D) [M L T^-2] (2D: per unit depth) at the last rate

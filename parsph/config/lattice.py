@@ -6,6 +6,8 @@ import itertools
 import math
 from decimal import ROUND_CEILING, ROUND_FLOOR, ROUND_HALF_EVEN, Decimal
 
+import numpy as np
+
 from ..errors import ConfigError
 from .schema import MAX_PARTICLES
 
@@ -154,3 +156,20 @@ def _check_particles(n, lengths, rc, skin, min_neighbours):
 def max_ranks(lengths, cutoff, skin) -> int:
     """Largest rank count whose y slabs are at least one halo width (rc + skin) thick."""
     return max(1, int(math.floor(lengths[1] / (cutoff + skin) * (1 + 1e-12))))
+
+
+def lattice_positions(shape, lengths):
+    """Cell-centred simple square/cubic lattice, gid order = C order of the index grid."""
+    axes = [(np.arange(k) + 0.5) * (L / k) for k, L in zip(shape, lengths)]
+    grids = np.meshgrid(*axes, indexing="ij")
+    return np.stack([g.ravel() for g in grids], axis=1)
+
+
+def inside_cylinders(x, cylinders, lengths):
+    """Which positions x (N, D) lie inside one of the cylinders ((x, y, R), ...) (x periodic)."""
+    inside = np.zeros(len(x), bool)
+    for cx, cy, R in cylinders:
+        dx = x[:, 0] - cx
+        dx -= np.round(dx / lengths[0]) * lengths[0]
+        inside |= dx * dx + (x[:, 1] - cy) ** 2 < R * R
+    return inside

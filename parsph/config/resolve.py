@@ -10,6 +10,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
+
 from ..errors import ConfigError
 from ..models.constitutive import LAWS, law_of
 from ..models.number import check_number
@@ -17,7 +19,7 @@ from ..models.polymer import check_polymer
 from ..models.solvent import check_solvent
 from ..models.springs import spring_of
 from . import units
-from .lattice import _check_particles, _fmt, _neighbours, _short, lattice_shape
+from .lattice import _check_particles, _fmt, _neighbours, _short, inside_cylinders, lattice_positions, lattice_shape
 from .schema import MAX_OUTPUTS, MAX_PARTICLES, MAX_STEPS, SCHEMA
 from .timestep import automatic_limits, describe_limits, refused_limits
 
@@ -74,6 +76,8 @@ class Derived:
     max_shear_rate: float
     walls: str        # walls.kind ('none' or 'channel')
     wall_layers: int  # solid lattice rows per wall (0 without walls)
+    cylinders: tuple  # ((x, y, radius), ...) of walls.cylinders
+    lattice_sites: int  # sph.n_particles: the lattice's sites, of which n_particles are fluid (the rest solid)
     dt: float
     dt_limit: float
     dt_limits: str  # the names of the limits of config/timestep.py that apply (finite), comma-separated
@@ -107,11 +111,12 @@ def _resolve(cfg: dict) -> Derived:
     protocol = shear_protocol(cfg)
     polymer = _polymer(cfg, particles["n_particles"], C2, box["dim"])
     energy = _energy(cfg, si)
-    walls = _walls(cfg, particles, protocol)
+    walls = _walls(cfg, particles, protocol, box)
+    particles["n_particles"] = walls.pop("fluid_particles")
     step = _time_step(cfg, box, particles["cutoff"], c_s, C5, viscosity, polymer, energy, protocol.max_shear_rate())
     run = _run_length(cfg, step)
     d = box["dim"]
-    return Derived(**box, **particles, mass=1.0 * box["volume"] / particles["n_particles"], rho0=1.0, eta=eta,
+    return Derived(**box, **particles, mass=1.0 * box["volume"] / walls["lattice_sites"], rho0=1.0, eta=eta,
                    **viscosity, c_s=c_s, C1=5.0 * eta / 3.0, C2=C2, C3=C3,
                    pressure_offset=cfg["fluid"]["pressure_offset"], C4=C4, C5=C5, eta_p=C3, psi_1=2.0 * C3,
                    Q2_eq=d * C2 ** 2, shear_rate=protocol.shear_rate, **polymer, **energy,
@@ -173,26 +178,34 @@ def _viscosity(cfg, dim, eta, zeta_b, src):
     return {"bulk_viscosity": zeta_b, "visc_a": visc_a, "visc_ab": visc_ab}
 
 
-def _walls(cfg, particles, protocol):
-    """walls.*: the channel's solid rows per wall, and the models that do not (yet) work next to a wall refused."""
+def _walls(cfg, particles, protocol, box):
+    """walls.*: the channel's solid rows per wall, the cylinders and the fluid's particle count, and the
+    models that do not (yet) work next to a solid refused."""
     w = cfg["walls"]
+    sites = particles["n_particles"]
+    cylinders = _cylinders(w["cylinders"], particles, box, w["kind"])
+    fluid = sites - int(np.count_nonzero(inside_cylinders(lattice_positions(particles["lattice"], box["lengths"]),
+                                                          cylinders, box["lengths"]))) if cylinders else sites
+    plain = {"fluid_particles": fluid, "lattice_sites": sites, "cylinders": cylinders}
     if w["kind"] == "none":
         moving = [k for k in ("velocity_bottom", "velocity_top") if w[k] != 0.0]
         if moving:
             raise ConfigError(f"walls.{moving[0]} = {w[moving[0]]}: a wall velocity needs walls.kind = 'channel'")
-        return {"walls": "none", "wall_layers": 0}
+        if not cylinders:
+            return {"walls": "none", "wall_layers": 0, **plain}
     if w["layers"] < 0:
         raise ConfigError(f"walls.layers = {w['layers']}: give a positive number of solid rows, or 0 (automatic)")
+    what = "walls.kind = 'channel'" if w["kind"] == "channel" else "walls.cylinders"
     if protocol.kind != "steady" or protocol.max_shear_rate() != 0.0:
-        raise ConfigError("walls.kind = 'channel' and Lees-Edwards shear are exclusive along y (both set the y "
-                          "boundary): set lees_edwards.shear_rate = 0 and lees_edwards.protocol = 'steady', and drive "
-                          "the flow by the walls (walls.velocity_bottom, walls.velocity_top) or a body force")
+        raise ConfigError(f"{what} and Lees-Edwards shear are exclusive (walls and the sheared images both set the "
+                          "y boundary; solid bodies are not sheared): set lees_edwards.shear_rate = 0 and "
+                          "lees_edwards.protocol = 'steady', and drive the flow by the walls (walls.velocity_bottom, "
+                          "walls.velocity_top) or a body force")
     po, en, sph = cfg["polymer"], cfg["energy"], cfg["sph"]
     refused = {"sph.subtract_mean_stress = true": (sph["subtract_mean_stress"],
                                                    "a uniform stress is not force-free next to a wall"),
                "energy.model = 'non_isothermal'": (en["model"] != "isothermal", "no wall temperature or heat flux yet"),
                "polymer.diffusion = true": (po["diffusion"], "no wall flux condition for the dumbbell number yet"),
-               "sph.shifting > 0": (sph["shifting"] > 0.0, "shifting would push fluid into the wall"),
                "sph.kernel = 'lucy'": (sph["kernel"] == "lucy",
                                        "its pairing instability grows at the wall and fluid particles cross it within "
                                        "a few hundred steps, measured; use sph.kernel = 'wendland_c2', or "
@@ -202,14 +215,44 @@ def _walls(cfg, particles, protocol):
                    "its regression over the box assumes a homogeneous flow")}
     for what, (bad, why) in refused.items():
         if bad:
-            raise ConfigError(f"{what} does not work with walls.kind = 'channel' ({why})")
+            raise ConfigError(f"{what} does not work with walls ({why})")
     dy = particles["spacing"][1]
+    if w["kind"] != "channel":
+        return {"walls": w["kind"], "wall_layers": 0, **plain}
     layers = w["layers"] or int(math.ceil(particles["cutoff"] / dy - 1e-9))
     if layers * dy < particles["cutoff"] * (1.0 - 1e-9):
         raise ConfigError(f"walls.layers = {layers}: {layers} rows of spacing {dy:.4g} do not fill the kernel "
                           f"support rc = {particles['cutoff']:.4g} next to the wall: use 0 (automatic) or at least "
                           f"{int(math.ceil(particles['cutoff'] / dy - 1e-9))}")
-    return {"walls": w["kind"], "wall_layers": layers}
+    return {"walls": w["kind"], "wall_layers": layers, **plain}
+
+
+def _cylinders(values, particles, box, kind):
+    """walls.cylinders as ((x, y, R), ...), checked: triples, radius >= 4 spacings, inside the box (clear of
+    the channel's walls by rc), apart from each other by rc."""
+    if len(values) % 3:
+        raise ConfigError(f"walls.cylinders = {values}: give (x, y, radius) triples, {len(values)} numbers is not "
+                          "a multiple of 3")
+    out = tuple(tuple(float(v) for v in values[k:k + 3]) for k in range(0, len(values), 3))
+    rc, Lx, Ly = particles["cutoff"], box["lengths"][0], box["lengths"][1]
+    spacing = max(particles["spacing"])
+    for k, (x, y, R) in enumerate(out):
+        where = f"walls.cylinders: cylinder {k} (x = {x:g}, y = {y:g}, R = {R:g})"
+        if R < 4 * spacing:
+            raise ConfigError(f"{where}: the radius is below 4 lattice spacings ({4 * spacing:.4g} L0): too coarse to "
+                              "be a circle; raise R or sph.n_particles")
+        if not (0.0 <= x < Lx and 0.0 <= y < Ly):
+            raise ConfigError(f"{where}: the centre lies outside the box [0, {Lx:g}) x [0, {Ly:g})")
+        clear = rc if kind == "channel" else 0.0
+        if y - R < clear or y + R > Ly - clear or 2 * R > Lx - rc:
+            raise ConfigError(f"{where}: it must lie inside the box" + (" and clear of the walls by rc" if clear else "")
+                              + f" (y - R >= {clear:.4g}, y + R <= {Ly - clear:.4g}, 2R <= Lx - rc)")
+        for j in range(k):
+            xj, yj, Rj = out[j]
+            dx = (x - xj) - round((x - xj) / Lx) * Lx
+            if math.hypot(dx, y - yj) < R + Rj + rc:
+                raise ConfigError(f"{where} and cylinder {j}: they overlap or are closer than rc; move them apart")
+    return out
 
 
 def _polymer(cfg, n, C2, dim):

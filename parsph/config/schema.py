@@ -201,6 +201,11 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "layers": P(0, int, "1", "solid lattice rows per wall; 0 = enough to fill the kernel support, ceil(rc/dy)"),
         "velocity_bottom": P(0.0, float, "v0", "x velocity of the wall at y = 0 (plane Couette: the plates' speeds)"),
         "velocity_top": P(0.0, float, "v0", "x velocity of the wall at y = Ly"),
+        "cylinders": P([], list, "L0", "fixed solid circular cylinders along z (2D: disks), as (x, y, radius) triples "
+                       "[x0, y0, R0, x1, y1, R1, ...], in the channel or in a periodic box (walls.kind = 'none'); "
+                       "the fluid's lattice sites inside them are left out (so the fluid has fewer particles than "
+                       "sph.n_particles, the lattice's sites) and the sites within rc of their surface become "
+                       "solid particles; each at least 4 lattice spacings in radius and clear of the walls"),
     },
     "output": {
         "timeseries_every": P(0.02, float, "lambda_H", "time-series interval (rounded to a whole number of steps)"),

@@ -1432,7 +1432,8 @@ def extrapolate_solid_rows(x, v, rho, aux, s_begin, s_end, list_start, list_rows
                          too fast in Oldroyd-B Poiseuille flow at 40 x 40).
     A solid row with no fluid within rc gets U_s, rho_alone and 0. Sums in list order (particle-id order:
     the same values on any decomposition). v [L/T], rho [M L^-D], gravity (rows, D) [L T^-2], inv_c2 = 1/c^2;
-    surface (rows, D + 1): the solid row's body surface as a plane phi(x) = n.x - offset, [n | offset].
+    surface (rows, 2 D + 2): the solid row's body surface, [n | offset | c | R]: the cylinder
+    phi(x) = |(x - c)_xy| - R (along z) when R > 0, else the plane phi(x) = n.x - offset.
     """
     dim = x.shape[1]
     rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
@@ -1446,9 +1447,7 @@ def extrapolate_solid_rows(x, v, rho, aux, s_begin, s_end, list_start, list_rows
         rho_sum = 0.0
         head = 0.0  # g_s . sum_f rho_f x_sf W_sf
         phi_sum = 0.0
-        phi_s = -surface[row, dim]
-        for a in range(dim):
-            phi_s += surface[row, a] * x[s, a]
+        phi_s = surface_distance(surface, row, x, s, dim)
         vs[:] = 0.0
         M[:, :] = 0.0
         R[:, :] = 0.0
@@ -1461,10 +1460,7 @@ def extrapolate_solid_rows(x, v, rho, aux, s_begin, s_end, list_start, list_rows
             w_sum += W
             rho_sum += rho[f] * W
             p[0] = 1.0
-            phi_f = -surface[row, dim]
-            for a in range(dim):
-                phi_f += surface[row, a] * x[f, a]
-            phi_sum += phi_f * W
+            phi_sum += surface_distance(surface, row, x, f, dim) * W
             for a in range(dim):
                 vs[a] += v[f, a] * W
                 head += gravity[row, a] * rho[f] * (x[s, a] - x[f, a]) * W
@@ -1490,6 +1486,20 @@ def extrapolate_solid_rows(x, v, rho, aux, s_begin, s_end, list_start, list_rows
             rho[s] = rho_alone
             for c in range(n_tensor):
                 aux[s, c] = 0.0
+
+
+@njit(inline="always")
+def surface_distance(surface, row, x, i, dim):
+    """phi(x_i) of the surface in surface[row] (extrapolate_solid_rows): > 0 in the fluid [L]."""
+    radius = surface[row, 2 * dim + 1]
+    if radius > 0.0:
+        d0 = x[i, 0] - surface[row, dim + 1]
+        d1 = x[i, 1] - surface[row, dim + 2]
+        return math.sqrt(d0 * d0 + d1 * d1) - radius
+    phi = -surface[row, dim]
+    for a in range(dim):
+        phi += surface[row, a] * x[i, a]
+    return phi
 
 
 @njit(inline="always")

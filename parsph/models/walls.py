@@ -1,4 +1,5 @@
-"""Solid boundaries (walls.kind): where the solid particles are, how they move, which body each belongs to.
+"""Solid boundaries (walls.kind, walls.cylinders): where the solid particles are, how they move, which body
+each belongs to.
 
 A solid particle is a row of the state that the fluid's pair terms read like a ghost and that nothing
 integrates: the domain places the rows at every list build from the closed forms here (so they need
@@ -6,71 +7,96 @@ no checkpoint), the rates give them the velocity, density and polymer stress ext
 fluid (pairs.extrapolate_solid_rows), and the force the fluid exerts on each body is summed from the
 same pair terms (Rates.wall_forces). docs/physics.md#walls.
 
+Bodies, in this order: the channel's walls (walls.kind = 'channel': 'bottom', 'top'), then the
+cylinders ('cylinder 0', ...). Every solid particle sits on a site of the fluid's lattice (continued
+beyond y = 0 and Ly for the walls), so the solid and the fluid share one spacing.
+
 Reduced units: positions L0, velocities v0, time lambda_H.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from ..config.lattice import inside_cylinders, lattice_positions
 
-class ChannelWalls:
-    """Plane walls normal to y: `layers` lattice rows below y = 0 (body 0, 'bottom') and above y = Ly
-    (body 1, 'top'), continuing the fluid's lattice (the fluid's x (and z) columns, rows at
-    y = -(k + 1/2) dy and Ly + (k + 1/2) dy), each wall moving along x at its given speed."""
-    kind = "channel"
-    body_names = ("bottom", "top")
+
+class Solids:
+    """The solid particles of a configuration: per particle its position at t = 0, id, body, velocity (the
+    body's; walls move along x, cylinders are fixed) and body surface (for the extrapolation)."""
 
     def __init__(self, d, cfg):
         w = cfg["walls"]
-        self.dim = d.dim
+        self.dim = D = d.dim
         self.lengths = np.asarray(d.lengths, float)
         self.dt = d.dt
-        self.layers = d.wall_layers
-        self.gid_base = d.n_particles  # solid ids follow the fluid's
-        self.wall_speed = np.array([w["velocity_bottom"], w["velocity_top"]], float)
+        self.cutoff = d.cutoff
         spacing = np.asarray(d.spacing, float)
-        # one wall's lattice: the fluid's columns (x, z) times `layers` rows
-        columns = [(np.arange(k) + 0.5) * s for k, s in zip(d.lattice, spacing)]
-        rows = (np.arange(self.layers) + 0.5) * spacing[1]
-        body_x = []
-        for body, ys in enumerate((-rows, self.lengths[1] + rows)):
-            axes = list(columns)
-            axes[1] = ys
-            grids = np.meshgrid(*axes, indexing="ij")
-            body_x.append(np.stack([g.ravel() for g in grids], axis=1))
-        self.x0 = np.vstack(body_x)  # at t = 0
+        names, xs, velocities, surfaces = [], [], [], []
+        if d.walls == "channel":
+            columns = [(np.arange(k) + 0.5) * s for k, s in zip(d.lattice, spacing)]
+            rows = (np.arange(d.wall_layers) + 0.5) * spacing[1]
+            speeds = (w["velocity_bottom"], w["velocity_top"])
+            for body, ys in enumerate((-rows, self.lengths[1] + rows)):
+                axes = list(columns)
+                axes[1] = ys
+                grids = np.meshgrid(*axes, indexing="ij")
+                xs.append(np.stack([g.ravel() for g in grids], axis=1))
+                names.append(("bottom", "top")[body])
+                velocities.append(np.eye(D)[0] * speeds[body])
+                # phi = n.x - offset > 0 in the fluid: bottom phi = y, top phi = Ly - y
+                surface = np.zeros(2 * D + 2)
+                surface[1] = 1.0 if body == 0 else -1.0
+                surface[D] = 0.0 if body == 0 else -self.lengths[1]
+                surfaces.append(surface)
+        sites = lattice_positions(d.lattice, d.lengths) if d.cylinders else None
+        for k, (cx, cy, R) in enumerate(d.cylinders):
+            inside = inside_cylinders(sites, ((cx, cy, R),), d.lengths)
+            # the sites within rc of the surface (deeper ones have no fluid neighbour)
+            deep = inside_cylinders(sites, ((cx, cy, R - d.cutoff),), d.lengths) if R > d.cutoff else np.zeros_like(inside)
+            xs.append(sites[inside & ~deep])
+            names.append(f"cylinder {k}")
+            velocities.append(np.zeros(D))
+            surface = np.zeros(2 * D + 2)
+            surface[D + 1:D + 3] = (cx, cy)
+            surface[2 * D + 1] = R
+            surfaces.append(surface)
+        self.body_names = tuple(names)
+        counts = [len(x) for x in xs]
+        self.x0 = np.vstack(xs) if xs else np.zeros((0, D))  # at t = 0
         self.n_solid = self.x0.shape[0]
-        self.body = np.repeat(np.arange(2), [len(b) for b in body_x]).astype(np.int64)
+        self.body = np.repeat(np.arange(len(names)), counts).astype(np.int64)
+        self.gid_base = d.n_particles  # solid ids follow the fluid's
         self.gid = self.gid_base + np.arange(self.n_solid, dtype=np.int64)
-        self.velocity = np.zeros((self.n_solid, self.dim))
-        self.velocity[:, 0] = self.wall_speed[self.body]
-        # each solid particle's body surface as a plane [n | offset], phi = n.x - offset > 0 in the fluid:
-        # bottom phi = y, top phi = Ly - y
-        self.surface = np.zeros((self.n_solid, self.dim + 1))
-        self.surface[:, 1] = np.where(self.body == 0, 1.0, -1.0)
-        self.surface[:, self.dim] = np.where(self.body == 0, 0.0, -self.lengths[1])
+        self.velocity = np.array(velocities).reshape(-1, D)[self.body] if names else np.zeros((0, D))
+        self.surface = np.array(surfaces).reshape(-1, 2 * D + 2)[self.body] if names else np.zeros((0, 2 * D + 2))
+        self.wall_speed = float(np.max(np.abs(self.velocity[:, 0]))) if self.n_solid else 0.0
+        self.channel = d.walls == "channel"
+        self.cylinders = d.cylinders
+        self.wetted = [self._area(name) for name in names]
 
     @property
     def n_bodies(self):
         return len(self.body_names)
 
+    def _area(self, name):
+        """The wetted area of a body [L0^(D-1)] (2D: per unit depth L0): a wall's Lx (Lz), a cylinder's 2 pi R (Lz)."""
+        depth = float(np.prod(self.lengths[2:]))
+        if name in ("bottom", "top"):
+            return float(self.lengths[0]) * depth
+        R = self.cylinders[int(name.split()[1])][2]
+        return 2.0 * np.pi * R * depth
+
     @property
     def area(self):
-        """The wetted area of each wall [L0^(D-1)] (per unit depth L0 in 2D)."""
+        """The wetted area of each channel wall [L0^(D-1)] (per unit depth L0 in 2D)."""
         return float(np.prod(self.lengths) / self.lengths[1])
 
-    def rows_of_rank(self, rank, size, step):
-        """The solid rows rank `rank` of `size` holds at `step`: (x, gid, body, velocity, surface).
-
-        The bottom wall lies next to the first slab and the top wall next to the last (their particles
-        are nearer to no other slab than the halo width, as the slabs are at least that thick)."""
-        keep = np.zeros(self.n_solid, bool)
-        if rank == 0:
-            keep |= self.body == 0
-        if rank == size - 1:
-            keep |= self.body == 1
-        return (self.positions(step)[keep], self.gid[keep], self.body[keep], self.velocity[keep],
-                self.surface[keep])
+    def owned_by(self, bounds, step):
+        """Per solid particle the rank whose slab bounds[r] <= y < bounds[r + 1] holds it (the walls' rows
+        beyond 0 and Ly belong to the first and last slab), and the positions at `step`."""
+        x = self.positions(step)
+        owner = np.clip(np.searchsorted(bounds, x[:, 1], side="right") - 1, 0, len(bounds) - 2)
+        return owner, x
 
     def positions(self, step):
         """Every solid particle's position at integer step: x0 + U t, x in [0, Lx) (a closed form, never
@@ -83,9 +109,19 @@ class ChannelWalls:
 
     def max_displacement(self, step, step_build):
         """The largest distance a solid particle moved between two steps [L0]."""
-        return float(np.max(np.abs(self.wall_speed))) * abs(step - step_build) * self.dt
+        return self.wall_speed * abs(step - step_build) * self.dt
+
+    def fluid_inside(self, x):
+        """Which fluid positions x (N, D) have crossed into a solid: outside 0 <= y < Ly in a channel, or
+        within a cylinder's radius."""
+        bad = np.zeros(len(x), bool)
+        if self.channel:
+            bad |= (x[:, 1] < 0.0) | (x[:, 1] >= self.lengths[1])
+        if self.cylinders:
+            bad |= inside_cylinders(x, self.cylinders, self.lengths)
+        return bad
 
 
 def walls_of(d, cfg):
-    """The solid boundaries of cfg, or None (walls.kind = 'none')."""
-    return ChannelWalls(d, cfg) if d.walls == "channel" else None
+    """The solid boundaries of cfg, or None (no walls, no cylinders)."""
+    return Solids(d, cfg) if d.walls == "channel" or d.cylinders else None
