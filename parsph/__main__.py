@@ -47,7 +47,8 @@ EXPERIMENTS = {"sweep": "shear-rate sweep with its table and figures (what ./run
                "analyze": "the table and figures of a sweep folder or run folder, again",
                "startup": "start-up of shear against theory, from replicas",
                "stability": "growth rates of lattice-scale modes of the sheared SPH lattice (linearised model)",
-               "channel": "start-up of Poiseuille and Couette flow between walls against the series solutions"}
+               "channel": "start-up of Poiseuille, Couette and Oldroyd-B flow between walls against their solutions",
+               "cylinder": "drag of a confined cylinder against the benchmark K = 132.36"}
 
 
 def main(argv=None):

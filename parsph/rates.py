@@ -146,7 +146,7 @@ class Rates:
             force.acceleration_at(st.x[first:end], gravity)
         pairs.extrapolate_solid_rows(st.x, st.v_pred, st.rho_pred, st.aux, first, end, dom.solid_start,
                                      dom.solid_rows, dom.solid_velocity, dom.solid_surface, gravity, d.cutoff, self.cw, self.kernel_id,
-                                     d.mass, 1.0 / d.C5, d.rho0, st.aux_width)
+                                     d.mass, 1.0 / d.C5, d.rho0, st.aux_width, 0.5 * min(d.spacing))
         dom.refresh_solids(st)
 
     def wall_forces(self):

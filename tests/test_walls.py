@@ -216,3 +216,36 @@ def peak(t, u):
     i = int(np.argmax(u))
     a, b, c = np.polyfit(t[i - 1:i + 2], u[i - 1:i + 2], 2)
     return -b / (2 * a), c - b * b / (4 * a)
+
+
+def test_cylinder_drag_converges_and_the_forces_balance():
+    """The confined cylinder (R/H = 0.5, parsph.experiments.cylinder) at 8 and 12 spacings per radius: the
+    walls and the cylinder carry the body force on the fluid to 1 %, and the drag coefficient moves
+    towards the benchmark's 132.36 as the resolution grows."""
+    from parsph.experiments import cylinder
+    coarse, finer = cylinder.run(8, 8.0, 6.0), cylinder.run(12, 8.0, 6.0)
+    for r in (coarse, finer):
+        assert abs(r["balance"] - 1.0) < 0.01
+        assert abs(r["last_change"]) < 1e-3  # steady
+        assert r["Re"] < 0.05
+    assert abs(finer["deviation"]) < abs(coarse["deviation"])
+
+
+@pytest.mark.mpi(min_size=2)
+@pytest.mark.mpi3
+def test_cylinder_across_slabs_equals_one_rank(comm):
+    """A cylinder that spans the slabs (its solid particles travel in the solid halo), deterministic mode:
+    200 steps on P ranks equal one rank bitwise, and so do the forces on every body."""
+    from mpi4py import MPI
+    from parsph.experiments import cylinder
+    from util import gather_state
+    cfg = cylinder.cylinder_config(8, 8.0, 10.0, ["run.deterministic=true"])
+    ref = Simulation(cfg, comm=MPI.COMM_SELF, **quiet)
+    par = Simulation(cfg, comm=comm, **quiet)
+    assert par.domain.n_solid < par.walls.n_solid or comm.Get_size() == 1
+    for _ in range(2):
+        ref.advance(100)
+        par.advance(100)
+        assert np.array_equal(ref.rates.wall_forces(), par.rates.wall_forces())
+    a, b = gather_state(ref), gather_state(par)
+    assert all(np.array_equal(a[f], b[f]) for f in ("gid", "x", "v", "rho", "acc"))

@@ -2,5 +2,6 @@
 (analyze), the start-up check against theory (startup) and the linear stability of the sheared
 SPH lattice (stability).
 
-Command line: python -m parsph sweep|analyze|startup|stability|channel ... (./run shear is the sweep).
+Command line: python -m parsph sweep|analyze|startup|stability|channel|cylinder ... (./run shear is the
+sweep).
 """

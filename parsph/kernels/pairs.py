@@ -1412,7 +1412,7 @@ STRESS_FIT_DAMPING = 1e-3
 
 @njit(cache=True, error_model="numpy")
 def extrapolate_solid_rows(x, v, rho, aux, s_begin, s_end, list_start, list_rows, wall_velocity, surface, gravity, rc,
-                           cw, kernel_id, mass, inv_c2, rho_alone, n_tensor):
+                           cw, kernel_id, mass, inv_c2, rho_alone, n_tensor, min_distance):
     """The fields that solid rows s in [s_begin, s_end) carry for the fluid's pair terms, extrapolated from
     their fluid neighbours f (entries list_start[s - s_begin] ... of list_rows) with the kernel weights
     W_sf = W(r_sf) (after Adami, Hu & Adams, J. Comput. Phys. 231, 7057, 2012):
@@ -1421,7 +1421,10 @@ def extrapolate_solid_rows(x, v, rho, aux, s_begin, s_end, list_start, list_rows
               through U_s at the surface and the fluid's mean velocity at its mean distance, continued into
               the wall (no slip and no penetration, exact for a velocity linear in the distance; Adami's
               2 U_s - vbar is the case phi_s = -phibar, first order: measured 1 % slip in Oldroyd-B Poiseuille
-              flow at 40 x 40);
+              flow at 40 x 40); phibar is taken at least min_distance (half a lattice spacing: on a lattice
+              it is never less), because a fluid particle that slid close to a curved surface would
+              otherwise multiply vbar without bound in the deep solid rows, and with it the friction (a
+              fast oscillation that grew to 3e4 times the body force next to a cylinder, measured);
       rho_s = [sum_f rho_f W_sf + g_s . sum_f rho_f x_sf W_sf / c^2] / sum_f W_sf
                                                                 the pressure P = c^2 rho + const extrapolated,
                                                                 with the hydrostatic part of the body force g_s;
@@ -1471,7 +1474,7 @@ def extrapolate_solid_rows(x, v, rho, aux, s_begin, s_end, list_start, list_rows
                 for c in range(n_tensor):
                     R[a, c] += W * p[a] * aux[f, c]
         if w_sum > 0.0:
-            ratio = phi_s / phi_sum * w_sum  # phi_s / phibar (phibar > 0: the fluid lies on its side)
+            ratio = phi_s / max(phi_sum / w_sum, min_distance)  # phi_s / phibar
             for a in range(dim):
                 v[s, a] = wall_velocity[row, a] + (vs[a] / w_sum - wall_velocity[row, a]) * ratio
             rho[s] = (rho_sum + head * inv_c2) / w_sum
