@@ -423,21 +423,31 @@ class SlabDomain:
     def refresh_solids(self, state):
         """Send the own solid rows' current fields (after their extrapolation) to the neighbour slabs' solid
         ghosts, then make the periodic copies (a collective)."""
-        ncol = self._data_columns(state)
-        msg_up = np.empty((len(self.solid_send_up), ncol))
-        msg_down = np.empty((len(self.solid_send_down), ncol))
-        integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.aux, self.solid_send_up, msg_up)
-        integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.aux, self.solid_send_down, msg_down)
-        nb = self.n_solid_from_below
-        from_below, from_above = self.comm.exchange_start(msg_up, msg_down, (nb, self.n_solid_halo - nb),
-                                                          kind="halo").wait()
+        pending = self._post_rows(state, self.solid_send_up, self.solid_send_down, self.n_solid_from_below,
+                                  self.n_solid_halo)
+        self._receive_rows(state, pending.wait(), state.n_owned + self.n_halo + self.n_solid, self.solid_halo_shift,
+                           self.solid_halo_iy, self.n_solid_from_below, 0.0, 0.0)
         self.comm.complete_sends()
-        start = state.n_owned + self.n_halo + self.n_solid
-        integrate.unpack_halo(from_below, state.x, state.v_pred, state.rho_pred, state.aux, start,
-                              self.solid_halo_shift[:nb], self.solid_halo_iy[:nb], 0.0, 0.0)
-        integrate.unpack_halo(from_above, state.x, state.v_pred, state.rho_pred, state.aux, start + nb,
-                              self.solid_halo_shift[nb:], self.solid_halo_iy[nb:], 0.0, 0.0)
         self.copy_images(state)
+
+    def _post_rows(self, state, send_up, send_down, n_from_below, n_received):
+        """Post the exchange of the rows send_up, send_down's x, v_pred, rho_pred, aux (a collective)."""
+        ncol = self._data_columns(state)
+        msg_up = np.empty((len(send_up), ncol))
+        msg_down = np.empty((len(send_down), ncol))
+        integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.aux, send_up, msg_up)
+        integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.aux, send_down, msg_down)
+        return self.comm.exchange_start(msg_up, msg_down, (n_from_below, n_received - n_from_below), kind="halo")
+
+    @staticmethod
+    def _receive_rows(state, received, start, shift, iy, n_from_below, slide, shear_velocity):
+        """Write the rows received from below, then from above, from row `start` with their image transform."""
+        from_below, from_above = received
+        nb = n_from_below
+        integrate.unpack_halo(from_below, state.x, state.v_pred, state.rho_pred, state.aux, start, shift[:nb],
+                              iy[:nb], slide, shear_velocity)
+        integrate.unpack_halo(from_above, state.x, state.v_pred, state.rho_pred, state.aux, start + nb, shift[nb:],
+                              iy[nb:], slide, shear_velocity)
 
     def update(self, state, step):
         """Refresh the ghost rows (x, v_pred, rho_pred, aux) with the current image transform (a collective)."""
@@ -449,25 +459,15 @@ class SlabDomain:
         The ghost rows are written only by update_finish: between the two calls
         the owned rows may be read but not changed, the ghosts neither read nor changed.
         """
-        ncol = self._data_columns(state)
-        msg_up = np.empty((len(self.send_up), ncol))
-        msg_down = np.empty((len(self.send_down), ncol))
-        integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.aux, self.send_up, msg_up)
-        integrate.pack_halo(state.x, state.v_pred, state.rho_pred, state.aux, self.send_down, msg_down)
-        nb = self.n_from_below
-        return self.comm.exchange_start(msg_up, msg_down, (nb, self.n_halo - nb), kind="halo")
+        return self._post_rows(state, self.send_up, self.send_down, self.n_from_below, self.n_halo)
 
     def update_finish(self, state, pending, step):
         """Receive the halo posted by update_start and write every ghost row for `step`."""
         slide = self.box.slide(step) - self.box.slide(self.step_build)
         shear_velocity = self.box.shear_velocity_at(step)
         n = state.n_owned
-        nb = self.n_from_below
-        from_below, from_above = pending.wait()
-        integrate.unpack_halo(from_below, state.x, state.v_pred, state.rho_pred, state.aux, n,
-                              self.halo_shift[:nb], self.halo_iy[:nb], slide, shear_velocity)
-        integrate.unpack_halo(from_above, state.x, state.v_pred, state.rho_pred, state.aux, n + nb,
-                              self.halo_shift[nb:], self.halo_iy[nb:], slide, shear_velocity)
+        self._receive_rows(state, pending.wait(), n, self.halo_shift, self.halo_iy, self.n_from_below, slide,
+                           shear_velocity)
         if self.n_solid + self.n_solid_halo:  # the walls' closed-form positions (x0 + U t from the build)
             rows = slice(n + self.n_halo, n + self.n_halo + self.n_solid + self.n_solid_halo)
             state.x[rows] = self.solid_x_build + self.solid_row_velocity * ((step - self.step_build) * self.box.dt)

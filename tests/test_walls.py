@@ -11,6 +11,7 @@ import pytest
 
 from parsph import config, theory
 from parsph.errors import ConfigError, RuntimeGuardError
+from parsph.experiments.channel import peak, row_profile
 from parsph.simulation import Simulation
 
 quiet = dict(log=lambda *a: None)
@@ -26,13 +27,17 @@ def channel(side, extra=(), discretisation="smooth"):
         f"sph.skin={0.5 / side}", *extra], discretisation)
 
 
-def row_profile(sim, side):
-    """The fluid's mean u_x in each lattice row (y bins of one spacing) and the bin centres."""
-    st = sim.state
-    n = st.n_owned
-    rows = np.clip((st.x[:n, 1] / H * side).astype(int), 0, side - 1)
-    u = np.bincount(rows, st.v[:n, 0], side) / np.bincount(rows, None, side)
-    return (np.arange(side) + 0.5) * H / side, u
+def follows_series(sim, side, scale, **drive):
+    """Advance to t = 0.05, 0.1, 0.2, 0.5 and 1 viscous times, asserting at each that the row profile is
+    within 1 % of `scale` of theory.channel_startup_profile with `drive` (g, u_top); returns the last
+    (y, u)."""
+    nu = sim.d.eta / sim.d.rho0
+    for t in (0.05, 0.1, 0.2, 0.5, 1.0):
+        sim.advance(int(round(t * H * H / nu / sim.dt)) - sim.step)
+        y, u = row_profile(sim, side)
+        exact = theory.channel_startup_profile(y, sim.time, H, nu, **drive)
+        assert np.max(np.abs(u - exact)) < 0.01 * scale, t
+    return y, u
 
 
 def test_poiseuille_startup_and_momentum_balance():
@@ -42,12 +47,7 @@ def test_poiseuille_startup_and_momentum_balance():
     side, u_max = 40, 1.0
     g = 8.0 * ETA * u_max / H ** 2
     sim = Simulation(channel(side, ["body_force.kind=uniform", f"body_force.magnitude={g}"]), **quiet)
-    nu = sim.d.eta / sim.d.rho0
-    for t in (0.05, 0.1, 0.2, 0.5, 1.0):
-        sim.advance(int(round(t * H * H / nu / sim.dt)) - sim.step)
-        y, u = row_profile(sim, side)
-        exact = theory.channel_startup_profile(y, sim.time, H, nu, g=g)
-        assert np.max(np.abs(u - exact)) < 0.01 * u_max, t
+    y, u = follows_series(sim, side, u_max, g=g)
     # no slip: the parabola through the three rows next to each wall, at the wall
     for rows, wall in ((slice(0, 3), 0.0), (slice(-3, None), H)):
         at_wall = np.polyval(np.polyfit(y[rows], u[rows], 2), wall)
@@ -63,12 +63,7 @@ def test_couette_startup_and_wall_stress():
     stress on each wall within 1 % of eta U/H (the fluid drags the bottom wall along, holds the top back)."""
     side, U = 20, 1.0
     sim = Simulation(channel(side, [f"walls.velocity_top={U}"]), **quiet)
-    nu = sim.d.eta / sim.d.rho0
-    for t in (0.05, 0.1, 0.2, 0.5, 1.0):
-        sim.advance(int(round(t * H * H / nu / sim.dt)) - sim.step)
-        y, u = row_profile(sim, side)
-        exact = theory.channel_startup_profile(y, sim.time, H, nu, u_top=U)
-        assert np.max(np.abs(u - exact)) < 0.01 * U, t
+    follows_series(sim, side, U, u_top=U)
     stress = sim.rates.wall_forces()[:, 0] / sim.walls.area
     bottom, top = theory.channel_wall_shear_stress(sim.d.eta, H, u_top=U)
     assert stress[0] == pytest.approx(bottom, rel=0.01)
@@ -209,13 +204,6 @@ def test_oldroyd_b_poiseuille_startup_conformation():
     assert peak_measured[1] == pytest.approx(peak_exact[1], rel=0.02)
     assert peak_measured[0] == pytest.approx(peak_exact[0], rel=0.02)
 
-
-def peak(t, u):
-    """(time, value) of the maximum of samples u(t): the vertex of the parabola through the largest sample
-    and its two neighbours."""
-    i = int(np.argmax(u))
-    a, b, c = np.polyfit(t[i - 1:i + 2], u[i - 1:i + 2], 2)
-    return -b / (2 * a), c - b * b / (4 * a)
 
 
 def test_cylinder_drag_converges_and_the_forces_balance():

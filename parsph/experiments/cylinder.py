@@ -2,15 +2,17 @@
 """Newtonian flow past a confined cylinder against the benchmark: docs/validation.md#flow-past-a-confined-cylinder.
 
 usage: python -m parsph cylinder [--per-radius 8,16,24] [--period 8] [--period-check 16] [--t-end 8]
-                                [--out DIR]
+                                [--wi 0.1,0.2,...] [--wi-per-radius 16] [--elasticity 6] [--out DIR]
        mpiexec -n P python -m parsph cylinder ...   (the same runs on P ranks)
 
 A cylinder of radius R = 1 centred between plane walls 2H = 4R apart (blockage R/H = 0.5), periodic
 along x with period L = --period radii, the fluid driven from rest by a uniform body force g = 0.1
-(eta = rho0 = 1: Re = rho0 U R/eta ~ 0.016), c_s = 10 (Mach ~ 0.002), the smooth discretisation with the
-pressure zero on the initial lattice (fluid.pressure_offset = c_s^2 times the lattice's summation
-density: the SPH pressure force on a body carries a zeroth-order error proportional to the mean
-pressure, measured d K / d P0 ~ 1.3 per rho0 v0^2 at 8 particles per radius), rc = 4 spacings.
+(eta = rho0 = 1: Re = rho0 U R/eta ~ 0.016), c_s = 10 (Mach ~ 0.002), the smooth discretisation with a
+background pressure P0 = K eta U/(2H) over the initial lattice's (fluid.pressure_offset = c_s^2 times
+the lattice's summation density, minus P0: the SPH pressure force on a body carries a zeroth-order
+error proportional to the mean pressure, measured d K / d P0 ~ 1.3 per rho0 v0^2 at 8 particles per
+radius, and without a background pressure the wake's negative pressure pulls fluid into the
+cylinder), rc = 4 spacings.
 The drag coefficient of the benchmark's pressure-driven flow (Alves, Pinho & Oliveira, J. Non-Newtonian
 Fluid Mech. 97, 207, 2001: K = 132.36 for R/H = 0.5, Re -> 0) is
     K = (F_x + rho0 g V_cylinder) / (eta U),
@@ -19,7 +21,13 @@ rho0 g V the force of the mean pressure gradient on the cylinder that the body f
 (p' = p - rho0 g x turns this flow into the pressure-driven one). Reported per resolution: K, its
 deviation (target 2 %, converging), the momentum balance (walls and cylinder against g times the
 fluid's mass), Re, Mach, particles, steps, seconds; and K at the period --period-check radii at the
-middle resolution (the images' effect, target < 1 %). Writes DIR/cylinder.txt (default runs/cylinder).
+middle resolution (the images' effect, target < 1 %).
+--wi: Oldroyd-B (conformation tensor) at beta = eta_s/eta = 0.59 and these Weissenberg numbers
+Wi = lam U/R, at --wi-per-radius, with the elasticity number E = lam eta/(rho0 R^2) (default 6, so
+Re = Wi/E <= 0.1 at Wi = 0.6), to t = 10 lam; g is set for U ~ Wi R/lam and Wi is the measured one.
+Compared with the benchmark's K(Wi) (Alves et al. 2001: 130.36, 126.62, 123.19, 120.59, 118.83, 117.78
+at Wi = 0.1 ... 0.6, interpolated at the measured Wi; target 3 %). Writes DIR/cylinder.txt (default
+runs/cylinder).
 Exit status 0 when the finest resolution meets 2 % and the images 1 %, 1 otherwise, 2 on bad input.
 """
 from __future__ import annotations
@@ -32,6 +40,11 @@ from pathlib import Path
 import numpy as np
 
 BENCHMARK_K = 132.36  # Alves, Pinho & Oliveira (2001), Newtonian, R/H = 0.5, Re -> 0
+# Oldroyd-B, beta = 0.59 (same benchmark): K at Wi = 0.1 ... 0.6
+BENCHMARK_WI = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
+BENCHMARK_K_WI = (130.36, 126.62, 123.19, 120.59, 118.83, 117.78)
+BETA, C2_OB = 0.59, 0.1
+U_PER_G = 0.197  # U/(g R^2 rho0/eta) of an Oldroyd-B run (Wi ~ 0.36, 8 per radius, L = 8R): sets g for a Wi
 R, ETA, G, C_S = 1.0, 1.0, 0.1, 10.0
 
 
@@ -59,11 +72,32 @@ def lattice_density(per_radius, period, t_end):
     return sim.comm.bcast(median)
 
 
-def run(per_radius, period, t_end):
-    """One run; returns a dict of the measured numbers."""
+def oldroyd_b_settings(wi, elasticity):
+    """--set items of the Oldroyd-B cylinder at Weissenberg number wi and elasticity number E (lam = R = rho0
+    = 1: eta = E), and (eta, g, c_s). The sound speed keeps the density change of the pressure across the
+    cylinder, ~ K eta U/(2H), near 1 % (at c_s = 10, Wi = 0.3, E = 6 it was 60 %, and fluid crossed into
+    the cylinder)."""
+    eta = elasticity
+    g = wi * eta / U_PER_G
+    c_s = C_S * max(1.0, (BENCHMARK_K * eta * wi * R / (4.0 * R)) ** 0.5)
+    return ["polymer.stress_feedback=true", f"fluid.eta={BETA * eta!r}", f"polymer.C2={C2_OB}",
+            f"polymer.C4={(1 - BETA) * eta / C2_OB ** 2!r}", f"body_force.magnitude={g!r}", f"fluid.c_s={c_s!r}"], \
+        eta, g, c_s
+
+
+def run(per_radius, period, t_end, wi=None, elasticity=6.0):
+    """One run (Newtonian, or Oldroyd-B at Weissenberg number wi); returns a dict of the measured numbers."""
     from ..simulation import Simulation
+    extra, eta, g, c_s = oldroyd_b_settings(wi, elasticity) if wi is not None else ([], ETA, G, C_S)
     rho_lattice = lattice_density(per_radius, period, t_end)
-    cfg = cylinder_config(per_radius, period, t_end, [f"fluid.pressure_offset={C_S ** 2 * rho_lattice!r}"])
+    # a background pressure of the size of the pressure jump across the cylinder, K eta U/(2H) with the
+    # benchmark's K and the expected U: it keeps the pressure in the wake positive (without it, Oldroyd-B
+    # at Wi = 0.3 pulled fluid into the cylinder's rear at t = 2, measured), at a bias of its zeroth-order
+    # error of ~0.5 % (1.3 per rho0 v0^2 of K at eta U = 0.017, measured)
+    u_expected = wi * R if wi is not None else 0.162 * g * R * R / eta
+    background = BENCHMARK_K * eta * u_expected / (4.0 * R)
+    cfg = cylinder_config(per_radius, period, t_end,
+                          [*extra, f"fluid.pressure_offset={c_s ** 2 * rho_lattice - background!r}"])
     sim = Simulation(cfg, log=lambda *a: None)
     d = sim.d
     t0 = time.monotonic()
@@ -75,19 +109,25 @@ def run(per_radius, period, t_end):
         U = sim.comm.allreduce_sum(np.array([d.mass * st.v[:n, 0].sum()]))[0] / (d.rho0 * d.volume)
         F = sim.rates.wall_forces()
         V_cylinder = d.volume - d.n_particles * d.mass / d.rho0
-        history.append(((F[2, 0] + d.rho0 * G * V_cylinder) / (ETA * U), U, F))
+        history.append(((F[2, 0] + d.rho0 * g * V_cylinder) / (eta * U), U, F))
     K, U, F = history[-1]
+    wi_measured = U / R  # lam = 1
+    reference = BENCHMARK_K if wi is None else float(np.interp(wi_measured, BENCHMARK_WI, BENCHMARK_K_WI))
     return {"per_radius": per_radius, "period": period, "fluid": d.n_particles, "solid": sim.walls.n_solid,
-            "steps": sim.step, "K": K, "deviation": K / BENCHMARK_K - 1.0, "last_change": K / history[-2][0] - 1.0,
-            "balance": float(F[:, 0].sum() / (G * d.mass * d.n_particles)), "Re": d.rho0 * U * R / ETA,
-            "Mach": U / C_S, "seconds": time.monotonic() - t0, "ranks": sim.comm.size}
+            "steps": sim.step, "K": K, "reference": reference, "deviation": K / reference - 1.0,
+            "last_change": K / history[-2][0] - 1.0, "Wi": None if wi is None else wi_measured,
+            "balance": float(F[:, 0].sum() / (g * d.mass * d.n_particles)), "Re": d.rho0 * U * R / eta,
+            "Mach": U / c_s, "seconds": time.monotonic() - t0, "ranks": sim.comm.size}
 
 
 def table(results):
-    lines = ["R/dy  L/R   fluid  solid   steps        K     dev  last change  balance      Re     Mach       s  ranks"]
+    lines = ["R/dy  L/R     Wi   fluid  solid   steps        K  K bench     dev  last change  balance      Re     "
+             "Mach       s  ranks"]
     for r in results:
-        lines.append(f"{r['per_radius']:>4} {r['period']:>4g} {r['fluid']:>7} {r['solid']:>6} {r['steps']:>7} "
-                     f"{r['K']:8.3f} {r['deviation']:+7.4f} {r['last_change']:+12.5f} {r['balance']:8.5f} "
+        wi = "   -  " if r["Wi"] is None else f"{r['Wi']:6.3f}"
+        lines.append(f"{r['per_radius']:>4} {r['period']:>4g} {wi} {r['fluid']:>7} {r['solid']:>6} {r['steps']:>7} "
+                     f"{r['K']:8.3f} {r['reference']:8.2f}"
+                     f" {r['deviation']:+7.4f} {r['last_change']:+12.5f} {r['balance']:8.5f} "
                      f"{r['Re']:7.4f} {r['Mach']:8.5f} {r['seconds']:7.1f} {r['ranks']:>6}")
     return "\n".join(lines)
 
@@ -99,15 +139,20 @@ def main(argv=None):
     p.add_argument("--period-check", type=float, default=16.0, help="the longer period of the images check "
                    "(radii; default 16; 0: none)")
     p.add_argument("--t-end", type=float, default=8.0, help="simulated time (default 8: 5 viscous decay times)")
+    p.add_argument("--wi", default="", help="Oldroyd-B runs at these Weissenberg numbers (comma-separated)")
+    p.add_argument("--wi-per-radius", type=int, default=16, help="resolution of the Oldroyd-B runs (default 16)")
+    p.add_argument("--elasticity", type=float, default=6.0, help="E = lam eta/(rho0 R^2) of the Oldroyd-B runs")
     p.add_argument("--out", default="runs/cylinder", help="folder of cylinder.txt (default runs/cylinder)")
     args = p.parse_args(argv)
     try:
-        resolutions = [int(s) for s in args.per_radius.split(",")]
-        if not resolutions or min(resolutions) < 6 or args.period < 4 or args.t_end <= 0:
+        resolutions = [int(s) for s in args.per_radius.split(",")] if args.per_radius else []
+        weissenberg = [float(s) for s in args.wi.split(",")] if args.wi else []
+        if (resolutions and min(resolutions) < 6) or args.period < 4 or args.t_end <= 0 or \
+                any(not 0 < w <= 1 for w in weissenberg) or args.elasticity <= 0:
             raise ValueError
     except ValueError:
-        print("parsph cylinder: error: give --per-radius integers >= 6, --period >= 4 and --t-end > 0",
-              file=sys.stderr)
+        print("parsph cylinder: error: give --per-radius integers >= 6, --period >= 4, --t-end > 0, --wi in "
+              "(0, 1] and --elasticity > 0", file=sys.stderr)
         return 2
     from ..parallel.comm import make_comm
     say = print if make_comm().rank == 0 else (lambda *a, **k: None)
@@ -116,18 +161,25 @@ def main(argv=None):
         results.append(run(per_radius, args.period, args.t_end))
         say(f"cylinder: {per_radius} per radius done in {results[-1]['seconds']:.1f} s", flush=True)
     images = None
-    if args.period_check:
+    if args.period_check and resolutions:
         middle = resolutions[len(resolutions) // 2]
         longer = run(middle, args.period_check, args.t_end)
         same = next(r for r in results if r["per_radius"] == middle)
         images = same["K"] / longer["K"] - 1.0
         results.append(longer)
-    text = table(results) + f"\nbenchmark K = {BENCHMARK_K} (Alves, Pinho & Oliveira 2001, R/H = 0.5, Re -> 0)"
+    viscoelastic = []
+    for wi in weissenberg:
+        viscoelastic.append(run(args.wi_per_radius, args.period, max(args.t_end, 10.0), wi, args.elasticity))
+        say(f"cylinder: Oldroyd-B Wi = {wi:g} done in {viscoelastic[-1]['seconds']:.1f} s", flush=True)
+    text = table(results + viscoelastic) + (f"\nbenchmark K = {BENCHMARK_K} (Alves, Pinho & Oliveira 2001, R/H = 0.5, "
+                                            "Re -> 0; Oldroyd-B beta = 0.59: K(Wi) interpolated at the measured Wi)")
     if images is not None:
         text += f"\nimages: K at period {args.period:g} R over K at {args.period_check:g} R - 1 = {images:+.4f}"
-    finest = results[len(resolutions) - 1]
-    ok = abs(finest["deviation"]) < 0.02 and (images is None or abs(images) < 0.01)
-    text += f"\nverdict: {'PASS' if ok else 'FAIL'} (finest resolution within 2 %" + (", images within 1 %)" if images is not None else ")")
+    ok = not resolutions or abs(results[len(resolutions) - 1]["deviation"]) < 0.02
+    ok &= images is None or abs(images) < 0.01
+    ok &= all(abs(r["deviation"]) < 0.03 for r in viscoelastic)
+    text += (f"\nverdict: {'PASS' if ok else 'FAIL'} (Newtonian: finest resolution within 2 %, images within 1 %; "
+             "Oldroyd-B within 3 %)")
     say(text)
     if make_comm().rank == 0:
         out = Path(args.out)
