@@ -105,7 +105,7 @@ def test_a_particle_through_the_wall_stops_the_run_with_its_id():
     sim.advance(2)
     st = sim.state
     victim = int(np.argmin(st.x[:st.n_owned, 1]))
-    st.x[victim, 1] = -0.001
+    st.x[victim, 1] = -0.6 * sim.d.spacing[1]  # past half a spacing beyond the wall: onto its first solid row
     with pytest.raises(RuntimeGuardError, match=f"ids {int(st.gid[victim])} "):
         sim.domain.rebuild(st, sim.step)
 

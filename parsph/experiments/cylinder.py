@@ -7,12 +7,11 @@ usage: python -m parsph cylinder [--per-radius 8,16,24] [--period 8] [--period-c
 
 A cylinder of radius R = 1 centred between plane walls 2H = 4R apart (blockage R/H = 0.5), periodic
 along x with period L = --period radii, the fluid driven from rest by a uniform body force g = 0.1
-(eta = rho0 = 1: Re = rho0 U R/eta ~ 0.016), c_s = 10 (Mach ~ 0.002), the smooth discretisation with a
-background pressure P0 = K eta U/(2H) over the initial lattice's (fluid.pressure_offset = c_s^2 times
-the lattice's summation density, minus P0: the SPH pressure force on a body carries a zeroth-order
-error proportional to the mean pressure, measured d K / d P0 ~ 1.3 per rho0 v0^2 at 8 particles per
-radius, and without a background pressure the wake's negative pressure pulls fluid into the
-cylinder), rc = 4 spacings.
+(eta = rho0 = 1: Re = rho0 U R/eta ~ 0.016), c_s = 10 (Mach ~ 0.002), the smooth discretisation with the
+pressure zero on the initial lattice (fluid.pressure_offset = c_s^2 times the lattice's summation
+density: the SPH pressure force on a body carries a zeroth-order error proportional to the mean
+pressure, measured d K / d P0 ~ 1.3 per rho0 v0^2 at 8 particles per radius), rc = 4 spacings; the
+Oldroyd-B runs keep a background pressure P0 = K eta U/(2H) (below).
 The drag coefficient of the benchmark's pressure-driven flow (Alves, Pinho & Oliveira, J. Non-Newtonian
 Fluid Mech. 97, 207, 2001: K = 132.36 for R/H = 0.5, Re -> 0) is
     K = (F_x + rho0 g V_cylinder) / (eta U),
@@ -24,7 +23,9 @@ fluid's mass), Re, Mach, particles, steps, seconds; and K at the period --period
 middle resolution (the images' effect, target < 1 %).
 --wi: Oldroyd-B (conformation tensor) at beta = eta_s/eta = 0.59 and these Weissenberg numbers
 Wi = lam U/R, at --wi-per-radius, with the elasticity number E = lam eta/(rho0 R^2) (default 6, so
-Re = Wi/E <= 0.1 at Wi = 0.6), to t = 10 lam; g is set for U ~ Wi R/lam and Wi is the measured one.
+Re = Wi/E <= 0.1 at Wi = 0.6), to t = 10 lam; g is set for U ~ Wi R/lam and Wi is the measured one;
+c_s keeps the density change across the cylinder near 1 %, and the background pressure P0 the wake's
+pressure positive.
 Compared with the benchmark's K(Wi) (Alves et al. 2001: 130.36, 126.62, 123.19, 120.59, 118.83, 117.78
 at Wi = 0.1 ... 0.6, interpolated at the measured Wi; target 3 %). Writes DIR/cylinder.txt (default
 runs/cylinder).
@@ -90,12 +91,12 @@ def run(per_radius, period, t_end, wi=None, elasticity=6.0):
     from ..simulation import Simulation
     extra, eta, g, c_s = oldroyd_b_settings(wi, elasticity) if wi is not None else ([], ETA, G, C_S)
     rho_lattice = lattice_density(per_radius, period, t_end)
-    # a background pressure of the size of the pressure jump across the cylinder, K eta U/(2H) with the
-    # benchmark's K and the expected U: it keeps the pressure in the wake positive (without it, Oldroyd-B
-    # at Wi = 0.3 pulled fluid into the cylinder's rear at t = 2, measured), at a bias of its zeroth-order
-    # error of ~0.5 % (1.3 per rho0 v0^2 of K at eta U = 0.017, measured)
-    u_expected = wi * R if wi is not None else 0.162 * g * R * R / eta
-    background = BENCHMARK_K * eta * u_expected / (4.0 * R)
+    # Oldroyd-B: a background pressure of the size of the pressure jump across the cylinder, K eta U/(2H)
+    # with the benchmark's K and the expected U: it keeps the pressure in the wake positive (without it, at
+    # Wi = 0.3, fluid was pulled into the cylinder's rear at t = 2, measured), at a bias of its zeroth-order
+    # error of ~0.5 % (1.3 per rho0 v0^2 of K at eta U = 0.017, measured). The Newtonian runs have none: with
+    # it, at 24 per radius, fluid entered the cylinder at t = 7.4 (measured)
+    background = BENCHMARK_K * eta * wi * R / (4.0 * R) if wi is not None else 0.0
     cfg = cylinder_config(per_radius, period, t_end,
                           [*extra, f"fluid.pressure_offset={c_s ** 2 * rho_lattice - background!r}"])
     sim = Simulation(cfg, log=lambda *a: None)

@@ -73,6 +73,7 @@ class Solids:
         self.channel = d.walls == "channel"
         self.cylinders = d.cylinders
         self.wetted = [self._area(name) for name in names]
+        self.half_spacing = 0.5 * float(np.min(spacing))
 
     @property
     def n_bodies(self):
@@ -112,13 +113,16 @@ class Solids:
         return self.wall_speed * abs(step - step_build) * self.dt
 
     def fluid_inside(self, x):
-        """Which fluid positions x (N, D) have crossed into a solid: outside 0 <= y < Ly in a channel, or
-        within a cylinder's radius."""
+        """Which fluid positions x (N, D) have crossed into a solid: more than half a lattice spacing beyond
+        a body's surface (y = 0 or Ly of a channel, a cylinder's radius), i.e. onto or past its outermost
+        solid particles (the surface itself lies half a spacing from them, and a fluid particle sliding
+        along a curved one may dip below it)."""
+        tolerance = self.half_spacing
         bad = np.zeros(len(x), bool)
         if self.channel:
-            bad |= (x[:, 1] < 0.0) | (x[:, 1] >= self.lengths[1])
+            bad |= (x[:, 1] < -tolerance) | (x[:, 1] >= self.lengths[1] + tolerance)
         if self.cylinders:
-            bad |= inside_cylinders(x, self.cylinders, self.lengths)
+            bad |= inside_cylinders(x, tuple((cx, cy, R - tolerance) for cx, cy, R in self.cylinders), self.lengths)
         return bad
 
 
