@@ -32,7 +32,9 @@ SMOOTH = ("fluid.pressure_offset=100.0", "sph.density=summation", "sph.subtract_
 # walls (issue 16): Poiseuille under g with a moving top wall; the solid particles are placed anew, not stored
 CHANNEL = ("lees_edwards.shear_rate=0.0", "walls.kind=channel", "sph.kernel=wendland_c2", "sph.density=summation",
            "body_force.kind=uniform", "body_force.magnitude=2.0", "walls.velocity_top=0.5", "run.seed=5")
-MODELS = {"paper": (), "full": FULL_MODEL, "smooth": SMOOTH, "channel": CHANNEL}
+# a cylinder across the slabs of the channel (its solid particles travel in their own halo)
+CYLINDER = CHANNEL + ("walls.cylinders=[0.5, 0.5, 0.25]",)
+MODELS = {"paper": (), "full": FULL_MODEL, "smooth": SMOOTH, "channel": CHANNEL, "cylinder": CYLINDER}
 
 
 def present(sim):
@@ -65,12 +67,14 @@ def timeseries(path):
         return {k: f[k][()] for k in TIMESERIES}
 
 
-@pytest.mark.parametrize("model", ["paper", "full", "smooth", "channel"])
+@pytest.mark.parametrize("model", ["paper", "full", "smooth", "channel", "cylinder"])
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("deterministic", [True, False], ids=["deterministic", "half-lists"])
 def test_restart_equals_uninterrupted_run_bitwise(ranks, shared_tmp_path, deterministic, dim, model):
     """N steps, checkpoint, restart, N steps == 2N steps, bitwise, on the same rank count (both modes;
     the paper's model and the full model with every option of issue 4)."""
+    if model == "cylinder" and dim == 3:
+        pytest.skip("the 3D test box has too few spacings per radius for a cylinder (the 3D channel is tested)")
     if model in ("full", "smooth", "channel") and dim == 3 and not deterministic:
         pytest.skip("one 3D case of this model (deterministic) is enough")
     N = 60
@@ -105,7 +109,7 @@ def _subcomm(comm, size):
 @pytest.mark.parametrize("writers, readers", [
     pytest.param(2, 1, marks=pytest.mark.mpi(min_size=2)), pytest.param(1, 2, marks=pytest.mark.mpi(min_size=2)),
     pytest.param(2, 3, marks=pytest.mark.mpi3), pytest.param(3, 1, marks=pytest.mark.mpi3)])
-@pytest.mark.parametrize("model", ["paper", "full", "smooth", "channel"])
+@pytest.mark.parametrize("model", ["paper", "full", "smooth", "channel", "cylinder"])
 def test_restart_on_another_rank_count(comm, shared_tmp_path, writers, readers, model):
     """Checkpoint on `writers` ranks, continue on `readers`: equals the uninterrupted run to 1e-10."""
     extra = MODELS[model]
