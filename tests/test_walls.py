@@ -219,15 +219,24 @@ def test_cylinder_drag_converges_and_the_forces_balance():
     assert abs(finer["deviation"]) < abs(coarse["deviation"])
 
 
+PERIODIC_CYLINDER = ["box.lengths=[2, 2]", "sph.n_particles=6400", "lees_edwards.shear_rate=0.0", "run.t_end=100",
+                     "run.progress_seconds=0", "body_force.kind=uniform", "body_force.magnitude=0.1",
+                     "polymer.stress_feedback=false", "fluid.input_units=reduced", "fluid.eta=1", "fluid.c_s=10",
+                     "sph.cutoff=0.1", "sph.skin=0.0125", "walls.cylinders=[1, 1, 0.4]"]
+
+
 @pytest.mark.mpi(min_size=2)
 @pytest.mark.mpi3
-def test_cylinder_across_slabs_equals_one_rank(comm):
-    """A cylinder that spans the slabs (its solid particles travel in the solid halo), deterministic mode:
-    200 steps on P ranks equal one rank bitwise, and so do the forces on every body."""
+@pytest.mark.parametrize("box", ["channel", "periodic"])
+def test_cylinder_across_slabs_equals_one_rank(comm, box):
+    """A cylinder that spans the slabs (its solid particles travel in the solid halo), in the channel and
+    in a periodic box (the halo then also wraps in y), deterministic mode: 200 steps on P ranks equal one
+    rank bitwise, and so do the forces on every body."""
     from mpi4py import MPI
     from parsph.experiments import cylinder
     from util import gather_state
-    cfg = cylinder.cylinder_config(8, 8.0, 10.0, ["run.deterministic=true"])
+    cfg = (cylinder.cylinder_config(8, 8.0, 10.0, ["run.deterministic=true"]) if box == "channel" else
+           config.load_discretised(None, [*PERIODIC_CYLINDER, "run.deterministic=true"], "smooth"))
     ref = Simulation(cfg, comm=MPI.COMM_SELF, **quiet)
     par = Simulation(cfg, comm=comm, **quiet)
     assert par.domain.n_solid < par.walls.n_solid or comm.Get_size() == 1

@@ -61,7 +61,8 @@ def _applicable(values, cfg):
     drop = set()
     if final("polymer.representation") == "conformation":
         drop.add("polymer.stress_estimator")  # no sample noise to reduce
-    walls = cfg.get("walls", {}).get("kind", "none") != "none"
+    solids = cfg.get("walls", {})
+    walls = solids.get("kind", "none") != "none" or bool(solids.get("cylinders"))
     if final("energy.model") != "isothermal" or final("polymer.diffusion") or walls:
         drop |= {"sph.subtract_mean_stress", "polymer.stress_estimator"}
     if walls and final("polymer.representation") == "samples" and "fluid.pressure_offset" in values:
