@@ -48,8 +48,9 @@ TIMESERIES = {
 TIMESERIES_WALLS = {
     "wall_force": ("rho0 L0^(D+1) / lambda_H^2", "force of the fluid on each solid body (pressure, polymer and "
                    "friction pair terms; 2D: per unit depth L0), shape (n, B, D); channel: [bottom, top]"),
-    "wall_shear_stress": ("rho0 v0^2", "x force of the fluid on each wall over its area, shape (n, B); the "
-                          "steady plane Couette value is +-eta U/H"),
+    "wall_shear_stress": ("rho0 v0^2", "x force of the fluid on each body over its wetted area (a wall's Lx, a "
+                          "cylinder's 2 pi R; times Lz in 3D), shape (n, B); the steady plane Couette value is "
+                          "+-eta U/H"),
 }
 
 # rank of one time-series row beyond the scalar: 1 = (D,), 2 = (D, D); integer datasets

@@ -89,7 +89,7 @@ class Solids:
 
     @property
     def area(self):
-        """The wetted area of each channel wall [L0^(D-1)] (per unit depth L0 in 2D)."""
+        """The wetted area of one channel wall [L0^(D-1)] (per unit depth L0 in 2D)."""
         return float(np.prod(self.lengths) / self.lengths[1])
 
     def owned_by(self, bounds, step):
