@@ -48,7 +48,8 @@ EXPERIMENTS = {"sweep": "shear-rate sweep with its table and figures (what ./run
                "startup": "start-up of shear against theory, from replicas",
                "stability": "growth rates of lattice-scale modes of the sheared SPH lattice (linearised model)",
                "channel": "start-up of Poiseuille, Couette and Oldroyd-B flow between walls against their solutions",
-               "cylinder": "drag of a confined cylinder against the benchmark K = 132.36"}
+               "cylinder": "drag of a confined cylinder against the benchmark K = 132.36",
+               "profile": "velocity and stress profiles across y from a run's snapshot, against theory in a channel"}
 
 
 def main(argv=None):

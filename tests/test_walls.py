@@ -246,3 +246,21 @@ def test_cylinder_across_slabs_equals_one_rank(comm, box):
         assert np.array_equal(ref.rates.wall_forces(), par.rates.wall_forces())
     a, b = gather_state(ref), gather_state(par)
     assert all(np.array_equal(a[f], b[f]) for f in ("gid", "x", "v", "rho", "acc"))
+
+
+def test_profile_tool_against_the_couette_series(tmp_path):
+    """python -m parsph profile on a channel run's last snapshot: the row profile against the start-up
+    series at the snapshot's time (within 1 % of U, the Couette start-up target), the files written; and
+    bad input (no snapshot) refused with exit 2."""
+    from parsph.experiments import profile
+    cfg = channel(20, ["walls.velocity_top=1.0", "run.t_end=2.0", "output.snapshot_times=[2.0]"])
+    Simulation(cfg, out_dir=tmp_path / "run", **quiet).run()
+    assert profile.main([str(tmp_path / "run")]) == 0
+    header = (tmp_path / "run" / "profile.txt").read_text().splitlines()
+    assert "Newtonian start-up series" in header[0]
+    assert float(header[1].split("=")[-1]) < 0.01
+    assert (tmp_path / "run" / "profile.png").stat().st_size > 0
+    table = np.loadtxt(tmp_path / "run" / "profile.txt")
+    # the passive dumbbells' stress is listed, without a theory (they do not act on this Newtonian flow)
+    assert table.shape == (20, 5) and np.all(np.isfinite(table[:, 3])) and np.all(np.isnan(table[:, 4]))
+    assert profile.main([str(tmp_path / "nothing")]) == 2

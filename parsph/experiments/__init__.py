@@ -2,6 +2,6 @@
 (analyze), the start-up check against theory (startup) and the linear stability of the sheared
 SPH lattice (stability).
 
-Command line: python -m parsph sweep|analyze|startup|stability|channel|cylinder ... (./run shear is the
+Command line: python -m parsph sweep|analyze|startup|stability|channel|cylinder|profile ... (./run shear is the
 sweep).
 """
