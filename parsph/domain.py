@@ -412,9 +412,9 @@ class SlabDomain:
                               state.aux, start, self.solid_halo_shift, self.solid_halo_iy, 0.0, 0.0)
         end = start + self.n_solid_halo
         self.solid_x_build = state.x[first:end].copy()
-        body = walls.body[np.concatenate([walls.gid[mine], halo_gid]) - walls.gid_base] if end > first else \
-            np.zeros(0, np.int64)
-        self.solid_row_velocity = walls.velocity[body] if end > first else np.zeros((0, dim))
+        index = np.concatenate([mine, halo_gid - walls.gid_base]).astype(np.int64)  # of every solid row
+        body = walls.body[index]
+        self.solid_row_velocity = walls.velocity[index]
         gid.append(np.concatenate([walls.gid[mine], halo_gid]))
         iy_all.append(np.concatenate([np.zeros(self.n_solid, np.int64), self.solid_halo_iy]))
         body_all.append(body)

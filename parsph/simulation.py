@@ -172,6 +172,27 @@ class Simulation:
                "dumbbell_density": Nd * st.rho[:n] if d.particle_number_density else np.ones(n)}
         if "conformation" in self.models.polymer.snapshot_fields:
             out["conformation"] = st.conf[:n].copy()
+        if self.walls is not None:
+            out = self._with_solids(out)
+        return out
+
+    def _with_solids(self, fluid):
+        """The snapshot fields with this rank's solid particles after the fluid's, and `body` (-1 for the fluid,
+        else the solid's body): positions periodic in x (and z), the body's velocity, the extrapolated
+        density, no dumbbells."""
+        st, dom = self.state, self.domain
+        first, end = dom.solid_range(st)
+        k = end - first
+        x = st.x[first:end].copy()
+        for axis in [0] + ([2] if self.dim == 3 else []):
+            L = self.box.lengths[axis]
+            x[:, axis] -= np.floor(x[:, axis] / L) * L
+        solid = {"id": st.gid[first:end].copy(), "r": x, "v": dom.solid_velocity.copy(),
+                 "rho": st.rho_pred[first:end].copy()}
+        out = {name: np.concatenate([a, solid[name] if name in solid else
+                                     (np.zeros if name in ("Q", "conformation") else np.ones)((k,) + a.shape[1:])])
+               for name, a in fluid.items()}
+        out["body"] = np.concatenate([np.full(len(fluid["id"]), -1, np.int64), dom.ghost_body[dom.n_halo:dom.n_halo + k]])
         return out
 
     def write_snapshot(self, path):
@@ -181,7 +202,8 @@ class Simulation:
                  "le_offset": self.box.offset(self.step), "config": config_mod.to_toml(self.cfg)}
         if self.run_id:
             attrs["run_id"] = self.run_id
-        return write_sorted_snapshot(path, self.comm, self.snapshot_arrays(), self.d.n_particles, attrs,
+        rows = self.d.n_particles + (self.walls.n_solid if self.walls is not None else 0)
+        return write_sorted_snapshot(path, self.comm, self.snapshot_arrays(), rows, attrs,
                                      backend=self.cfg["output"]["io_backend"])
 
     def checkpoint_attrs(self):

@@ -264,3 +264,22 @@ def test_profile_tool_against_the_couette_series(tmp_path):
     # the passive dumbbells' stress is listed, without a theory (they do not act on this Newtonian flow)
     assert table.shape == (20, 5) and np.all(np.isfinite(table[:, 3])) and np.all(np.isnan(table[:, 4]))
     assert profile.main([str(tmp_path / "nothing")]) == 2
+
+
+def test_snapshots_hold_the_solid_particles_with_their_body(tmp_path):
+    """A snapshot of a channel with a cylinder: the fluid's rows (ids 0 ... N-1, body -1), then every solid
+    particle (body 0 bottom, 1 top, 2 the cylinder) at its closed-form position, with its body's velocity."""
+    from parsph.io.snapshot import read_snapshot
+    cfg = channel(20, ["walls.velocity_top=1.0", "walls.cylinders=[0.5, 0.5, 0.2]", "run.t_end=0.2",
+                       "output.snapshot_times=[0.2]"])
+    sim = Simulation(cfg, out_dir=tmp_path / "run", **quiet)
+    sim.run()
+    snap = read_snapshot(sorted((tmp_path / "run" / "snapshots").glob("snap_*.h5"))[-1])
+    N, walls = sim.d.n_particles, sim.walls
+    assert len(snap["id"]) == N + walls.n_solid and np.array_equal(snap["id"], np.arange(N + walls.n_solid))
+    assert np.all(snap["body"][:N] == -1) and np.array_equal(snap["body"][N:], walls.body)
+    gap = snap["r"][N:] - walls.positions(int(snap["attrs"]["step"]))
+    gap[:, 0] -= np.round(gap[:, 0] / H) * H  # the same place across the x period
+    assert np.max(np.abs(gap)) < 1e-12
+    assert np.array_equal(snap["v"][N:], walls.velocity)
+    assert np.bincount(walls.body).tolist() == [20 * sim.d.wall_layers] * 2 + [int(np.sum(walls.body == 2))]

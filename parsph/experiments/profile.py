@@ -96,6 +96,9 @@ def main(argv=None):
     except ParsphError as e:
         print(f"parsph profile: error: {e}", file=sys.stderr)
         return 2
+    if "body" in snap:  # the fluid's rows only (the solid particles follow them)
+        fluid = snap["body"] < 0
+        snap = {k: (v[fluid] if k != "attrs" else v) for k, v in snap.items()}
     t = float(snap["attrs"]["time"])
     H = d.lengths[1]
     bins = args.bins or d.lattice[1]

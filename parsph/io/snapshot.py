@@ -38,6 +38,7 @@ def write_sorted_snapshot(path, comm, fields, n_particles, attrs, backend="auto"
     names = list(fields)
     shapes = {k: fields[k].shape[1:] for k in names}
     widths = {k: int(np.prod(shapes[k], dtype=np.int64)) for k in names}  # explicit: n may be 0
+    dtypes = {k: fields[k].dtype for k in names}  # the columns travel as float64; integers come back
     cols = [fields["id"].view(np.float64).reshape(n, 1)] + [fields[k].reshape(n, widths[k]) for k in names[1:]]
     packed = np.hstack(cols)
     P = comm.size
@@ -49,7 +50,7 @@ def write_sorted_snapshot(path, comm, fields, n_particles, attrs, backend="auto"
     out = {"id": np.ascontiguousarray(got[:, 0]).view(np.int64).copy()}
     col = 1
     for k in names[1:]:
-        out[k] = got[:, col:col + widths[k]].reshape((m,) + shapes[k]).copy()
+        out[k] = got[:, col:col + widths[k]].reshape((m,) + shapes[k]).astype(dtypes[k])
         col += widths[k]
     require_room(comm, path, sum(a.nbytes for a in out.values()))
     return write_snapshot(path, comm.mpi, out, attrs, backend=backend)
