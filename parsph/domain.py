@@ -154,10 +154,9 @@ class SlabDomain:
         self.solid_send_down = np.zeros(0, np.int64)
         self.solid_halo_shift = np.zeros((0, dim))
         self.solid_halo_iy = np.zeros(0, np.int64)
-        self.solid_x_build = np.zeros((0, dim))  # every solid row (own, then received) at the build
-        self.solid_row_velocity = np.zeros((0, dim))
-        self.solid_velocity = np.zeros((0, dim))  # own solid rows: the body's velocity and surface
-        self.solid_surface = np.zeros((0, 2 * dim + 2))
+        self.solid_x_build = np.zeros((0, dim))  # every solid row (own, then received): at the build,
+        self.solid_velocity = np.zeros((0, dim))  # and its body's velocity
+        self.solid_surface = np.zeros((0, 2 * dim + 2))  # own solid rows: their body's surface
         self.ghost_body = np.zeros(0, np.int64)
         self.solid_start = np.zeros(1, np.int64)
         self.solid_rows = np.zeros(0, np.int32)
@@ -309,36 +308,16 @@ class SlabDomain:
     def _build_halo(self, state, offset, step):
         """Phase y by messages (LE transform on the wrap), then local x (and z) copies."""
         box = self.box
-        comm = self.comm
         dim = box.dim
         L = box.lengths
         w = self.width
         n = state.n_owned
-        y = state.x[:n, 1]
-        top = comm.rank == comm.size - 1
-        bottom = comm.rank == 0
-        walled = self.walls is not None and self.walls.channel  # no image across a wall: the top sends nothing
-        #                                                          up, the bottom nothing down
-        self.send_up = np.ascontiguousarray(np.nonzero(y >= self.y_hi - w)[0] if not (walled and top) else [], np.int64)
-        self.send_down = np.ascontiguousarray(np.nonzero(y < self.y_lo + w)[0] if not (walled and bottom) else [],
-                                              np.int64)
-        # going up through the top the image lands below the box (sign -1), and vice versa
-        msg_up = self._halo_message(state, self.send_up, -1 if top else 0, offset)
-        msg_down = self._halo_message(state, self.send_down, +1 if bottom else 0, offset)
-        from_below, from_above = comm.exchange(msg_up, msg_down, kind="halo")
-        received = np.vstack([from_below, from_above])
-        self.n_from_below = from_below.shape[0]
-        self.n_halo = received.shape[0]
-        c = self._data_columns(state)
-        self.halo_shift = np.ascontiguousarray(received[:, c:c + dim])
-        self.halo_iy = np.ascontiguousarray(received[:, c + dim]).astype(np.int64)
-        halo_gid = float_as_ids(received[:, c + dim + 1])
-        # x phase, then z: periodic copies of owned + halo rows (and of the x copies for z: corners)
-        state.reserve(n + self.n_halo)
+        walled = self.walls is not None and self.walls.channel  # no image across a wall
+        self.send_up, self.send_down, self.n_from_below, self.halo_shift, self.halo_iy, halo_gid = \
+            self._halo_rows(state, 0, n, offset, step, walled)
+        self.n_halo = len(halo_gid)
         state.n_ghost = self.n_halo
-        integrate.unpack_halo(np.ascontiguousarray(received[:, :c]), state.x, state.v_pred,
-                              state.rho_pred, state.aux, n, self.halo_shift, self.halo_iy, 0.0,
-                              box.shear_velocity_at(step))
+        # x phase, then z: periodic copies of owned + halo rows (and of the x copies for z: corners)
         gid = [state.gid[:n], halo_gid]
         iy_all = [np.zeros(n, np.int64), self.halo_iy]
         body_all = [np.full(n, -1, np.int64), np.full(self.n_halo, -1, np.int64)]
@@ -375,49 +354,57 @@ class SlabDomain:
         self.ghost_iy = np.concatenate(iy_all)[n:]
         self.ghost_body = np.concatenate(body_all)[n:]
 
+    def _halo_rows(self, state, first, n_rows, offset, step, walled):
+        """Phase y for rows [first, first + n_rows): those within the halo width of a slab face go to the
+        neighbour slab (none across a wall: walled = True keeps the top from sending up and the bottom
+        down; a message that crosses the global y wrap carries the LE image transform), and the rows
+        received are written from row first + n_rows with theirs (a collective). Returns the send lists
+        up and down, the number received from below, and per received row its shift, y image index, id."""
+        comm, w, dim = self.comm, self.width, self.box.dim
+        y = state.x[first:first + n_rows, 1]
+        top, bottom = comm.rank == comm.size - 1, comm.rank == 0
+        none = np.zeros(0, np.int64)
+        send_up = np.ascontiguousarray(first + np.nonzero(y >= self.y_hi - w)[0] if not (walled and top) else none)
+        send_down = np.ascontiguousarray(first + np.nonzero(y < self.y_lo + w)[0] if not (walled and bottom) else none)
+        # going up through the top the image lands below the box (sign -1), and vice versa
+        from_below, from_above = comm.exchange(self._halo_message(state, send_up, -1 if top else 0, offset),
+                                               self._halo_message(state, send_down, +1 if bottom else 0, offset),
+                                               kind="halo")
+        received = np.vstack([from_below, from_above])
+        c = self._data_columns(state)
+        shift = np.ascontiguousarray(received[:, c:c + dim])
+        iy = np.ascontiguousarray(received[:, c + dim]).astype(np.int64)
+        start = first + n_rows
+        state.reserve(start + received.shape[0])
+        integrate.unpack_halo(np.ascontiguousarray(received[:, :c]), state.x, state.v_pred, state.rho_pred,
+                              state.aux, start, shift, iy, 0.0, self.box.shear_velocity_at(step))
+        return send_up, send_down, from_below.shape[0], shift, iy, float_as_ids(received[:, c + dim + 1])
+
     def _place_solids(self, state, first, offset, step, gid, iy_all, body_all, walled):
         """The solid particles of this slab as rows from `first`, then those of the neighbour slabs within
         the halo width (a collective); returns the next free row."""
-        walls, comm, w = self.walls, self.comm, self.width
+        walls = self.walls
         owner, x = walls.owned_by(self.bounds, step)
-        mine = np.nonzero(owner == comm.rank)[0]
+        mine = np.nonzero(owner == self.comm.rank)[0]
         self.n_solid = len(mine)
-        self.solid_velocity, self.solid_surface = walls.velocity[mine], walls.surface[mine]
+        self.solid_surface = walls.surface[mine]
         state.reserve(first + self.n_solid)
         rows = slice(first, first + self.n_solid)
         state.x[rows] = x[mine]
         state.v_pred[rows] = walls.velocity[mine]
         state.rho_pred[rows] = 1.0
         state.aux[rows] = 0.0
-        state.gid[rows] = walls.gid[mine]
-        y = x[mine, 1]
-        top, bottom = comm.rank == comm.size - 1, comm.rank == 0
-        up = np.nonzero(y >= self.y_hi - w)[0] if not (walled and top) else np.zeros(0, np.int64)
-        down = np.nonzero(y < self.y_lo + w)[0] if not (walled and bottom) else np.zeros(0, np.int64)
-        self.solid_send_up = np.ascontiguousarray(first + up)
-        self.solid_send_down = np.ascontiguousarray(first + down)
-        from_below, from_above = comm.exchange(self._halo_message(state, self.solid_send_up, -1 if top else 0, offset),
-                                               self._halo_message(state, self.solid_send_down, +1 if bottom else 0,
-                                                                  offset), kind="halo")
-        received = np.vstack([from_below, from_above])
-        self.n_solid_from_below = from_below.shape[0]
-        self.n_solid_halo = received.shape[0]
-        c, dim = self._data_columns(state), self.box.dim
-        self.solid_halo_shift = np.ascontiguousarray(received[:, c:c + dim])
-        self.solid_halo_iy = np.ascontiguousarray(received[:, c + dim]).astype(np.int64)
-        halo_gid = float_as_ids(received[:, c + dim + 1])
-        start = first + self.n_solid
-        state.reserve(start + self.n_solid_halo)
-        integrate.unpack_halo(np.ascontiguousarray(received[:, :c]), state.x, state.v_pred, state.rho_pred,
-                              state.aux, start, self.solid_halo_shift, self.solid_halo_iy, 0.0, 0.0)
-        end = start + self.n_solid_halo
+        state.gid[rows] = walls.gid[mine]  # the halo messages carry them
+        (self.solid_send_up, self.solid_send_down, self.n_solid_from_below, self.solid_halo_shift,
+         self.solid_halo_iy, halo_gid) = self._halo_rows(state, first, self.n_solid, offset, step, walled)
+        self.n_solid_halo = len(halo_gid)
+        end = first + self.n_solid + self.n_solid_halo
         self.solid_x_build = state.x[first:end].copy()
         index = np.concatenate([mine, halo_gid - walls.gid_base]).astype(np.int64)  # of every solid row
-        body = walls.body[index]
-        self.solid_row_velocity = walls.velocity[index]
-        gid.append(np.concatenate([walls.gid[mine], halo_gid]))
+        self.solid_velocity = walls.velocity[index]
+        gid.append(walls.gid[index])
         iy_all.append(np.concatenate([np.zeros(self.n_solid, np.int64), self.solid_halo_iy]))
-        body_all.append(body)
+        body_all.append(walls.body[index])
         return end
 
     def refresh_solids(self, state):
@@ -470,7 +457,7 @@ class SlabDomain:
                            shear_velocity)
         if self.n_solid + self.n_solid_halo:  # the walls' closed-form positions (x0 + U t from the build)
             rows = slice(n + self.n_halo, n + self.n_halo + self.n_solid + self.n_solid_halo)
-            state.x[rows] = self.solid_x_build + self.solid_row_velocity * ((step - self.step_build) * self.box.dt)
+            state.x[rows] = self.solid_x_build + self.solid_velocity * ((step - self.step_build) * self.box.dt)
         self.copy_images(state)
 
     def copy_images(self, state):

@@ -74,6 +74,7 @@ class Rates:
         # term of their pressure) from the body forces
         self.walls = domain.walls
         self._wall_sublists = (None, None)  # (list build, per-body (start, rows)) of wall_forces
+        self._wall_gravity = (None, None)  # (list build, g at the own solid rows): it depends on y only
         self.virials_step = None  # the step whose rate evaluation left its virials in self.virials
 
     def column_sums(self, values, n):
@@ -140,13 +141,15 @@ class Rates:
         the periodic copies (a collective)."""
         st, d, dom = self.state, self.d, self.domain
         first, end = dom.solid_range(st)
-        gravity = st.scratch("wall_gravity", (end - first, self.dim))[:end - first]
-        gravity[:] = 0.0
-        for force in self.models.forcing:  # g(y) at each solid row: the forcing's acceleration there
-            force.acceleration_at(st.x[first:end], gravity)
+        if self._wall_gravity[0] != dom.n_builds:  # g(y) at each solid row: the forcing's acceleration there
+            gravity = np.zeros((end - first, self.dim))
+            for force in self.models.forcing:
+                force.acceleration_at(st.x[first:end], gravity)
+            self._wall_gravity = (dom.n_builds, gravity)
         pairs.extrapolate_solid_rows(st.x, st.v_pred, st.rho_pred, st.aux, first, end, dom.solid_start,
-                                     dom.solid_rows, dom.solid_velocity, dom.solid_surface, gravity, d.cutoff, self.cw, self.kernel_id,
-                                     d.mass, 1.0 / d.C5, d.rho0, st.aux_width, 0.5 * min(d.spacing))
+                                     dom.solid_rows, dom.solid_velocity[:dom.n_solid], dom.solid_surface,
+                                     self._wall_gravity[1], d.cutoff, self.cw, self.kernel_id, d.mass, 1.0 / d.C5,
+                                     d.rho0, st.aux_width, self.walls.half_spacing)
         dom.refresh_solids(st)
 
     def wall_forces(self):

@@ -187,7 +187,7 @@ class Simulation:
         for axis in [0] + ([2] if self.dim == 3 else []):
             L = self.box.lengths[axis]
             x[:, axis] -= np.floor(x[:, axis] / L) * L
-        solid = {"id": st.gid[first:end].copy(), "r": x, "v": dom.solid_velocity.copy(),
+        solid = {"id": st.gid[first:end].copy(), "r": x, "v": dom.solid_velocity[:k].copy(),
                  "rho": st.rho_pred[first:end].copy()}
         out = {name: np.concatenate([a, solid[name] if name in solid else
                                      (np.zeros if name in ("Q", "conformation") else np.ones)((k,) + a.shape[1:])])

@@ -64,7 +64,7 @@ def test_couette_startup_and_wall_stress():
     side, U = 20, 1.0
     sim = Simulation(channel(side, [f"walls.velocity_top={U}"]), **quiet)
     follows_series(sim, side, U, u_top=U)
-    stress = sim.rates.wall_forces()[:, 0] / sim.walls.area
+    stress = sim.rates.wall_forces()[:, 0] / np.asarray(sim.walls.wetted)
     bottom, top = theory.channel_wall_shear_stress(sim.d.eta, H, u_top=U)
     assert stress[0] == pytest.approx(bottom, rel=0.01)
     assert stress[1] == pytest.approx(top, rel=0.01)

@@ -150,7 +150,7 @@ def run_case(case, side, log=print):
         out["balance"] = float(forces[:, 0].sum() / (g * d.mass * d.n_particles))
     else:
         want = np.array(theory.channel_wall_shear_stress(d.eta, H, u_top=u_top))
-        out["wall_stress"] = (forces[:, 0] / sim.walls.area / want).tolist()
+        out["wall_stress"] = (forces[:, 0] / np.asarray(sim.walls.wetted) / want).tolist()
     return out
 
 

@@ -156,9 +156,10 @@ def deviate_rows(deviates, n_k, n):
 
 
 @njit(cache=True, error_model="numpy")
-def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors, deviates):
+def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors, deviates, filled=False):
     """Linear-spring samples: the Strang/OU update per sample (relax rate f_i/2, f_i = factors[i], or 1
-    for Hookean springs when factors is None), noise C2 sqrt(theta_i)."""
+    for Hookean springs when factors is None), noise C2 sqrt(theta_i). filled: the 2D deviates are
+    already in `deviates` (drawn for the same keys by the update before this one)."""
     n_k = Q.shape[1]
     dim = Q.shape[2]
     h = 0.5 * dt
@@ -168,7 +169,8 @@ def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors, deviates):
         # the 2D form: scalar locals, the same arithmetic in the same order as the general loop; the
         # deviates first, in a loop that vectorises (rng.normal_pair has no call and no branch)
         z0, z1 = deviate_rows(deviates, n_k, n)
-        fill_normal_pairs(z0, z1, gid, n, seed, step)
+        if not filled:
+            fill_normal_pairs(z0, z1, gid, n, seed, step)
         for i in range(n):
             if factors is not None:  # pruned by numba for the Hookean samples (factors = None)
                 decay, root = ou_coefficients(dt, 0.5 * factors[i], 1.0)
@@ -377,14 +379,16 @@ def update_dumbbells_k(Q, gradv, gid, theta, n, dt, C2, spring_id, Q0sq, seed, s
 
 
 @njit(cache=True, error_model="numpy")
-def update_linear_samples(Q, gradv, gid, theta, factors, n, dt, C2, seed, step, deviates=None):
+def update_linear_samples(Q, gradv, gid, theta, factors, n, dt, C2, seed, step, deviates=None, filled=False):
     """Advance samples of the linear SDE dQ = Q.gradv_i dt - (f_i/2) Q dt + C2 sqrt(theta_i) dU, f_i =
     factors[i] fixed over the step, by the Hookean scheme (update_dumbbells_k: advection dt/2, exact OU
     step, advection dt/2) with the deviates of sample_key(seed, step, gid, alpha), the same as the
     samples' own. The control variate's shadow samples: with f_i the factor that
     conformation.update_conformation relaxed c_i with, c_i stays their exact second moment, step by
-    step: c <- M^T (e^{-f dt} M^T c M + (s/f)(1 - e^{-f dt}) 1) M is E[Q Q] of this update."""
-    _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors, deviates)
+    step: c <- M^T (e^{-f dt} M^T c M + (s/f)(1 - e^{-f dt}) 1) M is E[Q Q] of this update.
+    filled: `deviates` already holds this step's 2D deviates of these keys (the samples' update drew
+    them into the same scratch just before), so they are not drawn twice."""
+    _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors, deviates, filled)
 
 
 @njit(cache=True, inline="always")

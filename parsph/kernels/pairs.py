@@ -1441,7 +1441,8 @@ def extrapolate_solid_rows(x, v, rho, aux, s_begin, s_end, list_start, list_rows
     dim = x.shape[1]
     rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
     vs = np.zeros(dim)
-    p = np.zeros(dim + 1)
+    p = np.zeros(dim + 1)  # the fit's basis at a neighbour: [1, x_f - x_s]
+    p[0] = 1.0
     M = np.zeros((dim + 1, dim + 1))
     R = np.zeros((dim + 1, max(n_tensor, 1)))
     for s in range(s_begin, s_end):
@@ -1462,12 +1463,11 @@ def extrapolate_solid_rows(x, v, rho, aux, s_begin, s_end, list_start, list_rows
             W = density_pair(mass, r2, inv_rc, cw, kernel_id)  # m W: the mass cancels in the ratios
             w_sum += W
             rho_sum += rho[f] * W
-            p[0] = 1.0
             phi_sum += surface_distance(surface, row, x, f, dim) * W
             for a in range(dim):
-                vs[a] += v[f, a] * W
-                head += gravity[row, a] * rho[f] * (x[s, a] - x[f, a]) * W
                 p[a + 1] = x[f, a] - x[s, a]
+                vs[a] += v[f, a] * W
+                head -= gravity[row, a] * rho[f] * p[a + 1] * W  # x_sf = -p (exactly)
             for a in range(dim + 1):
                 for b in range(dim + 1):
                     M[a, b] += W * p[a] * p[b]

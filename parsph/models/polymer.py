@@ -170,9 +170,10 @@ class ControlVariateSamples(ConformationTensor):
 
     def update(self, state, n, dt, step, theta, rates):
         super().update(state, n, dt, step, theta, rates)  # the samples and c, keeping c's relaxation factors
+        # the shadows take the samples' deviates, which that update left in the scratch
         dumbbells.update_linear_samples(state.Q_shadow, state.gradv, self.noise_ids(state, n), theta,
                                         self.relaxation_factors(state, n), n, dt, self.d.C2, self.seed,
-                                        np.uint64(step), self.deviates(state))
+                                        np.uint64(step), self.deviates(state), True)
 
     def relaxation_factors(self, state, n):
         """The factors the shadows relax with, so that c stays their exact second moment."""

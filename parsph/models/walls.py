@@ -87,11 +87,6 @@ class Solids:
         R = self.cylinders[int(name.split()[1])][2]
         return 2.0 * np.pi * R * depth
 
-    @property
-    def area(self):
-        """The wetted area of one channel wall [L0^(D-1)] (per unit depth L0 in 2D)."""
-        return float(np.prod(self.lengths) / self.lengths[1])
-
     def owned_by(self, bounds, step):
         """Per solid particle the rank whose slab bounds[r] <= y < bounds[r + 1] holds it (the walls' rows
         beyond 0 and Ly belong to the first and last slab), and the positions at `step`."""
