@@ -81,8 +81,9 @@ def observables(state, box, rates, models, comm, d, step, wall_seconds):
     N = d.n_particles
     walls = {}
     if rates.walls is not None:  # the force on each body from the pair terms of the last rate evaluation
-        forces = rates.wall_forces()
-        walls = {"wall_force": forces, "wall_shear_stress": forces[:, 0] / np.asarray(rates.walls.wetted)}
+        forces, torques = rates.wall_forces()
+        walls = {"wall_force": forces, "wall_shear_stress": forces[:, 0] / np.asarray(rates.walls.wetted),
+                 "wall_torque": torques}
     QQ = s[:D2].reshape(D, D) / N
     var_model = t_sq / N - (t_sum / N) ** 2
     var_raw = r_sq / N - (r_sum / N) ** 2

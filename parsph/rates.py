@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import RuntimeGuardError
-from .kernels import cells, integrate, pairs
+from .kernels import integrate, pairs
 from .kernels.sph import KERNEL_IDS, kernel_norm
 from .parallel.comm import reproducible_sums
 
@@ -73,7 +73,6 @@ class Rates:
         # walls: the solid rows' fields from the fluid before every pass; g at the walls (the hydrostatic
         # term of their pressure) from the body forces
         self.walls = domain.walls
-        self._wall_sublists = (None, None)  # (list build, per-body (start, rows)) of wall_forces
         self._wall_gravity = (None, None)  # (list build, g at the own solid rows): it depends on y only
         self.virials_step = None  # the step whose rate evaluation left its virials in self.virials
 
@@ -153,29 +152,36 @@ class Rates:
         dom.refresh_solids(st)
 
     def wall_forces(self):
-        """The force of the fluid on each body (n_bodies, D) [M L T^-2] (2D: per unit depth) at the last rate
-        evaluation: minus the sum over fluid rows of their pair forces with the body's solid rows, by the
-        gather loop over the list's entries of that body (the same pair terms as the step; a collective)."""
+        """(forces (n_bodies, D) [M L T^-2], torques (n_bodies,) [M L^2 T^-2]) of the fluid on each body at the
+        last rate evaluation (2D: per unit depth; a collective). The force on a solid particle is the sum
+        of the gather pair terms (the step's) with its fluid neighbours (the list of the extrapolation),
+        f_sf = -f_fs bitwise; a body's force is the sum over its particles, and its torque is the z component
+        of sum_s (x_s - c) x F_s about the cylinder's axis c (NaN for a plane wall: a periodic plane has no
+        lever arm). The sums are column_sums: exact and decomposition-independent in deterministic mode."""
         st, d, dom = self.state, self.d, self.domain
-        n = st.n_owned
-        if self._wall_sublists[0] != dom.n_builds:
-            body = dom.row_body(st)
-            lists = []
-            for b in range(self.walls.n_bodies):
-                start = np.zeros(n + 1, np.int64)
-                rows = np.zeros(max(int(np.count_nonzero(body[dom.nbr_rows[:dom.nbr_start[n]]] == b)), 1), np.int32)
-                cells.select_entries(dom.nbr_start, dom.nbr_rows, n, body, b, start, rows)
-                lists.append((start, rows))
-            self._wall_sublists = (dom.n_builds, lists)
-        acc = st.scratch("wall_acc", (n, self.dim))
-        drhodt = st.scratch("wall_drhodt", (n,))
-        gradv = st.scratch("wall_gradv", (n, self.dim, self.dim))
-        forces = np.zeros((self.walls.n_bodies, self.dim))
-        for b, (start, rows) in enumerate(self._wall_sublists[1]):
-            pairs.compute_rates_gather(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, start, rows, d.cutoff, self.cw,
-                                       self.kernel_id, d.mass, d.visc_a, d.visc_ab, acc, drhodt, gradv)
-            forces[b] = -d.mass * self.column_sums(acc, n)
-        return forces
+        first, end = dom.solid_range(st)
+        n_solid, B, D = end - first, self.walls.n_bodies, self.dim
+        # the own solid rows first, then every row of the state: the gather's rows are [0, n_solid)
+        shift = np.int32(n_solid)
+        x = np.concatenate((st.x[first:end], st.x[:st.n_total]))
+        v = np.concatenate((st.v_pred[first:end], st.v_pred[:st.n_total]))
+        rho = np.concatenate((st.rho_pred[first:end], st.rho_pred[:st.n_total]))
+        stress = np.concatenate((st.stress_rho2[first:end], st.stress_rho2[:st.n_total]))
+        rows = dom.solid_rows[:dom.solid_start[n_solid]] + shift
+        acc = np.zeros((n_solid, D))
+        pairs.compute_rates_gather(x, v, rho, stress, n_solid, dom.solid_start[:n_solid + 1], rows, d.cutoff,
+                                   self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, acc, np.zeros(n_solid),
+                                   np.zeros((n_solid, D, D)))
+        force = d.mass * acc
+        body = dom.ghost_body[first - st.n_owned:end - st.n_owned]
+        lever = st.x[first:end, :2] - self.walls.axis[body]
+        lever[:, 0] -= np.round(lever[:, 0] / self.walls.lengths[0]) * self.walls.lengths[0]  # periodic along x
+        per_row = np.zeros((n_solid, B, D + 1))
+        per_row[np.arange(n_solid), body, :D] = force
+        per_row[np.arange(n_solid), body, D] = lever[:, 0] * force[:, 1] - lever[:, 1] * force[:, 0]
+        totals = self.column_sums(per_row.reshape(n_solid, B * (D + 1)), n_solid).reshape(B, D + 1)
+        torques = np.where(self.walls.has_axis, totals[:, D], np.nan)
+        return totals[:, :D], torques
 
     def laplacian(self):
         """lap(c) of the owned rows from the current positions, densities and ghost conformations (aux)."""

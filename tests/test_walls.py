@@ -52,7 +52,7 @@ def test_poiseuille_startup_and_momentum_balance():
     for rows, wall in ((slice(0, 3), 0.0), (slice(-3, None), H)):
         at_wall = np.polyval(np.polyfit(y[rows], u[rows], 2), wall)
         assert abs(at_wall) < 0.01 * u[side // 2]
-    forces = sim.rates.wall_forces()
+    forces, _ = sim.rates.wall_forces()
     fluid_mass = sim.d.mass * sim.d.n_particles
     assert abs(forces[:, 0].sum() / (g * fluid_mass) - 1.0) < 0.01
     assert forces[0, 0] == pytest.approx(forces[1, 0], rel=0.01)  # the flow is symmetric
@@ -64,7 +64,7 @@ def test_couette_startup_and_wall_stress():
     side, U = 20, 1.0
     sim = Simulation(channel(side, [f"walls.velocity_top={U}"]), **quiet)
     follows_series(sim, side, U, u_top=U)
-    stress = sim.rates.wall_forces()[:, 0] / np.asarray(sim.walls.wetted)
+    stress = sim.rates.wall_forces()[0][:, 0] / np.asarray(sim.walls.wetted)
     bottom, top = theory.channel_wall_shear_stress(sim.d.eta, H, u_top=U)
     assert stress[0] == pytest.approx(bottom, rel=0.01)
     assert stress[1] == pytest.approx(top, rel=0.01)
@@ -127,7 +127,7 @@ def test_channel_on_several_ranks_equals_one_rank(comm, dim):
     for _ in range(3):
         ref.advance(100)
         par.advance(100)
-        assert np.array_equal(ref.rates.wall_forces(), par.rates.wall_forces())
+        assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(ref.rates.wall_forces(), par.rates.wall_forces()))
     a, b = gather_state(ref), gather_state(par)
     assert par.domain.n_builds == ref.domain.n_builds > 3
     assert all(np.array_equal(a[f], b[f]) for f in ("gid", "x", "v", "rho", "acc"))
@@ -219,6 +219,66 @@ def test_cylinder_drag_converges_and_the_forces_balance():
     assert abs(finer["deviation"]) < abs(coarse["deviation"])
 
 
+def torque_from_the_fluid_side(sim):
+    """Per body the force and z torque of the fluid on it, summed pair by pair from the fluid's side: each
+    (fluid f, solid s) pair within rc as a one-entry gather list of a copy of row f, its force -m f_fs
+    applied at x_s, the lever x_s - c (periodic along x) about the closed-form cylinder centre."""
+    from parsph.kernels import pairs
+    st, dom, d, walls = sim.state, sim.domain, sim.d, sim.walls
+    first, end = dom.solid_range(st)
+    solid, fluid = [], []
+    for s in range(first, end):
+        for e in range(dom.solid_start[s - first], dom.solid_start[s - first + 1]):
+            f = dom.solid_rows[e]
+            if np.sum((st.x[f] - st.x[s]) ** 2) < d.cutoff ** 2:
+                solid.append(s)
+                fluid.append(f)
+    solid, fluid = np.array(solid), np.array(fluid)
+    P = len(fluid)
+    stack = [np.concatenate((a[fluid], a[:st.n_total])) for a in (st.x, st.v_pred, st.rho_pred, st.stress_rho2)]
+    acc = np.zeros((P, d.dim))
+    pairs.compute_rates_gather(*stack, P, np.arange(P + 1, dtype=np.int64), (solid + P).astype(np.int32), d.cutoff,
+                               sim.rates.cw, sim.rates.kernel_id, d.mass, d.visc_a, d.visc_ab, acc, np.zeros(P),
+                               np.zeros((P, d.dim, d.dim)))
+    on_solid = -d.mass * acc
+    body = walls.body[st.gid[solid] - walls.gid_base]
+    forces, torques = np.zeros((walls.n_bodies, d.dim)), np.full(walls.n_bodies, np.nan)
+    for b in range(walls.n_bodies):
+        mine = body == b
+        forces[b] = on_solid[mine].sum(axis=0)
+        if b >= 2 * walls.channel:
+            cx, cy, _ = walls.cylinders[b - 2 * walls.channel]
+            lever = st.x[solid[mine], :2] - (cx, cy)
+            lever[:, 0] -= np.round(lever[:, 0] / d.lengths[0]) * d.lengths[0]
+            torques[b] = np.sum(lever[:, 0] * on_solid[mine, 1] - lever[:, 1] * on_solid[mine, 0])
+    return forces, torques
+
+
+@pytest.mark.parametrize("cylinders", [[0.2, 0.62, 0.25, 1.2, 0.38, 0.25], [1.0, 0.5, 0.25]])
+def test_wall_forces_and_torques_equal_the_pair_sums_from_the_fluid_side(cylinders):
+    """Rates.wall_forces (per solid particle, the solid's side of the pairs) against the sum over every
+    fluid-solid pair from the fluid's side (Newton's third law), with the torque about each cylinder's
+    axis: two off-centre cylinders (one across the periodic x boundary) under a body force and a moving
+    wall, to round-off; a cylinder centred in a symmetric Poiseuille flow feels no torque."""
+    moving = cylinders[0] != 1.0
+    cfg = channel(40, ["body_force.kind=uniform", "body_force.magnitude=0.8", "box.lengths=[2, 1]",
+                       "sph.n_particles=3200", f"walls.cylinders={cylinders}",
+                       f"walls.velocity_top={0.5 if moving else 0.0}"])
+    sim = Simulation(cfg, **quiet)
+    sim.advance(300)
+    forces, torques = sim.rates.wall_forces()
+    want_forces, want_torques = torque_from_the_fluid_side(sim)
+    scale = np.abs(want_forces).max()
+    assert np.abs(forces - want_forces).max() < 1e-12 * scale
+    assert np.isnan(torques[:2]).all() and np.isnan(want_torques[:2]).all()
+    radius = cylinders[2]
+    if moving:
+        assert np.abs(want_torques[2:]).min() > 1e-3 * scale * radius  # off-centre: a torque to check
+        assert np.abs(torques[2:] - want_torques[2:]).max() < 1e-12 * scale * radius
+    else:  # the lattice, the cylinder and the flow are mirror images about y = 1/2
+        assert abs(torques[2]) < 1e-9 * scale * radius
+
+
 PERIODIC_CYLINDER = ["box.lengths=[2, 2]", "sph.n_particles=6400", "lees_edwards.shear_rate=0.0", "run.t_end=100",
                      "run.progress_seconds=0", "body_force.kind=uniform", "body_force.magnitude=0.1",
                      "polymer.stress_feedback=false", "fluid.input_units=reduced", "fluid.eta=1", "fluid.c_s=10",
@@ -243,7 +303,7 @@ def test_cylinder_across_slabs_equals_one_rank(comm, box):
     for _ in range(2):
         ref.advance(100)
         par.advance(100)
-        assert np.array_equal(ref.rates.wall_forces(), par.rates.wall_forces())
+        assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(ref.rates.wall_forces(), par.rates.wall_forces()))
     a, b = gather_state(ref), gather_state(par)
     assert all(np.array_equal(a[f], b[f]) for f in ("gid", "x", "v", "rho", "acc"))
 
@@ -283,3 +343,10 @@ def test_snapshots_hold_the_solid_particles_with_their_body(tmp_path):
     assert np.max(np.abs(gap)) < 1e-12
     assert np.array_equal(snap["v"][N:], walls.velocity)
     assert np.bincount(walls.body).tolist() == [20 * sim.d.wall_layers] * 2 + [int(np.sum(walls.body == 2))]
+    import h5py
+    with h5py.File(tmp_path / "run" / "timeseries.h5", "r") as f:  # per body: force, shear stress, torque
+        n_rows = len(f["step"])
+        assert n_rows > 1 and f["wall_force"].shape == (n_rows, 3, 2) and f["wall_torque"].shape == (n_rows, 3)
+        torque, force = f["wall_torque"][-1], f["wall_force"][-1]
+        assert np.isnan(torque[:2]).all() and np.isfinite(torque[2]) and torque[2] != 0.0
+        assert np.allclose(f["wall_shear_stress"][-1], force[:, 0] / np.asarray(walls.wetted), rtol=1e-14)

@@ -143,7 +143,7 @@ def run_case(case, side, log=print):
     slips = []
     for rows, wall, speed in ((slice(0, 3), 0.0, 0.0), (slice(-3, None), H, u_top)):
         slips.append(abs(float(np.polyval(np.polyfit(y[rows], u[rows], 2), wall)) - speed) / abs(centre))
-    forces = sim.rates.wall_forces()
+    forces, _ = sim.rates.wall_forces()
     out = {"case": case, "side": side, "particles": d.n_particles, "steps": sim.step, "errors": errors,
            "slip": max(slips), "seconds": time.monotonic() - t0, "ranks": sim.comm.size}
     if case == "poiseuille":

@@ -51,6 +51,9 @@ TIMESERIES_WALLS = {
     "wall_shear_stress": ("rho0 v0^2", "x force of the fluid on each body over its wetted area (a wall's Lx, a "
                           "cylinder's 2 pi R; times Lz in 3D), shape (n, B); the steady plane Couette value is "
                           "+-eta U/H"),
+    "wall_torque": ("rho0 L0^(D+2) / lambda_H^2", "z torque of the fluid on each cylinder about its axis (2D: per "
+                    "unit depth L0; 3D: over Lz), shape (n, B); NaN for a plane wall (a periodic plane has no "
+                    "lever arm); positive counter-clockwise"),
 }
 
 # rank of one time-series row beyond the scalar: 1 = (D,), 2 = (D, D); integer datasets
@@ -63,7 +66,7 @@ def timeseries_row_shape(name, dim, bodies=0):
     """Shape of one row of time-series dataset `name` in `dim` dimensions (with `bodies` solid bodies)."""
     if name == "wall_force":
         return (bodies, dim)
-    if name == "wall_shear_stress":
+    if name in ("wall_shear_stress", "wall_torque"):
         return (bodies,)
     return (dim,) * TIMESERIES_ROW_RANK.get(name, 0)
 

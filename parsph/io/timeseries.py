@@ -151,6 +151,11 @@ def check_resumable(path, dim, step, n_rows=None, last_step=None, run_id=None):
         if sorted(names) != sorted(TIMESERIES) or f["polymer_stress"].shape[1:] != (dim, dim):
             raise TimeSeriesError(f"{path} does not have this parsph's time-series layout in {dim}D "
                                   f"(datasets {sorted(f.keys())})")
+        walls = [n for n in TIMESERIES_WALLS if n in f]
+        if walls and len(walls) != len(TIMESERIES_WALLS):
+            missing = sorted(set(TIMESERIES_WALLS) - set(walls))
+            raise TimeSeriesError(f"{path} was written by a parsph without the wall datasets {missing}: this "
+                                  f"version cannot continue it (start the run anew)")
         owner = f.attrs.get("run_id")
         if run_id is not None and owner is not None and str(owner) != str(run_id):
             raise TimeSeriesError(f"{path} belongs to run {owner}, the checkpoint to run {run_id}: the restart "

@@ -215,22 +215,6 @@ def build_full_list_sorted(x, n_owned, cell_of, owned_start, ghost_start, ghost_
 
 
 @njit(cache=True)
-def select_entries(nbr_start, nbr_rows, n_rows, row_kind, kind, out_start, out_rows):
-    """The sublist of the entries j of rows [0, n_rows) with row_kind[j] == kind, in order (out_rows needs
-    room for them); returns their number."""
-    k = 0
-    for i in range(n_rows):
-        out_start[i] = k
-        for e in range(nbr_start[i], nbr_start[i + 1]):
-            j = nbr_rows[e]
-            if row_kind[j] == kind:
-                out_rows[k] = j
-                k += 1
-    out_start[n_rows] = k
-    return k
-
-
-@njit(cache=True)
 def sort_rows_by_gid(nbr_start, nbr_rows, gid, n_owned):
     """Sort the entries of each row i < n_owned in place by gid[j] ascending (stable).
 

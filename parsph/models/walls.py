@@ -73,6 +73,9 @@ class Solids:
         self.channel = d.walls == "channel"
         self.cylinders = d.cylinders
         self.wetted = [self._area(name) for name in names]
+        # per body the axis (x, y) of its torque: a cylinder's centre; a plane wall has none
+        self.axis = np.array([(0.0, 0.0)] * (2 * self.channel) + [(cx, cy) for cx, cy, _ in d.cylinders]).reshape(-1, 2)
+        self.has_axis = np.array([False] * (2 * self.channel) + [True] * len(d.cylinders), bool)
         self.half_spacing = 0.5 * float(np.min(spacing))
 
     @property
