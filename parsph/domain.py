@@ -31,6 +31,34 @@ from .kernels import cells, integrate
 from .parallel.comm import SelfComm, float_as_ids, ids_as_float
 
 
+def slab_bounds(Ly, P, width, per_row=None):
+    """The y bounds of P slabs (P + 1 values, 0 ... Ly): Ly r / P, or with per_row (the particle count of
+    each of the lattice's rows along y) on the rows' edges so that every slab holds about the same
+    count, each at least `width` (the halo) thick. A pure function of its arguments: every rank places
+    the same bounds. With walls and bodies the count per y is uneven (a cylinder's slab holds fewer
+    fluid particles and more solid ones, the wall slabs the walls' rows)."""
+    uniform = Ly * np.arange(P + 1) / P
+    uniform[-1] = Ly
+    if per_row is None or P == 1:
+        return uniform
+    ny = len(per_row)
+    dy = Ly / ny
+    least = int(math.ceil(width / dy * (1 - 1e-12)))  # rows per slab for the halo
+    if P * least > ny:
+        return uniform
+    total = np.concatenate(([0], np.cumsum(per_row)))
+    share = total[-1] * np.arange(P + 1) / P
+    above = np.minimum(np.searchsorted(total, share), ny)  # the first edge at or past each share,
+    below = np.maximum(above - 1, 0)  # or the one before it when that is nearer
+    edges = np.where(share - total[below] < total[above] - share, below, above)
+    edges[0], edges[-1] = 0, ny
+    for k in range(1, P):  # at least `least` rows from the slab below, and room for the ones above
+        edges[k] = min(max(edges[k], edges[k - 1] + least), ny - (P - k) * least)
+    bounds = edges * dy
+    bounds[-1] = Ly
+    return bounds
+
+
 class LeesEdwardsBox:
     """Box lengths and the Lees-Edwards image transform (pure arithmetic).
 
@@ -108,8 +136,7 @@ class SlabDomain:
             raise ConfigError(
                 f"{P} ranks give slabs of {Ly / P:.4g} L0, thinner than the halo width rc + skin = "
                 f"{self.width:.4g}: use at most {most} ranks for this box and cutoff")
-        self.bounds = Ly * np.arange(P + 1) / P
-        self.bounds[-1] = Ly
+        self.bounds = slab_bounds(Ly, P, self.width, None if walls is None else walls.particles_per_row())
         self.y_lo = float(self.bounds[r])
         self.y_hi = float(self.bounds[r + 1])
         self.step_build = None

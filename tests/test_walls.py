@@ -300,12 +300,39 @@ def test_cylinder_across_slabs_equals_one_rank(comm, box):
     ref = Simulation(cfg, comm=MPI.COMM_SELF, **quiet)
     par = Simulation(cfg, comm=comm, **quiet)
     assert par.domain.n_solid < par.walls.n_solid or comm.Get_size() == 1
-    for _ in range(2):
+    for k in range(2):
         ref.advance(100)
         par.advance(100)
+        if box == "channel" and k == 0:  # slabs balanced by particle count (fluid and solid): the cylinder's is wider
+            load = comm.allgather(par.state.n_owned + par.domain.n_solid)
+            assert max(load) < 1.03 * np.mean(load), load
         assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(ref.rates.wall_forces(), par.rates.wall_forces()))
     a, b = gather_state(ref), gather_state(par)
     assert all(np.array_equal(a[f], b[f]) for f in ("gid", "x", "v", "rho", "acc"))
+
+
+def test_slab_bounds_balance_the_particle_count_and_keep_the_halo_width():
+    """domain.slab_bounds: without counts (no walls) the equal slabs Ly r / P, bit for bit; with the
+    counts per lattice row, bounds on row edges whose slabs hold shares within one row's count of the
+    mean, every slab at least the halo width thick even where the count is concentrated in one row,
+    and the equal slabs when the rows cannot hold P halo widths."""
+    from parsph.domain import slab_bounds
+    for P in (1, 2, 3, 5):
+        assert np.array_equal(slab_bounds(4.0, P, 0.3), np.append(4.0 * np.arange(P) / P, 4.0))
+    rng = np.random.default_rng(5)
+    per_row = rng.integers(10, 60, size=64)
+    for P in (2, 3, 4, 7):
+        b = slab_bounds(4.0, P, 0.3, per_row)
+        edges = np.round(b / (4.0 / 64)).astype(int)
+        assert np.allclose(b, edges * (4.0 / 64), rtol=0, atol=1e-15) and b[0] == 0.0 and b[-1] == 4.0
+        shares = np.add.reduceat(per_row, edges[:-1])
+        assert np.all(np.abs(shares - per_row.sum() / P) <= per_row.max()), (P, shares)
+        assert np.all(np.diff(b) >= 0.3)
+    heavy = np.ones(64, int)
+    heavy[30] = 10 ** 6  # all the load in one row: the slabs around it still a halo width thick
+    b = slab_bounds(4.0, 4, 0.3, heavy)
+    assert np.all(np.diff(b) >= 0.3 - 1e-12)
+    assert np.array_equal(slab_bounds(4.0, 4, 1.01, per_row), np.append(np.arange(4.0), 4.0))
 
 
 def test_profile_tool_against_the_couette_series(tmp_path):
