@@ -206,6 +206,63 @@ def test_oldroyd_b_poiseuille_startup_conformation():
 
 
 
+def steady_shear_stress(law, rates, b=10.0, alpha=0.3):
+    """tau_xy / C3 of the law's own conformation equation in steady simple shear at the shear rates
+    `rates` (lambda_H = 1, c in units of C2^2), from c = 1 by RK4 to t = 40 (40 relaxation times; all the
+    rates at once): written here from the equations of docs/physics.md, not from parsph's kernels."""
+    c = np.tile(np.eye(2), (len(rates), 1, 1))
+    G = np.zeros((len(rates), 2, 2))
+    G[:, 1, 0] = rates
+
+    def rhs(c):
+        adv = np.transpose(G, (0, 2, 1)) @ c + c @ G
+        if law == "fene_p":
+            f = 1.0 / (1.0 - np.trace(c, axis1=1, axis2=2) / b)
+            return adv - (f[:, None, None] * c - np.eye(2))
+        d = c - np.eye(2)
+        return adv - d - alpha * d @ d
+    dt = 2e-3
+    for _ in range(int(40 / dt)):
+        k1 = rhs(c)
+        k2 = rhs(c + 0.5 * dt * k1)
+        k3 = rhs(c + 0.5 * dt * k2)
+        k4 = rhs(c + dt * k3)
+        c = c + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    f = 1.0 / (1.0 - np.trace(c, axis1=1, axis2=2) / b) if law == "fene_p" else np.ones(len(rates))
+    return f * c[:, 0, 1]
+
+
+@pytest.mark.parametrize("law, parameter", [("fene_p", "polymer.fene_b=10"), ("giesekus", "polymer.giesekus_alpha=0.3")])
+def test_steady_poiseuille_flow_of_shear_thinning_laws(law, parameter):
+    """FENE-P (b = 10) and Giesekus (alpha = 0.3), conformation tensor, in the channel of the Oldroyd-B
+    start-up (eta_s = eta_p = 0.5, lambda_H = 1, g = 8: the wall's shear rate ~4/lambda_H): the steady
+    profile (t = 8) within 2 % of u_max (the issue's target for viscoelastic channel flow; measured 1.0 %
+    and 0.83 % at 40^2, 0.56 % and 0.51 % at 80^2) of the viscometric solution, which in fully developed
+    channel flow is exact: the shear stress rho g (H/2 - y) = eta_s gdot + tau_xy(gdot) with tau_xy(gdot)
+    of the law's steady simple shear (steady_shear_stress), integrated from the wall. Both laws thin
+    enough that the Oldroyd-B profile misses theirs by over 20 % (the test tells them apart)."""
+    side = 40
+    eta_s, eta_p, C2, g = 0.5, 0.5, 0.1, 8.0
+    sim = Simulation(channel(side, ["polymer.stress_feedback=true", f"fluid.eta={eta_s}", f"polymer.C2={C2}",
+                                    f"polymer.C4={eta_p / C2 ** 2}", "body_force.kind=uniform",
+                                    f"body_force.magnitude={g}", f"polymer.constitutive={law}", parameter]), **quiet)
+    C3 = sim.d.C3
+    rates = np.linspace(0.0, 12.0, 241)
+    stress = eta_s * rates + C3 * steady_shear_stress(law, rates)
+    assert np.all(np.diff(stress) > 0)  # invertible: one shear rate per stress
+    y_fine = np.linspace(0.0, H / 2, 2001)
+    gdot = np.interp(sim.d.rho0 * g * (H / 2 - y_fine), stress, rates)
+    assert gdot[0] < rates[-1]
+    u_half = np.concatenate(([0.0], np.cumsum(0.5 * (gdot[1:] + gdot[:-1]) * np.diff(y_fine))))
+    sim.advance(int(round(8.0 / sim.dt)))
+    y, u = row_profile(sim, side)
+    exact = np.interp(np.minimum(y, H - y), y_fine, u_half)
+    u_max = exact.max()
+    newtonian = g * y * (H - y) / (2.0 * (eta_s + eta_p))  # Oldroyd-B's steady profile
+    assert np.max(np.abs(newtonian - exact)) > 0.2 * u_max
+    assert np.max(np.abs(u - exact)) < 0.02 * u_max
+
+
 def test_cylinder_drag_converges_and_the_forces_balance():
     """The confined cylinder (R/H = 0.5, parsph.experiments.cylinder) at 8 and 12 spacings per radius: the
     walls and the cylinder carry the body force on the fluid to 1 %, and the drag coefficient moves
