@@ -184,6 +184,7 @@ class SlabDomain:
         self.solid_x_build = np.zeros((0, dim))  # every solid row (own, then received): at the build,
         self.solid_velocity = np.zeros((0, dim))  # and its body's velocity
         self.solid_surface = np.zeros((0, 2 * dim + 2))  # own solid rows: their body's surface
+        self.solid_temperature = np.zeros(0)  # and temperature (NaN: adiabatic)
         self.ghost_body = np.zeros(0, np.int64)
         self.solid_start = np.zeros(1, np.int64)
         self.solid_rows = np.zeros(0, np.int32)
@@ -415,6 +416,7 @@ class SlabDomain:
         mine = np.nonzero(owner == self.comm.rank)[0]
         self.n_solid = len(mine)
         self.solid_surface = walls.surface[mine]
+        self.solid_temperature = walls.temperature[mine]
         state.reserve(first + self.n_solid)
         rows = slice(first, first + self.n_solid)
         state.x[rows] = x[mine]

@@ -148,7 +148,8 @@ class Rates:
         pairs.extrapolate_solid_rows(st.x, st.v_pred, st.rho_pred, st.aux, first, end, dom.solid_start,
                                      dom.solid_rows, dom.solid_velocity[:dom.n_solid], dom.solid_surface,
                                      self._wall_gravity[1], d.cutoff, self.cw, self.kernel_id, d.mass, 1.0 / d.C5,
-                                     d.rho0, st.aux_width, self.walls.half_spacing)
+                                     d.rho0, st.aux_width, self.walls.half_spacing,
+                                     d.dim ** 2 if d.non_isothermal else -1, dom.solid_temperature)
         dom.refresh_solids(st)
 
     def wall_forces(self):

@@ -82,15 +82,80 @@ def test_series_solution_limits():
     assert couette[0] == -1.0 and couette[-1] == 2.0
 
 
+# the energy equation next to walls: the isothermal pressure c_s^2 rho, sample dumbbells, c_v = 1
+HEAT = "energy.model=non_isothermal energy.pressure=isothermal polymer.representation=samples energy.c_v_reduced=1.0"
+
+
 @pytest.mark.parametrize("setting, words", [
     ("lees_edwards.shear_rate=1.0", "exclusive"),
     ("sph.subtract_mean_stress=true", "not force-free"),
-    ("energy.model=non_isothermal polymer.representation=samples", "wall temperature"),
+    ("energy.model=non_isothermal polymer.representation=samples", "energy.pressure = 'isothermal'"),
+    ("walls.temperature=[1.0,1.0]", "need energy.model = 'non_isothermal'"),
+    (f"{HEAT} walls.temperature=[1.0]", "one temperature per body"),
+    (f"{HEAT} walls.temperature=[1.0,0.0]", "positive"),
     ("walls.layers=2", "do not fill"),
 ])
 def test_walls_refuse_what_does_not_work_next_to_them(setting, words):
     with pytest.raises(ConfigError, match=words):
         channel(20, setting.split())
+
+
+def row_temperature(sim, side):
+    """theta averaged over each lattice row of the channel (y, theta)."""
+    st, d = sim.state, sim.d
+    n = st.n_owned
+    rows = np.clip(np.floor(st.x[:n, 1] / (H / side)).astype(int), 0, side - 1)
+    theta = st.E[:n] / (d.mass * d.c_v)
+    return (np.arange(side) + 0.5) * H / side, np.bincount(rows, theta, side) / np.bincount(rows, None, side)
+
+
+def test_conduction_between_walls_at_two_temperatures():
+    """Fluid at rest between walls at 1.1 and 0.9 T0 (walls.temperature), from 1 T0: theta(y, t) within 1 %
+    of the temperature difference of the heat equation's series (theory.channel_startup_profile with the
+    diffusivity kappa/(rho c_v); measured 0.58 % at t = 0.005 H^2 rho c_v/kappa, 0.3 % at 0.01, 3e-5
+    steady; 3.4 % at 20^2), and the internal energy kept (the walls are symmetric about 1)."""
+    side, kappa = 40, 0.5
+    sim = Simulation(channel(side, [*HEAT.split(), f"energy.conductivity_reduced={kappa}",
+                                    "walls.temperature=[1.1, 0.9]"]), **quiet)
+    alpha = kappa / (sim.d.rho0 * sim.d.c_v)
+    E0 = sim.state.E[:sim.state.n_owned].sum()
+    for t in (0.005, 0.01, 0.02, 0.05, 0.1, 0.3):
+        sim.advance(int(round(t * H * H / alpha / sim.dt)) - sim.step)
+        y, theta = row_temperature(sim, side)
+        exact = 1.0 + theory.channel_startup_profile(y, sim.time, H, alpha, u_bottom=0.1, u_top=-0.1)
+        assert np.max(np.abs(theta - exact)) < 0.01 * 0.2, t
+    assert abs(sim.state.E[:sim.state.n_owned].sum() / E0 - 1.0) < 1e-6
+
+
+@pytest.mark.parametrize("temperature", ["[]", "[1.0, 1.0]"])
+def test_viscous_heating_in_couette_flow_with_adiabatic_and_cold_walls(temperature):
+    """Plane Couette flow (top wall at U = 1), steady, with the energy equation: between adiabatic walls
+    (walls.temperature = []) the internal and kinetic energy gain over 2 lambda_H equals the moving
+    wall's work, integral of -F_top U dt, to 1e-3 (measured 7e-5: no heat is conducted into the
+    walls); between walls held at T0 the steady temperature is the Brinkman profile
+    1 + eta U^2 y (H - y)/(2 kappa H^2) to 2 % of its rise (measured 0.1 %)."""
+    side, kappa, U = 20, 0.5, 1.0
+    sim = Simulation(channel(side, [*HEAT.split(), f"energy.conductivity_reduced={kappa}", f"walls.velocity_top={U}",
+                                    f"walls.temperature={temperature}"]), **quiet)
+    d = sim.d
+
+    def energy():
+        st = sim.state
+        return st.E[:st.n_owned].sum() + 0.5 * d.mass * np.sum(st.v[:st.n_owned] ** 2)
+    sim.advance(int(round(20.0 / sim.dt)))  # two viscous times H^2 rho/eta: the flow is steady
+    if temperature == "[]":
+        before, work, chunk = energy(), 0.0, 10
+        force = sim.rates.wall_forces()[0][1, 0]
+        for _ in range(int(round(2.0 / sim.dt)) // chunk):
+            sim.advance(chunk)
+            now = sim.rates.wall_forces()[0][1, 0]
+            work -= 0.5 * (force + now) * U * chunk * sim.dt
+            force = now
+        assert abs((energy() - before) / work - 1.0) < 1e-3
+    else:
+        y, theta = row_temperature(sim, side)
+        rise = d.eta * U * U / (2.0 * kappa * H * H)
+        assert np.max(np.abs(theta - (1.0 + rise * y * (H - y)))) < 0.02 * rise * H * H / 4
 
 
 def test_walls_refuse_the_lucy_kernel_and_stray_wall_speeds():
@@ -112,25 +177,28 @@ def test_a_particle_through_the_wall_stops_the_run_with_its_id():
 
 @pytest.mark.mpi(min_size=2)
 @pytest.mark.mpi3
-@pytest.mark.parametrize("dim", [2, 3])
-def test_channel_on_several_ranks_equals_one_rank(comm, dim):
+@pytest.mark.parametrize("dim, heat", [(2, False), (3, False), (2, True)])
+def test_channel_on_several_ranks_equals_one_rank(comm, dim, heat):
     """Poiseuille under g with a moving top wall, deterministic mode: 300 steps on P ranks equal one rank
-    bitwise per particle id, and so do the wall forces (2D, and 3D with a z period)."""
+    bitwise per particle id, and so do the wall forces (2D, 3D with a z period, and 2D with the energy
+    equation between walls at two temperatures)."""
     from mpi4py import MPI
     from util import gather_state
     shape = [] if dim == 2 else ["box.dim=3", f"box.lengths=[{H}, {H}, 0.75]", f"sph.n_particles={12 * 12 * 9}",
                                  f"sph.cutoff={3.0 / 12}", f"sph.skin={0.5 / 12}"]
+    energy = [*HEAT.split(), "energy.conductivity_reduced=0.05", "walls.temperature=[1.2, 0.9]"] if heat else []
     cfg = channel(24, ["body_force.kind=uniform", "body_force.magnitude=0.8", "walls.velocity_top=0.5",
-                       "run.deterministic=true", *shape])
+                       "run.deterministic=true", *shape, *energy])
     ref = Simulation(cfg, comm=MPI.COMM_SELF, **quiet)
     par = Simulation(cfg, comm=comm, **quiet)
     for _ in range(3):
         ref.advance(100)
         par.advance(100)
         assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(ref.rates.wall_forces(), par.rates.wall_forces()))
-    a, b = gather_state(ref), gather_state(par)
+    fields = ("x", "v", "Q", "rho", "acc", "gradv") + (("E",) if heat else ())
+    a, b = gather_state(ref, fields), gather_state(par, fields)
     assert par.domain.n_builds == ref.domain.n_builds > 3
-    assert all(np.array_equal(a[f], b[f]) for f in ("gid", "x", "v", "rho", "acc"))
+    assert all(np.array_equal(a[f], b[f]) for f in ("gid",) + fields)
 
 
 def finite_difference_oldroyd_b(t_end, H, rho, eta_s, eta_p, lam, g, cells=200, steps=4000):

@@ -204,7 +204,9 @@ def _walls(cfg, particles, protocol, box):
     po, en, sph = cfg["polymer"], cfg["energy"], cfg["sph"]
     refused = {"sph.subtract_mean_stress = true": (sph["subtract_mean_stress"],
                                                    "a uniform stress is not force-free next to a wall"),
-               "energy.model = 'non_isothermal'": (en["model"] != "isothermal", "no wall temperature or heat flux yet"),
+               "energy.pressure = 'ideal'": (en["model"] != "isothermal" and en["pressure"] == "ideal",
+                                             "the solid particles' density is extrapolated for P = c_s^2 rho; use "
+                                             "energy.pressure = 'isothermal'"),
                "polymer.diffusion = true": (po["diffusion"], "no wall flux condition for the dumbbell number yet"),
                "sph.kernel = 'lucy'": (sph["kernel"] == "lucy",
                                        "its pairing instability grows at the wall and fluid particles cross it within "
@@ -216,6 +218,7 @@ def _walls(cfg, particles, protocol, box):
     for what, (bad, why) in refused.items():
         if bad:
             raise ConfigError(f"{what} does not work with walls ({why})")
+    _wall_temperature(w, en, len(cylinders))
     dy = particles["spacing"][1]
     if w["kind"] != "channel":
         return {"walls": w["kind"], "wall_layers": 0, **plain}
@@ -225,6 +228,22 @@ def _walls(cfg, particles, protocol, box):
                           f"support rc = {particles['cutoff']:.4g} next to the wall: use 0 (automatic) or at least "
                           f"{int(math.ceil(particles['cutoff'] / dy - 1e-9))}")
     return {"walls": w["kind"], "wall_layers": layers, **plain}
+
+
+def _wall_temperature(w, en, n_cylinders):
+    """walls.temperature: [] (adiabatic bodies), or one positive temperature per body with the energy equation."""
+    values = w["temperature"]
+    if not values:
+        return
+    if en["model"] == "isothermal":
+        raise ConfigError(f"walls.temperature = {values}: wall temperatures need energy.model = 'non_isothermal'")
+    bodies = (["bottom", "top"] if w["kind"] == "channel" else []) + [f"cylinder {k}" for k in range(n_cylinders)]
+    if len(values) != len(bodies):
+        raise ConfigError(f"walls.temperature = {values}: give one temperature per body ({', '.join(bodies)}: "
+                          f"{len(bodies)} values), or [] for adiabatic bodies")
+    bad = [v for v in values if not (isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0)]
+    if bad:
+        raise ConfigError(f"walls.temperature = {values}: temperatures are positive numbers [T0] ({bad[0]!r} is not)")
 
 
 def _cylinders(values, particles, box, kind):

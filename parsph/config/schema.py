@@ -206,6 +206,9 @@ SCHEMA: dict[str, dict[str, Param]] = {
                        "the fluid's lattice sites inside them are left out (so the fluid has fewer particles than "
                        "sph.n_particles, the lattice's sites) and the sites within rc of their surface become "
                        "solid particles; each at least 4 lattice spacings in radius and clear of the walls"),
+        "temperature": P([], list, "T0", "energy.model = 'non_isothermal': the temperature of each body [bottom, top, "
+                         "cylinder 0, ...] (fixed: the solid particles carry the temperature line through it, as "
+                         "for the velocity); [] = every body adiabatic (no heat crosses its surface)"),
     },
     "output": {
         "timeseries_every": P(0.02, float, "lambda_H", "time-series interval (rounded to a whole number of steps)"),

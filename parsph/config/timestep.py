@@ -29,8 +29,9 @@ TIME_STEP_LIMITS = (
                   "friction of Eq. 56: unstable at 0.106 rc^2/(a + a b), stable at 0.1 (30^2 Lucy lattice, "
                   "50 neighbours)"),
     TimeStepLimit("relaxation", "0.1 lambda_H", 1.0, "always", "dumbbell relaxation"),
-    TimeStepLimit("heat", "0.05 rc^2 c_v / kappa", 2.0, "energy.model = 'non_isothermal', kappa > 0",
-                  "heat conduction, the same explicit diffusion bound as the friction"),
+    TimeStepLimit("heat", "0.015 rc^2 c_v / kappa", 2.0, "energy.model = 'non_isothermal', kappa > 0",
+                  "heat conduction: unstable at 0.04 (Wendland C2) and 0.07 (Lucy) rc^2 c_v/kappa, stable at "
+                  "0.035 and 0.05 (40^2 lattice, 4 spacings, rho0 = 1, measured)"),
     TimeStepLimit("diffusion", "0.025 rc^2 / D_p", 2.0, "polymer.diffusion = true",
                   "dumbbell-number flux ~ (n_i + n_j): stable at 0.05 rc^2/D_p"),
     TimeStepLimit("conformation diffusion", "0.014 rc^2 / D_c", 2.0, "polymer.conformation_diffusivity > 0",
@@ -55,7 +56,7 @@ def automatic_limits(rc, sound_speed, v_max, cfl, friction, c_v, conductivity, d
         "acoustic": acoustic,
         "viscous": 0.05 * rc ** 2 / max(friction, 1e-300),
         "relaxation": 0.1,
-        "heat": 0.05 * rc ** 2 * c_v / conductivity if conductivity > 0 else math.inf,
+        "heat": 0.015 * rc ** 2 * c_v / conductivity if conductivity > 0 else math.inf,
         "diffusion": 0.025 * rc ** 2 / diffusivity if diffusivity > 0 else math.inf,
         "conformation diffusion": 0.5 * conformation,
     }

@@ -1412,7 +1412,8 @@ STRESS_FIT_DAMPING = 1e-3
 
 @njit(cache=True, error_model="numpy")
 def extrapolate_solid_rows(x, v, rho, aux, s_begin, s_end, list_start, list_rows, wall_velocity, surface, gravity, rc,
-                           cw, kernel_id, mass, inv_c2, rho_alone, n_tensor, min_distance):
+                           cw, kernel_id, mass, inv_c2, rho_alone, n_tensor, min_distance, theta_column=-1,
+                           wall_temperature=None):
     """The fields that solid rows s in [s_begin, s_end) carry for the fluid's pair terms, extrapolated from
     their fluid neighbours f (entries list_start[s - s_begin] ... of list_rows) with the kernel weights
     W_sf = W(r_sf) (after Adami, Hu & Adams, J. Comput. Phys. 231, 7057, 2012):
@@ -1432,7 +1433,12 @@ def extrapolate_solid_rows(x, v, rho, aux, s_begin, s_end, list_start, list_rows
                          that minimises sum_f W_sf (aux_f - a - b.x_fs)^2 + damping |b|^2 (a stress that
                          varies linearly across the wall, as in channel flow, is continued exactly; the
                          plain mean would leave the wall's stress at the fluid's mean, measured 1.7 %
-                         too fast in Oldroyd-B Poiseuille flow at 40 x 40).
+                         too fast in Oldroyd-B Poiseuille flow at 40 x 40);
+      aux_s[theta_column] (the energy equation's temperature, when theta_column >= 0), replacing the fit:
+              a body at temperature T_s = wall_temperature[s - s_begin]: T_s + (thetabar - T_s) phi_s/phibar,
+              the velocity's line (thetabar the W-weighted mean); an adiabatic one (T_s NaN): the mean of
+              the theta_f weighted by F_sf/rho_f, the conduction pair's weights (conduction_pair: m F/(rho_f
+              rho_s)), so that the heat the fluid conducts into the solid row sums to zero.
     A solid row with no fluid within rc gets U_s, rho_alone and 0. Sums in list order (particle-id order:
     the same values on any decomposition). v [L/T], rho [M L^-D], gravity (rows, D) [L T^-2], inv_c2 = 1/c^2;
     surface (rows, 2 D + 2): the solid row's body surface, [n | offset | c | R]: the cylinder
@@ -1451,6 +1457,9 @@ def extrapolate_solid_rows(x, v, rho, aux, s_begin, s_end, list_start, list_rows
         rho_sum = 0.0
         head = 0.0  # g_s . sum_f rho_f x_sf W_sf
         phi_sum = 0.0
+        theta_sum = 0.0  # sum_f theta_f W_sf
+        cond_sum = 0.0  # sum_f F_sf/rho_f, and with theta_f
+        cond_theta = 0.0
         phi_s = surface_distance(surface, row, x, s, dim)
         vs[:] = 0.0
         M[:, :] = 0.0
@@ -1464,6 +1473,11 @@ def extrapolate_solid_rows(x, v, rho, aux, s_begin, s_end, list_start, list_rows
             w_sum += W
             rho_sum += rho[f] * W
             phi_sum += surface_distance(surface, row, x, f, dim) * W
+            if theta_column >= 0:
+                theta_sum += aux[f, theta_column] * W
+                Fr = pair_f(r2, inv_rc, f0, kernel_id) / rho[f]
+                cond_sum += Fr
+                cond_theta += Fr * aux[f, theta_column]
             for a in range(dim):
                 p[a + 1] = x[f, a] - x[s, a]
                 vs[a] += v[f, a] * W
@@ -1483,6 +1497,12 @@ def extrapolate_solid_rows(x, v, rho, aux, s_begin, s_end, list_start, list_rows
             solve_in_place(M, R, dim + 1, n_tensor)
             for c in range(n_tensor):
                 aux[s, c] = R[0, c]
+            if theta_column >= 0:
+                T_s = wall_temperature[row]
+                if np.isnan(T_s):
+                    aux[s, theta_column] = cond_theta / cond_sum
+                else:
+                    aux[s, theta_column] = T_s + (theta_sum / w_sum - T_s) * ratio
         else:
             for a in range(dim):
                 v[s, a] = wall_velocity[row, a]

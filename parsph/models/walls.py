@@ -68,6 +68,9 @@ class Solids:
         self.gid_base = d.n_particles  # solid ids follow the fluid's
         self.gid = self.gid_base + np.arange(self.n_solid, dtype=np.int64)
         self.velocity = np.array(velocities).reshape(-1, D)[self.body] if names else np.zeros((0, D))
+        # per solid particle its body's temperature [T0], NaN for an adiabatic body (walls.temperature = [])
+        temperatures = [float(t) for t in w.get("temperature", [])] or [np.nan] * len(names)
+        self.temperature = np.array(temperatures)[self.body] if names else np.zeros(0)
         self.surface = np.array(surfaces).reshape(-1, 2 * D + 2)[self.body] if names else np.zeros((0, 2 * D + 2))
         self.wall_speed = float(np.max(np.abs(self.velocity[:, 0]))) if self.n_solid else 0.0
         self.channel = d.walls == "channel"
