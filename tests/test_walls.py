@@ -127,35 +127,46 @@ def test_conduction_between_walls_at_two_temperatures():
     assert abs(sim.state.E[:sim.state.n_owned].sum() / E0 - 1.0) < 1e-6
 
 
-@pytest.mark.parametrize("temperature", ["[]", "[1.0, 1.0]"])
-def test_viscous_heating_in_couette_flow_with_adiabatic_and_cold_walls(temperature):
-    """Plane Couette flow (top wall at U = 1), steady, with the energy equation: between adiabatic walls
-    (walls.temperature = []) the internal and kinetic energy gain over 2 lambda_H equals the moving
-    wall's work, integral of -F_top U dt, to 1e-3 (measured 7e-5: no heat is conducted into the
-    walls); between walls held at T0 the steady temperature is the Brinkman profile
-    1 + eta U^2 y (H - y)/(2 kappa H^2) to 2 % of its rise (measured 0.1 %)."""
-    side, kappa, U = 20, 0.5, 1.0
+def couette_with_heat(side, kappa, temperature, U=1.0):
+    """Plane Couette flow (top wall at U) with the energy equation, run to t = 20 (two viscous times
+    H^2 rho/eta: the flow is steady)."""
     sim = Simulation(channel(side, [*HEAT.split(), f"energy.conductivity_reduced={kappa}", f"walls.velocity_top={U}",
                                     f"walls.temperature={temperature}"]), **quiet)
+    sim.advance(int(round(20.0 / sim.dt)))
+    return sim
+
+
+def test_adiabatic_walls_keep_the_heat_of_the_moving_wall():
+    """Steady plane Couette flow between adiabatic walls (walls.temperature = []), 20^2: the internal and
+    kinetic energy gain over 2 lambda_H equals the moving wall's work, integral of -F_top U dt, to 1e-3
+    (measured 7e-5: no heat is conducted into the walls)."""
+    U = 1.0
+    sim = couette_with_heat(20, 0.5, "[]", U)
     d = sim.d
 
     def energy():
         st = sim.state
         return st.E[:st.n_owned].sum() + 0.5 * d.mass * np.sum(st.v[:st.n_owned] ** 2)
-    sim.advance(int(round(20.0 / sim.dt)))  # two viscous times H^2 rho/eta: the flow is steady
-    if temperature == "[]":
-        before, work, chunk = energy(), 0.0, 10
-        force = sim.rates.wall_forces()[0][1, 0]
-        for _ in range(int(round(2.0 / sim.dt)) // chunk):
-            sim.advance(chunk)
-            now = sim.rates.wall_forces()[0][1, 0]
-            work -= 0.5 * (force + now) * U * chunk * sim.dt
-            force = now
-        assert abs((energy() - before) / work - 1.0) < 1e-3
-    else:
-        y, theta = row_temperature(sim, side)
-        rise = d.eta * U * U / (2.0 * kappa * H * H)
-        assert np.max(np.abs(theta - (1.0 + rise * y * (H - y)))) < 0.02 * rise * H * H / 4
+    before, work, chunk = energy(), 0.0, 10
+    force = sim.rates.wall_forces()[0][1, 0]
+    for _ in range(int(round(2.0 / sim.dt)) // chunk):
+        sim.advance(chunk)
+        now = sim.rates.wall_forces()[0][1, 0]
+        work -= 0.5 * (force + now) * U * chunk * sim.dt
+        force = now
+    assert work > 0.0
+    assert abs((energy() - before) / work - 1.0) < 1e-3
+
+
+def test_viscous_heating_between_walls_at_a_fixed_temperature():
+    """Steady plane Couette flow (U = 1, eta = 0.1, kappa = 0.1) between walls held at T0, 40^2: the
+    temperature the Brinkman profile 1 + eta U^2 y (H - y)/(2 kappa H^2) to 2 % of its rise at the centre
+    (measured 0.91 %; 1.9 % at 20^2, 0.88 % at 40^2 with kappa = 0.5)."""
+    side, kappa, U = 40, 0.1, 1.0
+    sim = couette_with_heat(side, kappa, "[1.0, 1.0]", U)
+    y, theta = row_temperature(sim, side)
+    rise = sim.d.eta * U * U / (2.0 * kappa * H * H)
+    assert np.max(np.abs(theta - (1.0 + rise * y * (H - y)))) < 0.02 * rise * H * H / 4
 
 
 def test_walls_refuse_the_lucy_kernel_and_stray_wall_speeds():
@@ -272,6 +283,20 @@ def test_oldroyd_b_poiseuille_startup_conformation():
     assert peak_measured[1] == pytest.approx(peak_exact[1], rel=0.02)
     assert peak_measured[0] == pytest.approx(peak_exact[0], rel=0.02)
 
+
+
+def test_oldroyd_b_poiseuille_startup_samples():
+    """The same start-up with K = 8 Hookean sample dumbbells per particle (stress feedback on, the sample
+    mean), 8 seeds: the seeds' mean centre-line velocity within 3 standard errors (from the seeds'
+    scatter) + 2 % of u_steady of Waters & King at every 0.01 lambda_H to t = 3, and the overshoot's
+    height and time within 2 % (+ 3 SE for the height); measured 1.75 % beyond 3 SE."""
+    from parsph.experiments.channel import run_oldroyd_b
+    r = run_oldroyd_b(40, samples=8, replicas=8)
+    assert r["replicas"] == 8 and r["se_max"] > 0.0
+    assert r["beyond_3se"] < 0.02
+    (t_peak, u_peak), (t_exact, u_exact) = r["peak"], r["peak_exact"]
+    assert abs(u_peak / u_exact - 1.0) < 0.02 + 3.0 * r["se_max"] / u_exact
+    assert abs(t_peak / t_exact - 1.0) < 0.02
 
 
 def steady_shear_stress(law, rates, b=10.0, alpha=0.3):
