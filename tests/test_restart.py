@@ -34,7 +34,11 @@ CHANNEL = ("lees_edwards.shear_rate=0.0", "walls.kind=channel", "sph.kernel=wend
            "body_force.kind=uniform", "body_force.magnitude=2.0", "walls.velocity_top=0.5", "run.seed=5")
 # a cylinder across the slabs of the channel (its solid particles travel in their own halo)
 CYLINDER = CHANNEL + ("walls.cylinders=[0.5, 0.5, 0.25]",)
-MODELS = {"paper": (), "full": FULL_MODEL, "smooth": SMOOTH, "channel": CHANNEL, "cylinder": CYLINDER}
+# the energy equation between walls at two temperatures
+CHANNEL_HEAT = CHANNEL + ("energy.model=non_isothermal", "energy.pressure=isothermal", "energy.c_v_reduced=50.0",
+                          "energy.conductivity_reduced=2.0", "walls.temperature=[1.1, 0.9]")
+MODELS = {"paper": (), "full": FULL_MODEL, "smooth": SMOOTH, "channel": CHANNEL, "cylinder": CYLINDER,
+          "channel_heat": CHANNEL_HEAT}
 
 
 def present(sim):
@@ -67,7 +71,7 @@ def timeseries(path):
         return {k: f[k][()] for k in TIMESERIES}
 
 
-@pytest.mark.parametrize("model", ["paper", "full", "smooth", "channel", "cylinder"])
+@pytest.mark.parametrize("model", list(MODELS))
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("deterministic", [True, False], ids=["deterministic", "half-lists"])
 def test_restart_equals_uninterrupted_run_bitwise(ranks, shared_tmp_path, deterministic, dim, model):
@@ -75,7 +79,7 @@ def test_restart_equals_uninterrupted_run_bitwise(ranks, shared_tmp_path, determ
     the paper's model and the full model with every option of issue 4)."""
     if model == "cylinder" and dim == 3:
         pytest.skip("the 3D test box has too few spacings per radius for a cylinder (the 3D channel is tested)")
-    if model in ("full", "smooth", "channel") and dim == 3 and not deterministic:
+    if model in ("full", "smooth", "channel", "channel_heat") and dim == 3 and not deterministic:
         pytest.skip("one 3D case of this model (deterministic) is enough")
     N = 60
     extra = MODELS[model]
@@ -109,7 +113,7 @@ def _subcomm(comm, size):
 @pytest.mark.parametrize("writers, readers", [
     pytest.param(2, 1, marks=pytest.mark.mpi(min_size=2)), pytest.param(1, 2, marks=pytest.mark.mpi(min_size=2)),
     pytest.param(2, 3, marks=pytest.mark.mpi3), pytest.param(3, 1, marks=pytest.mark.mpi3)])
-@pytest.mark.parametrize("model", ["paper", "full", "smooth", "channel", "cylinder"])
+@pytest.mark.parametrize("model", list(MODELS))
 def test_restart_on_another_rank_count(comm, shared_tmp_path, writers, readers, model):
     """Checkpoint on `writers` ranks, continue on `readers`: equals the uninterrupted run to 1e-10."""
     extra = MODELS[model]
