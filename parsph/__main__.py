@@ -49,14 +49,18 @@ EXPERIMENTS = {"sweep": "shear-rate sweep with its table and figures (what ./run
                "stability": "growth rates of lattice-scale modes of the sheared SPH lattice (linearised model)",
                "channel": "start-up of Poiseuille, Couette and Oldroyd-B flow between walls against their solutions",
                "cylinder": "drag of a confined cylinder against the benchmark K = 132.36",
-               "profile": "velocity and stress profiles across y from a run's snapshot, against theory in a channel"}
+               "profile": "velocity and stress profiles across y from a run's snapshot, against theory in a channel",
+               "xdmf": "(re)write a run folder's particles.xdmf, the snapshots' description for ParaView and VisIt"}
+# the commands above whose module is not parsph/experiments/<name>.py
+COMMAND_MODULES = {"xdmf": ".io.xdmf"}
 
 
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv and argv[0] in EXPERIMENTS:
         import importlib
-        return importlib.import_module(f".experiments.{argv[0]}", __package__).main(argv[1:])
+        module = COMMAND_MODULES.get(argv[0], f".experiments.{argv[0]}")
+        return importlib.import_module(module, __package__).main(argv[1:])
     args = _parser().parse_args(argv)
     from . import config
     from .errors import ParsphError

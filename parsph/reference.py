@@ -349,6 +349,18 @@ def _snapshot_section():
         "Root attributes: `schema` (`\"parsph.snapshot\"`), `schema_version`, `parsph_version`, `step`, "
         "`time`, `strain`, `le_offset`, `config`, `run_id`.",
         "",
+        "## ParaView and VisIt: `particles.xdmf`",
+        "",
+        "`DIR/particles.xdmf` (XDMF 2, rewritten by rank 0 after every snapshot; "
+        "`python -m parsph xdmf DIR` writes it again for an existing folder) describes all "
+        "`snapshots/snap_<step>.h5` as one time series of particle clouds: open it in ParaView "
+        "(reader *Xdmf Reader*, not *Xdmf3*) or VisIt, or with VTK's `vtkXdmfReader`. It points into "
+        "the snapshot files (no copy): the positions are the points, every dataset a point array "
+        "(`Q` per dumbbell as `Q_0`, `Q_1`, ... when there are several, the conformation as a D x D "
+        "matrix, 2D vectors with a third component 0). Colour by `Q2` for the polymer's extension, by "
+        "`body` to tell solid from fluid. Tested with VTK's reader on 1 and 2 ranks, 2D and 3D, K = 1 "
+        "and 3 (`tests/test_xdmf.py`).",
+        "",
     ]
     return out
 

@@ -23,6 +23,7 @@ import numpy as np
 
 from . import analysis, config as config_mod
 from .errors import CheckpointError, OutputError, RuntimeGuardError
+from .io.xdmf import XDMF_NAME, write_xdmf
 from .kernels import dumbbells
 from .models.constitutive import summary_theory
 from .version import __version__
@@ -129,6 +130,12 @@ class SnapshotOutput:
             sim.write_snapshot(sim.out_dir / "snapshots" / f"snap_{sim.step:09d}.h5")
         except OSError as e:  # collective: every rank raises
             raise OutputError(cannot_write(sim.out_dir, f"the snapshot at step {sim.step}", e)) from None
+        if sim.comm.rank == 0:  # the XDMF description of all snapshots so far (a derived file: a failure warns)
+            try:
+                write_xdmf(sim.out_dir)
+            except OSError as e:
+                sim.log(f"warning: could not update {sim.out_dir / XDMF_NAME} ({e}); "
+                        f"`python -m parsph xdmf {sim.out_dir}` writes it again")
 
 
 class CheckpointOutput:

@@ -172,6 +172,8 @@ class Simulation:
                "dumbbell_density": Nd * st.rho[:n] if d.particle_number_density else np.ones(n)}
         if "conformation" in self.models.polymer.snapshot_fields:
             out["conformation"] = st.conf[:n].copy()
+        out["Q2"] = (np.trace(out["conformation"], axis1=1, axis2=2) if d.conformation else
+                     np.sum(st.Q[:n].reshape(n, self.K, self.dim) ** 2, axis=2).mean(axis=1))
         if self.walls is not None:
             out = self._with_solids(out)
         return out
@@ -190,7 +192,7 @@ class Simulation:
         solid = {"id": st.gid[first:end].copy(), "r": x, "v": dom.solid_velocity[:k].copy(),
                  "rho": st.rho_pred[first:end].copy()}
         out = {name: np.concatenate([a, solid[name] if name in solid else
-                                     (np.zeros if name in ("Q", "conformation") else np.ones)((k,) + a.shape[1:])])
+                                     (np.zeros if name in ("Q", "Q2", "conformation") else np.ones)((k,) + a.shape[1:])])
                for name, a in fluid.items()}
         out["body"] = np.concatenate([np.full(len(fluid["id"]), -1, np.int64), dom.ghost_body[dom.n_halo:dom.n_halo + k]])
         return out

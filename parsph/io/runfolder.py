@@ -3,7 +3,7 @@
 A run folder holds the files of one run (one run_id) and of its restarts:
 
   run.lock               the lock (below); it carries no data and may be left behind
-  config.resolved.toml   timeseries.h5   summary.json
+  config.resolved.toml   timeseries.h5   summary.json   particles.xdmf (derived: io/xdmf.py)
   checkpoints/           ckpt_<step>.h5, LATEST
   snapshots/             snap_<step>.h5, diagnostic_<step>.h5
 

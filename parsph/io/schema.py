@@ -86,6 +86,8 @@ SNAPSHOT_OPTIONAL = {
     "body": ("1", "-1 for a fluid particle, else the solid body the particle belongs to (runs with walls or "
                   "cylinders: bottom and top wall, then the cylinders, as in wall_force); solid rows follow the "
                   "fluid's ids, with the body's velocity, the density extrapolated from the fluid, Q = 0"),
+    "Q2": ("L0^2", "<Q^2> of the particle: the mean |Q|^2 of its dumbbells, or tr c with the conformation "
+                   "tensor (0 for a solid particle); the field to colour particles by"),
     "conformation": ("L0^2", "conformation tensor <Q Q> of the particle's dumbbells, shape (N, D, D) "
                              "(polymer.representation = 'conformation'; Q then holds passive tracers)"),
 }
