@@ -361,6 +361,27 @@ def _snapshot_section():
         "`body` to tell solid from fluid. Tested with VTK's reader on 1 and 2 ranks, 2D and 3D, K = 1 "
         "and 3 (`tests/test_xdmf.py`).",
         "",
+        "## Reading a run in Python",
+        "",
+        "`parsph.open_run(DIR)` (`parsph/io/reader.py`; h5py only, no MPI) reads a run folder, also while "
+        "the run is still writing (each access re-reads the files):",
+        "",
+        "```python",
+        "import parsph",
+        "run = parsph.open_run(\"out\")",
+        "ts = run.timeseries                  # dict of arrays, one row per output step",
+        "ts[\"time\"], ts[\"polymer_stress\"][:, 0, 1], ts.units[\"polymer_stress\"]   # rho0 v0^2",
+        "snap = run.snapshot(time=10.0)       # the nearest snapshot, rows sorted by particle id",
+        "snap[\"r\"], snap[\"v\"], snap[\"Q2\"], snap.time, snap.step",
+        "[s.time for s in run.snapshots]      # every snapshot file, read by s.load()",
+        "run.config[\"polymer\"][\"C2\"], run.parameters[\"dt\"]   # the resolved configuration, derived constants",
+        "run.summary                          # summary.json; None until the run has finished",
+        "```",
+        "",
+        "`run.snapshot(step=S)` takes an exact step. A folder that is not a run folder, or a step "
+        "without a snapshot, raises `parsph.io.reader.RunFolderError` naming it. Tested in "
+        "`tests/test_reader.py`, also against a run writing in another process.",
+        "",
     ]
     return out
 
