@@ -50,6 +50,7 @@ EXPERIMENTS = {"sweep": "shear-rate sweep with its table and figures (what ./run
                "channel": "start-up of Poiseuille, Couette and Oldroyd-B flow between walls against their solutions",
                "cylinder": "drag of a confined cylinder against the benchmark K = 132.36",
                "profile": "velocity and stress profiles across y from a run's snapshot, against theory in a channel",
+               "plot": "figures of one run folder (stress, <Q^2>, energy, shear rate, velocity profile) against theory",
                "xdmf": "(re)write a run folder's particles.xdmf, the snapshots' description for ParaView and VisIt"}
 # the commands above whose module is not parsph/experiments/<name>.py
 COMMAND_MODULES = {"xdmf": ".io.xdmf"}

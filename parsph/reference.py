@@ -382,6 +382,17 @@ def _snapshot_section():
         "without a snapshot, raises `parsph.io.reader.RunFolderError` naming it. Tested in "
         "`tests/test_reader.py`, also against a run writing in another process.",
         "",
+        "## Figures of a run",
+        "",
+        "`python -m parsph plot DIR [--out DIR2]` writes `DIR/figures/`: `stress.png` (shear stress and "
+        "N1), `q2.png` (<Q^2>/<Q^2>_eq), `energy.png`, `shear_rate.png` against time, and `profile.png` "
+        "(u_x(y) of the last snapshot) for body-force and channel runs; with the theory curve where one "
+        "applies (the command's `--help` says which). The start-up of the paper's case at gdot = 10 "
+        "(`python -m parsph run --out fig10 --set lees_edwards.shear_rate=10 --set run.t_end=5`, then "
+        "`python -m parsph plot fig10`, 20 s on one core):",
+        "",
+        "![stress of the gdot = 10 start-up against Hookean theory](figures/plot_stress_gdot10.png)",
+        "",
     ]
     return out
 
