@@ -410,12 +410,13 @@ if [ "$MODE" = parallel ]; then
             # SIGTERM (what schedulers send) must reach the ranks as a stop-and-checkpoint: Open MPI's
             # mpiexec kills the ranks on SIGTERM and exits 1, but forwards SIGUSR1 and returns the
             # ranks' exit code (3). So the launcher runs in the background and SIGTERM becomes SIGUSR1
-            # (docs/reliability.md); stdin is handed on through fd 3 (a background job's is /dev/null).
+            # (docs/reliability.md); SIGUSR1 itself (Slurm's early warning, --signal) is handed on, not left
+            # to end this shell; stdin is handed on through fd 3 (a background job's is /dev/null).
             echo 'exec 3<&0'
             echo "$MPIEXEC \"\$@\" <&3 3<&- &"
             echo 'pid=$!'
             echo 'exec 3<&-'
-            echo "trap 'kill -USR1 \$pid 2>/dev/null' TERM"
+            echo "trap 'kill -USR1 \$pid 2>/dev/null' TERM USR1"
             echo "trap 'kill -INT \$pid 2>/dev/null' INT"
             echo 'while :; do'
             echo '    wait $pid; rc=$?'
