@@ -55,6 +55,12 @@ class Rates:
         # lap(c) rides in the packed 2D pass (the same x, rho_pred and aux, bitwise the separate pass);
         # the other passes are followed by a Laplacian pass of their own
         diffusion = self.conformation_diffusivity > 0.0
+        # the Laplacian leaves the solid neighbours out (a weight 0 on their terms), so no conformation
+        # diffuses through a wall: with their extrapolated c in it the walls fed 11 % of the fluid's polymer
+        # stretch next to a cylinder (Oldroyd-B drag +13 % at Wi = 0.47, measured)
+        self.no_wall_flux = diffusion and domain.walls is not None
+        self._solid_rows = (None, None)  # (list build, the solid rows of the state, their copies too)
+        self._lap_weight = (None, None)  # (list build, per row 1 (fluid) or 0 (solid)) of the fused pass
         self.fused_laplacian = diffusion and self.packed_2d
         self.separate_laplacian = diffusion and not self.packed_2d
         self._density = (None if self.evolve_rho else
@@ -152,13 +158,15 @@ class Rates:
                                      d.dim ** 2 if d.non_isothermal else -1, dom.solid_temperature)
         dom.refresh_solids(st)
 
-    def wall_forces(self):
+    def wall_forces(self, stress_rho2=None, friction=True):
         """(forces (n_bodies, D) [M L T^-2], torques (n_bodies,) [M L^2 T^-2]) of the fluid on each body at the
         last rate evaluation (2D: per unit depth; a collective). The force on a solid particle is the sum
         of the gather pair terms (the step's) with its fluid neighbours (the list of the extrapolation),
         f_sf = -f_fs bitwise; a body's force is the sum over its particles, and its torque is the z component
         of sum_s (x_s - c) x F_s about the cylinder's axis c (NaN for a plane wall: a periodic plane has no
-        lever arm). The sums are column_sums: exact and decomposition-independent in deterministic mode."""
+        lever arm). The sums are column_sums: exact and decomposition-independent in deterministic mode.
+        stress_rho2 (rows, D, D) in place of the state's Pi/rho^2, friction False: the parts of the force
+        (the cylinder tool's split into pressure, friction and polymer)."""
         st, d, dom = self.state, self.d, self.domain
         first, end = dom.solid_range(st)
         n_solid, B, D = end - first, self.walls.n_bodies, self.dim
@@ -167,11 +175,13 @@ class Rates:
         x = np.concatenate((st.x[first:end], st.x[:st.n_total]))
         v = np.concatenate((st.v_pred[first:end], st.v_pred[:st.n_total]))
         rho = np.concatenate((st.rho_pred[first:end], st.rho_pred[:st.n_total]))
-        stress = np.concatenate((st.stress_rho2[first:end], st.stress_rho2[:st.n_total]))
+        S = st.stress_rho2 if stress_rho2 is None else stress_rho2
+        stress = np.concatenate((S[first:end], S[:st.n_total]))
         rows = dom.solid_rows[:dom.solid_start[n_solid]] + shift
         acc = np.zeros((n_solid, D))
+        visc_a, visc_ab = (d.visc_a, d.visc_ab) if friction else (0.0, 0.0)
         pairs.compute_rates_gather(x, v, rho, stress, n_solid, dom.solid_start[:n_solid + 1], rows, d.cutoff,
-                                   self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, acc, np.zeros(n_solid),
+                                   self.cw, self.kernel_id, d.mass, visc_a, visc_ab, acc, np.zeros(n_solid),
                                    np.zeros((n_solid, D, D)))
         force = d.mass * acc
         body = dom.ghost_body[first - st.n_owned:end - st.n_owned]
@@ -189,6 +199,8 @@ class Rates:
         st, d, dom = self.state, self.d, self.domain
         rows = st.scratch("laplacian_rows", (st.capacity, self.dim + 1 + len(self._conf_columns)))
         pairs.pack_laplacian_rows(st.x, st.rho_pred, st.aux, self._conf_columns, st.n_total, rows)
+        if self.no_wall_flux:
+            rows[self.solid_rows(), self.dim] = 0.0
         args = (st.n_owned, dom.nbr_start, dom.nbr_rows, d.cutoff, self.cw, self.kernel_id, d.mass,
                 self._laplacian_out())
         if self.deterministic:
@@ -197,6 +209,24 @@ class Rates:
             pairs.compute_field_laplacian_2d3(rows, *args)
         else:
             pairs.compute_field_laplacian(rows, self.dim, *args)
+
+    def solid_rows(self):
+        """The rows of the state that are solid particles or their copies (valid until the next list build)."""
+        dom = self.domain
+        if self._solid_rows[0] != dom.n_builds:
+            self._solid_rows = (dom.n_builds, np.nonzero(dom.row_body(self.state) >= 0)[0])
+        return self._solid_rows[1]
+
+    def laplacian_weight(self):
+        """Per row of the state the factor of its terms in the conformation Laplacian: 0 for solid rows (no
+        flux through a wall) when there are walls, else None (all 1)."""
+        if not self.no_wall_flux:
+            return None
+        if self._lap_weight[0] != self.domain.n_builds:
+            weight = np.ones(self.state.n_total)
+            weight[self.solid_rows()] = 0.0
+            self._lap_weight = (self.domain.n_builds, weight)
+        return self._lap_weight[1]
 
     def _laplacian_out(self):
         """conformation_laplacian with a row for every row of the state: grown with it, keeping its values
@@ -338,7 +368,7 @@ class Rates:
         begin, end = (split[:n], stop[:n]) if ghosts else (dom.nbr_start[:n], split[:n])
         pairs.pair_pass_2d(*self._packed_rows(), entries, begin, end, n, ghosts,
                            d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length,
-                           virials, lap, self._continuity)
+                           virials, lap, self._continuity, self.laplacian_weight() if lap is not None else None)
 
     def pair_virials(self):
         """The pair virials of the current list and rate inputs (x, v_pred, rho_pred and Pi/rho^2 of the last

@@ -3,6 +3,8 @@
 
 usage: python -m parsph cylinder [--per-radius 8,16,24] [--period 8] [--period-check 16] [--t-end 8]
                                 [--wi 0.1,0.2,...] [--wi-per-radius 16] [--elasticity 6] [--out DIR]
+                                [--set KEY=VALUE ...] [--t-end-lambda 10] [--background-scale 1] [--split]
+                                [--samples 8]
        mpiexec -n P python -m parsph cylinder ...   (the same runs on P ranks)
 
 A cylinder of radius R = 1 centred between plane walls 2H = 4R apart (blockage R/H = 0.5), periodic
@@ -29,6 +31,10 @@ pressure positive.
 Compared with the benchmark's K(Wi) (Alves et al. 2001: 130.36, 126.62, 123.19, 120.59, 118.83, 117.78
 at Wi = 0.1 ... 0.6, interpolated at the measured Wi; target 3 %). Writes DIR/cylinder.txt (default
 runs/cylinder).
+Investigation options: --set configuration items after the tool's own; --t-end-lambda the Oldroyd-B runs'
+length; --background-scale times their background pressure; --split the cylinder's drag in pressure (with
+rho0 g V), friction and polymer parts (K_p + K_v + K_tau = K, means over the last fifth of the run);
+--samples K at that many times (more than 8: also its mean and spread over the last fifth, K_avg).
 Exit status 0 when the finest resolution meets 2 % and the images 1 %, 1 otherwise, 2 on bad input.
 """
 from __future__ import annotations
@@ -61,10 +67,11 @@ def cylinder_config(per_radius, period, t_end, extra=()):
         f"sph.skin={0.5 / per_radius}", "body_force.kind=uniform", f"body_force.magnitude={G}", *extra], "smooth")
 
 
-def lattice_density(per_radius, period, t_end):
+def lattice_density(per_radius, period, t_end, sets=()):
     """The fluid's summation density on the initial lattice (the median over the particles: the bulk)."""
     from ..simulation import Simulation
-    sim = Simulation(cylinder_config(per_radius, period, t_end), log=lambda *a: None)
+    geometry = [a for a in sets if a.split("=", 1)[0].strip() in ("sph.kernel", "sph.cutoff")]
+    sim = Simulation(cylinder_config(per_radius, period, t_end, geometry), log=lambda *a: None)
     sim.start()
     st = sim.state
     local = st.rho[:st.n_owned]
@@ -86,39 +93,70 @@ def oldroyd_b_settings(wi, elasticity):
         eta, g, c_s
 
 
-def run(per_radius, period, t_end, wi=None, elasticity=6.0):
-    """One run (Newtonian, or Oldroyd-B at Weissenberg number wi); returns a dict of the measured numbers."""
+def force_split(sim):
+    """The cylinder's x force split into (pressure, friction, polymer) parts at the last rate evaluation:
+    Rates.wall_forces with the friction, or everything but the polymer stress, switched off (a collective)."""
+    from ..kernels import pairs
+    rates, st, d = sim.rates, sim.state, sim.d
+    body = sim.walls.body_names.index("cylinder 0")
+    total = rates.wall_forces()[0][body, 0]
+    no_friction = rates.wall_forces(friction=False)[0][body, 0]
+    polymer_stress = np.zeros_like(st.stress_rho2)
+    pairs.compute_stress_rho2(st.rho_pred, st.aux, st.n_total, 0.0, rates.C3_momentum, rates.C4_momentum,
+                              np.zeros(d.dim * d.dim), polymer_stress)
+    polymer = rates.wall_forces(polymer_stress, friction=False)[0][body, 0]
+    return no_friction - polymer, total - no_friction, polymer
+
+
+def run(per_radius, period, t_end, wi=None, elasticity=6.0, sets=(), background_scale=1.0, split=False, samples=8):
+    """One run (Newtonian, or Oldroyd-B at Weissenberg number wi); returns a dict of the measured numbers.
+    sets: --set items after the tool's own (they win); background_scale: times the Oldroyd-B background
+    pressure; split: also the drag's pressure, friction and polymer parts (K_p, K_v, K_tau), means over the
+    last fifth of the run; samples: K at this many times (K_avg, K_std, Wi_avg: over the last fifth)."""
     from ..simulation import Simulation
     extra, eta, g, c_s = oldroyd_b_settings(wi, elasticity) if wi is not None else ([], ETA, G, C_S)
-    rho_lattice = lattice_density(per_radius, period, t_end)
+    extra = [*extra, *sets]
+    rho_lattice = lattice_density(per_radius, period, t_end, sets)
     # Oldroyd-B: a background pressure of the size of the pressure jump across the cylinder, K eta U/(2H)
     # with the benchmark's K and the expected U: it keeps the pressure in the wake positive (without it, at
     # Wi = 0.3, fluid was pulled into the cylinder's rear at t = 2, measured), at a bias of its zeroth-order
     # error of ~0.5 % (1.3 per rho0 v0^2 of K at eta U = 0.017, measured). The Newtonian runs have none: with
     # it, at 24 per radius, fluid entered the cylinder at t = 7.4 (measured)
-    background = BENCHMARK_K * eta * wi * R / (4.0 * R) if wi is not None else 0.0
+    background = background_scale * BENCHMARK_K * eta * wi * R / (4.0 * R) if wi is not None else 0.0
     cfg = cylinder_config(per_radius, period, t_end,
                           [*extra, f"fluid.pressure_offset={c_s ** 2 * rho_lattice - background!r}"])
     sim = Simulation(cfg, log=lambda *a: None)
     d = sim.d
     t0 = time.monotonic()
     history = []
-    for k in range(1, 9):  # K at 8 times: its last change says how steady the end is
-        sim.advance(int(round(k * t_end / 8 / d.dt)) - sim.step)
+    split_history = []
+    V_cylinder = d.volume - d.n_particles * d.mass / d.rho0
+    last = max(2, samples // 5)  # the samples of the averages
+    for k in range(1, samples + 1):  # K at 8 times: its last change says how steady the end is
+        sim.advance(int(round(k * t_end / samples / d.dt)) - sim.step)
         st = sim.state
         n = st.n_owned
         U = sim.comm.allreduce_sum(np.array([d.mass * st.v[:n, 0].sum()]))[0] / (d.rho0 * d.volume)
         F, _ = sim.rates.wall_forces()
         V_cylinder = d.volume - d.n_particles * d.mass / d.rho0
         history.append(((F[2, 0] + d.rho0 * g * V_cylinder) / (eta * U), U, F))
+        if split and k > samples - last:
+            p, v, tau = force_split(sim)
+            split_history.append(((p + d.rho0 * g * V_cylinder) / (eta * U), v / (eta * U), tau / (eta * U)))
     K, U, F = history[-1]
     wi_measured = U / R  # lam = 1
+    tail = np.array([h[0] for h in history[-last:]])
+    parts = {"K_avg": float(tail.mean()), "K_std": float(tail.std()),
+             "Wi_avg": float(np.mean([h[1] for h in history[-last:]])) / R}
+    if split:
+        parts.update(zip(("K_p", "K_v", "K_tau"), np.mean(split_history, axis=0)))
     reference = BENCHMARK_K if wi is None else float(np.interp(wi_measured, BENCHMARK_WI, BENCHMARK_K_WI))
     return {"per_radius": per_radius, "period": period, "fluid": d.n_particles, "solid": sim.walls.n_solid,
             "steps": sim.step, "K": K, "reference": reference, "deviation": K / reference - 1.0,
             "last_change": K / history[-2][0] - 1.0, "Wi": None if wi is None else wi_measured,
             "balance": float(F[:, 0].sum() / (g * d.mass * d.n_particles)), "Re": d.rho0 * U * R / eta,
-            "Mach": U / c_s, "seconds": time.monotonic() - t0, "ranks": sim.comm.size}
+            "Mach": U / c_s, "seconds": time.monotonic() - t0, "ranks": sim.comm.size,
+            "history": [h[0] for h in history], **parts}
 
 
 def table(results):
@@ -129,7 +167,9 @@ def table(results):
         lines.append(f"{r['per_radius']:>4} {r['period']:>4g} {wi} {r['fluid']:>7} {r['solid']:>6} {r['steps']:>7} "
                      f"{r['K']:8.3f} {r['reference']:8.2f}"
                      f" {r['deviation']:+7.4f} {r['last_change']:+12.5f} {r['balance']:8.5f} "
-                     f"{r['Re']:7.4f} {r['Mach']:8.5f} {r['seconds']:7.1f} {r['ranks']:>6}")
+                     f"{r['Re']:7.4f} {r['Mach']:8.5f} {r['seconds']:7.1f} {r['ranks']:>6}"
+                     + (f"  K_avg {r['K_avg']:8.3f} +- {r['K_std']:6.3f} Wi_avg {r['Wi_avg']:6.3f}" if len(r["history"]) > 8 else "")
+                     + (f"  K_p {r['K_p']:8.3f} K_v {r['K_v']:8.3f} K_tau {r['K_tau']:8.3f}" if "K_p" in r else ""))
     return "\n".join(lines)
 
 
@@ -144,6 +184,16 @@ def main(argv=None):
     p.add_argument("--wi-per-radius", type=int, default=16, help="resolution of the Oldroyd-B runs (default 16)")
     p.add_argument("--elasticity", type=float, default=6.0, help="E = lam eta/(rho0 R^2) of the Oldroyd-B runs")
     p.add_argument("--out", default="runs/cylinder", help="folder of cylinder.txt (default runs/cylinder)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="a configuration item after the tool's own (repeatable; e.g. "
+                        "polymer.conformation_diffusivity=0)")
+    p.add_argument("--t-end-lambda", type=float, default=10.0, help="the Oldroyd-B runs' simulated time in lam "
+                   "(default 10)")
+    p.add_argument("--background-scale", type=float, default=1.0, help="times the Oldroyd-B background pressure "
+                   "K eta U/(2H) (default 1)")
+    p.add_argument("--split", action="store_true", help="also the drag's pressure, friction and polymer parts")
+    p.add_argument("--samples", type=int, default=8, help="K at this many times of a run (default 8; more: also "
+                   "the mean and spread over the last fifth)")
     args = p.parse_args(argv)
     try:
         resolutions = [int(s) for s in args.per_radius.split(",")] if args.per_radius else []
@@ -159,18 +209,20 @@ def main(argv=None):
     say = print if make_comm().rank == 0 else (lambda *a, **k: None)
     results = []
     for per_radius in resolutions:
-        results.append(run(per_radius, args.period, args.t_end))
+        results.append(run(per_radius, args.period, args.t_end, sets=args.sets, split=args.split))
         say(f"cylinder: {per_radius} per radius done in {results[-1]['seconds']:.1f} s", flush=True)
     images = None
     if args.period_check and resolutions:
         middle = resolutions[len(resolutions) // 2]
-        longer = run(middle, args.period_check, args.t_end)
+        longer = run(middle, args.period_check, args.t_end, sets=args.sets, split=args.split)
         same = next(r for r in results if r["per_radius"] == middle)
         images = same["K"] / longer["K"] - 1.0
         results.append(longer)
     viscoelastic = []
     for wi in weissenberg:
-        viscoelastic.append(run(args.wi_per_radius, args.period, max(args.t_end, 10.0), wi, args.elasticity))
+        viscoelastic.append(run(args.wi_per_radius, args.period, args.t_end_lambda, wi, args.elasticity, args.sets,
+                                args.background_scale, args.split, args.samples))
+        say(f"cylinder: K history {' '.join(f'{k:.2f}' for k in viscoelastic[-1]['history'])}", flush=True)
         say(f"cylinder: Oldroyd-B Wi = {wi:g} done in {viscoelastic[-1]['seconds']:.1f} s", flush=True)
     text = table(results + viscoelastic) + (f"\nbenchmark K = {BENCHMARK_K} (Alves, Pinho & Oliveira 2001, R/H = 0.5, "
                                             "Re -> 0; Oldroyd-B beta = 0.59: K(Wi) interpolated at the measured Wi)")

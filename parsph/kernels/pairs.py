@@ -441,7 +441,7 @@ def pack_rows_2d(x, v, rho, stress_rho2, r_begin, r_end, rows_in, field=None):
 
 @njit(cache=True, error_model="numpy")
 def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_id, mass, visc_a, visc_ab,
-                 max_row_length, virials=None, lap=None, continuity=True):
+                 max_row_length, virials=None, lap=None, continuity=True, lap_weight=None):
     """The 2D pair terms of the list entries [begin[i], end[i]) of every owned row i (MUL form).
 
     P: packed rows (pack_rows_2d) of every row the entries name. O[j]: the
@@ -460,6 +460,8 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
     (row i starts from what rows < i gave it, all of it through owned entries, hence complete in the
     first part, then adds its own entries in list order).
     continuity None: drho/dt is not summed (the summation density; column 2 of O and S stays 0).
+    lap_weight (rows,) or None: a factor of each neighbour's term of the Laplacian (0 leaves a solid row out:
+    no flux through a wall); None: all 1.
     """
     rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
     if lap is not None and O.shape[1] < 11:
@@ -580,9 +582,12 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
                 fj0 = P[j, 9]
                 fj1 = P[j, 10]
                 fj2 = P[j, 11]
-                l0 += laplacian_pair(mass, F, inv_rhoj, fj0, fi0)
-                l1 += laplacian_pair(mass, F, inv_rhoj, fj1, fi1)
-                l2 += laplacian_pair(mass, F, inv_rhoj, fj2, fi2)
+                wj = inv_rhoj
+                if lap_weight is not None:
+                    wj = inv_rhoj * lap_weight[j]
+                l0 += laplacian_pair(mass, F, wj, fj0, fi0)
+                l1 += laplacian_pair(mass, F, wj, fj1, fi1)
+                l2 += laplacian_pair(mass, F, wj, fj2, fi2)
                 if j < n_owned:  # in the row of j's other sums (one cache line less per pair)
                     O[j, 8] -= laplacian_pair(mass, F, inv_rhoi, fj0, fi0)
                     O[j, 9] -= laplacian_pair(mass, F, inv_rhoi, fj1, fi1)
