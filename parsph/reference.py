@@ -361,6 +361,14 @@ def _snapshot_section():
         "`body` to tell solid from fluid. Tested with VTK's reader on 1 and 2 ranks, 2D and 3D, K = 1 "
         "and 3 (`tests/test_xdmf.py`).",
         "",
+        "ParaView itself, headless: `xvfb-run -a pvbatch tools/render_paraview.py DIR out.png [ARRAY] "
+        "[TIME]` (Debian: `apt-get install paraview python3-paraview xvfb`; ParaView 5.11 here). The "
+        "gdot = 10 start-up with one sample dumbbell per particle (`python -m parsph run --out pv10 --set "
+        "lees_edwards.shear_rate=10 --set polymer.representation=samples --set run.t_end=5 --set "
+        "output.snapshot_times=[5.0]`, 18 s), coloured by |Q|^2 at t = 5:",
+        "",
+        "![ParaView rendering of the particles coloured by Q2](figures/paraview_q2_gdot10.png)",
+        "",
         "## Reading a run in Python",
         "",
         "`parsph.open_run(DIR)` (`parsph/io/reader.py`; h5py only, no MPI) reads a run folder, also while "
