@@ -65,60 +65,45 @@ def _labelled_save(fig, path, plt):
     return _save(fig, path, plt), axes
 
 
+def _against_time(plt, path, t, curves, ylabel, title):
+    """One figure of curves [(values, matplotlib style, label), ...] against t; saved by _labelled_save."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for values, style, label in curves:
+        ax.plot(t, values, style, lw=1 if style else None, label=label)
+    ax.set_xlabel("t [lambda_H]")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    return _labelled_save(fig, path, plt)
+
+
 def figures(run, out):
     """Write the figures of `run` into folder `out`; returns [(path, axes labels and line counts)]."""
     from .analyze import _plt
     plt = _plt()
-    _save = _labelled_save
     ts, p = run.timeseries, run.parameters
     t = ts["time"]
     dim, C2 = int(p["dim"]), float(p["C2"])
     P = ts["polymer_stress"]
     th = stress_theory(run, t)
-    paths = []
-
-    fig, ax = plt.subplots(figsize=(6, 4))
     # polymer_stress is a pressure tensor: the shear stress is -P_xy, N1 = P_yy - P_xx
-    ax.plot(t, -P[:, 0, 1], label="shear stress -P_xy (parsph)")
-    ax.plot(t, P[:, 1, 1] - P[:, 0, 0], label="N1 = P_yy - P_xx (parsph)")
+    stress = [(-P[:, 0, 1], "", "shear stress -P_xy (parsph)"), (P[:, 1, 1] - P[:, 0, 0], "", "N1 = P_yy - P_xx (parsph)")]
+    q2 = [(ts["Q2_mean"] / (dim * C2 * C2), "", "parsph")]
     if th is not None:
-        ax.plot(t, th[1], "k--", lw=1, label=f"-P_xy ({th[0]})")
+        stress.append((th[1], "k--", f"-P_xy ({th[0]})"))
         if th[2] is not None:
-            ax.plot(t, th[2], "k:", lw=1, label=f"N1 ({th[0]})")
-    ax.set_xlabel("t [lambda_H]")
-    ax.set_ylabel(f"stress [{ts.units['polymer_stress']}]")
-    ax.set_title("polymer stress")
-    ax.legend(fontsize=8)
-    paths.append(_save(fig, out / "stress.png", plt))
-
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(t, ts["Q2_mean"] / (dim * C2 * C2), label="parsph")
-    if th is not None and th[3] is not None:
-        ax.plot(t, th[3], "k--", lw=1, label=th[0])
-    ax.set_xlabel("t [lambda_H]")
-    ax.set_ylabel("<Q^2> / <Q^2>_eq [1]")
-    ax.set_title("dumbbell extension")
-    ax.legend(fontsize=8)
-    paths.append(_save(fig, out / "q2.png", plt))
-
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(t, ts["kinetic_energy"], label="lab frame")
-    ax.plot(t, ts["kinetic_energy_peculiar"], label="peculiar (imposed shear taken out)")
-    ax.set_xlabel("t [lambda_H]")
-    ax.set_ylabel(f"kinetic energy [{ts.units['kinetic_energy']}]")
-    ax.set_title("kinetic energy")
-    ax.legend(fontsize=8)
-    paths.append(_save(fig, out / "energy.png", plt))
-
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(t, ts["shear_rate_sph"], label="SPH shear rate seen by Q")
-    ax.plot(t, ts["shear_rate"], "k--", lw=1, label="imposed")
-    ax.set_xlabel("t [lambda_H]")
-    ax.set_ylabel("shear rate [1/lambda_H]")
-    ax.set_title("shear rate")
-    ax.legend(fontsize=8)
-    paths.append(_save(fig, out / "shear_rate.png", plt))
-
+            stress.append((th[2], "k:", f"N1 ({th[0]})"))
+            q2.append((th[3], "k--", th[0]))
+    paths = [
+        _against_time(plt, out / "stress.png", t, stress, f"stress [{ts.units['polymer_stress']}]", "polymer stress"),
+        _against_time(plt, out / "q2.png", t, q2, "<Q^2> / <Q^2>_eq [1]", "dumbbell extension"),
+        _against_time(plt, out / "energy.png", t, [(ts["kinetic_energy"], "", "lab frame"),
+                                                   (ts["kinetic_energy_peculiar"], "", "peculiar (imposed shear taken out)")],
+                      f"kinetic energy [{ts.units['kinetic_energy']}]", "kinetic energy"),
+        _against_time(plt, out / "shear_rate.png", t, [(ts["shear_rate_sph"], "", "SPH shear rate seen by Q"),
+                                                       (ts["shear_rate"], "k--", "imposed")],
+                      "shear rate [1/lambda_H]", "shear rate"),
+    ]
     cfg = run.config
     if (cfg["body_force"]["kind"] != "none" or cfg["walls"]["kind"] != "none") and run.snapshots:
         paths.append(velocity_profile(run, out, plt))
@@ -130,7 +115,6 @@ def velocity_profile(run, out, plt):
     its time where one applies (channel start-up, or a periodic body force from rest)."""
     from .. import theory
     from .profile import binned
-    _save = _labelled_save
     cfg, p = run.config, run.parameters
     snap = run.snapshot()
     fluid = snap["body"] < 0 if "body" in snap else np.ones(len(snap["id"]), bool)
@@ -156,7 +140,7 @@ def velocity_profile(run, out, plt):
     ax.set_ylabel("y [L0]")
     ax.set_title(f"velocity profile, t = {snap.time:.4g}")
     ax.legend(fontsize=8)
-    return _save(fig, out / "profile.png", plt)
+    return _labelled_save(fig, out / "profile.png", plt)
 
 
 def main(argv=None):
