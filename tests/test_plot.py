@@ -28,6 +28,9 @@ def colours(path):
     ("oscillatory", ["run.t_end=0.5", "lees_edwards.protocol=oscillatory", "lees_edwards.strain_amplitude=0.5",
                      "lees_edwards.angular_frequency=6.0", "lees_edwards.shear_rate=0.0"],
      {"stress", "q2", "energy", "shear_rate"}, {"stress": 3, "q2": 1}),  # N1, <Q^2>: no homogeneous theory
+    ("fene", ["run.t_end=0.3", "lees_edwards.shear_rate=1.0", "polymer.representation=samples",
+              "polymer.spring=fene", "polymer.fene_b=50"],
+     {"stress", "q2", "energy", "shear_rate"}, {"stress": 4, "q2": 2}),  # the stored BD case D = 2, b = 50, Wi = 1
     ("body_force", ["run.t_end=0.3", "lees_edwards.shear_rate=0.0", "body_force.kind=sinusoidal",
                     "body_force.magnitude=0.5", "polymer.stress_feedback=false", "output.snapshot_times=[0.3]"],
      {"stress", "q2", "energy", "shear_rate", "profile"}, {"profile": 2}),

@@ -16,9 +16,10 @@ started at equilibrium at t = 0: the shear stress -P_xy = C4 A_xy (exact for the
 velocity profile, A_xy being linear in the shear rate); N1 = C4 (A_xx - A_yy) and <Q^2> = tr A for
 steady shear and step strain only (cessation and oscillatory shear leave the profile non-linear, and
 these are not linear in the shear rate: measured, at strain 0.5 and omega = 6 the box's <Q^2> is 8 times
-its equilibrium, the homogeneous theory's ~1.2). Other laws in steady shear: their steady values (the run summary's
-theory) as horizontal lines. FENE springs: none drawn (the Brownian-dynamics references are per rate:
-docs/validation.md). A run started from a checkpoint of another run, or with walls, gets no stress theory.
+its equilibrium, the homogeneous theory's ~1.2). Other laws in steady shear: their steady values (the
+run summary's theory) as horizontal lines. FENE sample springs in steady shear: the repository's stored
+Brownian-dynamics steady values (tests/data/fene_bd_*.json, tools/fene_bd.py) where a case has the run's
+D, b and Wi. Runs with walls or a body force get no stress theory.
 Exit status 0; 2 on bad input (not a run folder, no time series rows yet).
 """
 from __future__ import annotations
@@ -28,6 +29,23 @@ import sys
 from pathlib import Path
 
 import numpy as np
+
+
+def fene_reference(dim, b, rate):
+    """The steady-shear Brownian-dynamics case of the repository's tests/data/fene_bd_*.json (tools/fene_bd.py)
+    with this dim, b and Wi = rate (lambda_H = 1), or None (no such case, or parsph installed without its
+    tests folder): eta_p/C3, Psi_1/C3 and <Q^2>/C2^2 with their standard errors."""
+    import json
+    folder = Path(__file__).resolve().parents[2] / "tests" / "data"
+    for path in sorted(folder.glob("fene_bd_*.json")):
+        try:
+            cases = json.loads(path.read_text()).get("cases", [])
+        except (OSError, ValueError):
+            continue
+        for case in cases:
+            if case.get("dim") == dim and case.get("b") == b and abs(case.get("wi", -1.0) - rate) < 1e-9 * max(rate, 1.0):
+                return case
+    return None
 
 
 def stress_theory(run, t):
@@ -51,6 +69,14 @@ def stress_theory(run, t):
         homogeneous = protocol.kind in ("steady", "step")
         return ("Hookean theory", C4 * A[:, 0, 1], C4 * (A[:, 0, 0] - A[:, 1, 1]) if homogeneous else None,
                 np.trace(A, axis1=1, axis2=2) / (dim * C2 * C2) if homogeneous else None)
+    if po["representation"] == "samples" and po["spring"] == "fene" and protocol.kind == "steady":
+        case = fene_reference(dim, float(po["fene_b"]), protocol.shear_rate)
+        if case is None:
+            return None
+        C3, rate, ones = C4 * C2 * C2, protocol.shear_rate, np.ones_like(t)
+        q2_eq = dim * float(po["fene_b"]) / (float(po["fene_b"]) + dim + 2)  # in C2^2
+        return (f"Brownian dynamics, b = {po['fene_b']:g}", case["eta_p"] * C3 * rate * ones,
+                case["Psi_1"] * C3 * rate * rate * ones, case["Q2"] / q2_eq * ones)
     if po["representation"] == "conformation" and protocol.kind == "steady" and protocol.shear_rate > 0:
         th = summary_theory(cfg, dim, protocol.shear_rate, C2, C4)
         ones = np.ones_like(t)
