@@ -58,9 +58,14 @@ def test_the_job_script_checkpoints_on_the_signal_and_resubmits_itself(tmp_path)
     submissions = (bin_dir / "submissions").read_text().splitlines()
     assert len(submissions) == 1 and str(out) in submissions[0]
     deadline = time.monotonic() + 300  # the next job runs in the background, as a real one would
-    while parsph.open_run(out).summary is None and time.monotonic() < deadline:
+
+    def next_log():
+        path = bin_dir / "next_job.log"
+        return path.read_text() if path.exists() else ""
+    # the script reports the run's exit after the run has written its summary: wait for both
+    while "the run exited with" not in next_log() and time.monotonic() < deadline:
         time.sleep(0.5)
-    next_log = (bin_dir / "next_job.log").read_text()
+    next_log = next_log()
     run = parsph.open_run(out)
     assert run.summary is not None, next_log
     assert "job 2" in next_log and "--restart" in next_log and "exited with 0" in next_log, next_log
