@@ -105,7 +105,7 @@ def test_vtk_reads_the_snapshots_of_a_run(tmp_path, case):
 
 
 @pytest.mark.mpi(min_size=2)
-@pytest.mark.parametrize("case", ["2d_k1", "2d_k3", "3d_k3", "channel"])
+@pytest.mark.parametrize("case", ["2d_k1", "2d_k3", "3d_k1", "3d_k3", "channel"])
 def test_vtk_reads_the_snapshots_of_a_two_rank_run(comm, shared_tmp_path, case):
     """The same on two ranks (the snapshots written collectively): the description and the data VTK reads
     equal the files', and the rank-0 description equals a fresh `python -m parsph xdmf`."""
