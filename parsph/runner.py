@@ -23,7 +23,7 @@ import numpy as np
 
 from . import analysis, config as config_mod
 from .errors import CheckpointError, OutputError, RuntimeGuardError
-from .io.xdmf import XDMF_NAME, write_xdmf
+from .io.xdmf import XDMF_NAME, XdmfDescription
 from .kernels import dumbbells
 from .models.constitutive import summary_theory
 from .version import __version__
@@ -115,6 +115,7 @@ class SnapshotOutput:
         o, dt = sim.cfg["output"], sim.dt
         self.every = int(round(o["snapshot_every"] / dt)) if o["snapshot_every"] > 0 else 0
         self.at = {int(round(t / dt)) for t in o["snapshot_times"]}
+        self.xdmf = None  # rank 0: particles.xdmf (io/xdmf.py), from the first snapshot on
 
     def steps(self):
         n_end = self.sim.d.n_steps
@@ -127,12 +128,17 @@ class SnapshotOutput:
     def write(self):
         sim = self.sim
         try:
-            sim.write_snapshot(sim.out_dir / "snapshots" / f"snap_{sim.step:09d}.h5")
+            path = sim.out_dir / "snapshots" / f"snap_{sim.step:09d}.h5"
+            sim.write_snapshot(path)
         except OSError as e:  # collective: every rank raises
             raise OutputError(cannot_write(sim.out_dir, f"the snapshot at step {sim.step}", e)) from None
         if sim.comm.rank == 0:  # the XDMF description of all snapshots so far (a derived file: a failure warns)
             try:
-                write_xdmf(sim.out_dir)
+                if self.xdmf is None:  # the folder's snapshots read once (with this one), then one by one
+                    self.xdmf = XdmfDescription(sim.out_dir)
+                    self.xdmf.write()
+                else:
+                    self.xdmf.add(path)
             except OSError as e:
                 sim.log(f"warning: could not update {sim.out_dir / XDMF_NAME} ({e}); "
                         f"`python -m parsph xdmf {sim.out_dir}` writes it again")

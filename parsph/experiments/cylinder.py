@@ -138,7 +138,6 @@ def run(per_radius, period, t_end, wi=None, elasticity=6.0, sets=(), background_
         n = st.n_owned
         U = sim.comm.allreduce_sum(np.array([d.mass * st.v[:n, 0].sum()]))[0] / (d.rho0 * d.volume)
         F, _ = sim.rates.wall_forces()
-        V_cylinder = d.volume - d.n_particles * d.mass / d.rho0
         history.append(((F[2, 0] + d.rho0 * g * V_cylinder) / (eta * U), U, F))
         if split and k > samples - last:
             p, v, tau = force_split(sim)

@@ -138,25 +138,22 @@ def figures(run, out):
 
 def velocity_profile(run, out, plt):
     """u_x(y) of the last snapshot (fluid rows) binned per lattice row, against the Newtonian solution at
-    its time where one applies (channel start-up, or a periodic body force from rest)."""
-    from .. import theory
-    from .profile import binned
-    cfg, p = run.config, run.parameters
+    its time where one applies (the channel's start-up solutions of python -m parsph profile, or a
+    periodic body force from rest)."""
+    from .. import config, theory
+    from .profile import binned, theory_profiles
+    cfg = run.config
+    d = config.resolve(config.load(run.folder / "config.resolved.toml"))
     snap = run.snapshot()
     fluid = snap["body"] < 0 if "body" in snap else np.ones(len(snap["id"]), bool)
-    Ly = float(np.asarray(p["lengths"])[1])
-    y, u = binned(snap["r"][fluid, 1], snap["v"][fluid, 0], int(np.asarray(p["lattice"])[1]), Ly)
-    nu = float(p["eta"]) / float(p["rho0"])
+    Ly = d.lengths[1]
+    y, u = binned(snap["r"][fluid, 1], snap["v"][fluid, 0], d.lattice[1], Ly)
+    bf = cfg["body_force"]
     exact, label = None, None
-    po, bf, w = cfg["polymer"], cfg["body_force"], cfg["walls"]
-    newtonian = not po["stress_feedback"] or float(p["C4"]) == 0.0
-    if newtonian and w["kind"] == "channel" and not w["cylinders"] and bf["kind"] in ("none", "uniform"):
-        g = bf["magnitude"] if bf["kind"] == "uniform" else 0.0
-        exact = theory.channel_startup_profile(y, snap.time, Ly, nu, g=g, u_bottom=w["velocity_bottom"],
-                                               u_top=w["velocity_top"])
-        label = "Newtonian channel start-up"
-    elif newtonian and w["kind"] == "none" and not w["cylinders"] and bf["kind"] != "uniform":
-        exact = theory.newtonian_body_force_profile(bf["kind"], bf["magnitude"], nu, Ly, y, t=snap.time)
+    if d.walls == "channel":  # the channel solutions of python -m parsph profile
+        exact, _, label = theory_profiles(cfg, d, y, snap.time)
+    elif not d.cylinders and bf["kind"] != "uniform" and (not cfg["polymer"]["stress_feedback"] or d.C4 == 0.0):
+        exact = theory.newtonian_body_force_profile(bf["kind"], bf["magnitude"], d.eta / d.rho0, Ly, y, t=snap.time)
         label = "Newtonian start-up"
     fig, ax = plt.subplots(figsize=(5, 4))
     ax.plot(u, y, "o", ms=3, label="parsph")

@@ -77,21 +77,46 @@ def snapshot_files(folder):
     return sorted(Path(folder, "snapshots").glob("snap_*.h5"))
 
 
+class XdmfDescription:
+    """folder/particles.xdmf kept up to date snapshot by snapshot: the folder's snapshots are read once
+    (those of earlier runs too, after a restart), then each new one is added, so a long run does not
+    reopen every snapshot file at every snapshot."""
+
+    def __init__(self, folder):
+        self.folder = Path(folder)
+        self.grids = {}  # step -> (time, <Grid> text)
+        for path in snapshot_files(self.folder):
+            self._read(path)
+
+    def _read(self, path):
+        grid = _grid(path, self.folder)
+        if grid is not None:
+            time, step, text = grid
+            self.grids[step] = (time, text)
+
+    def add(self, path):
+        """Describe the snapshot file `path` too (a rewritten step replaces its old grid), and write."""
+        self._read(path)
+        return self.write()
+
+    def write(self):
+        """Write folder/particles.xdmf; returns its path and the number of snapshots described. Atomic:
+        readers see the old or the new file, never a half-written one."""
+        body = "\n".join(text for _, (_, text) in sorted(self.grids.items()))
+        text = ('<?xml version="1.0" ?>\n<Xdmf Version="2.0">\n <Domain>\n'
+                ' <Grid Name="particles" GridType="Collection" CollectionType="Temporal">\n'
+                f'{body}\n </Grid>\n </Domain>\n</Xdmf>\n')
+        path = self.folder / XDMF_NAME
+        tmp = self.folder / f".{XDMF_NAME}.tmp"
+        tmp.write_text(text)
+        os.replace(tmp, path)
+        return path, len(self.grids)
+
+
 def write_xdmf(folder):
-    """(Re)write folder/particles.xdmf from the folder's snapshots; returns its path and the number of
-    snapshots described. Atomic: readers see the old or the new file, never a half-written one."""
-    folder = Path(folder)
-    grids = [g for g in (_grid(p, folder) for p in snapshot_files(folder)) if g is not None]
-    grids.sort(key=lambda g: g[1])
-    body = "\n".join(g[2] for g in grids)
-    text = ('<?xml version="1.0" ?>\n<Xdmf Version="2.0">\n <Domain>\n'
-            ' <Grid Name="particles" GridType="Collection" CollectionType="Temporal">\n'
-            f'{body}\n </Grid>\n </Domain>\n</Xdmf>\n')
-    path = folder / XDMF_NAME
-    tmp = folder / f".{XDMF_NAME}.tmp"
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path, len(grids)
+    """(Re)write folder/particles.xdmf from all of the folder's snapshots; returns its path and the number
+    of snapshots described."""
+    return XdmfDescription(folder).write()
 
 
 def main(argv=None):
