@@ -263,8 +263,8 @@ class Rates:
         """<rho> and <tau> over all particles (a collective; deterministic mode: bitwise the same on any
         decomposition).
 
-        With these, Pi_i - <Pi> = c_s^2 (rho_i - <rho>) 1 - C4 (tau_i - <tau>): the osmotic C3 and
-        any pressure offset drop out.
+        With these, Pi_i - <Pi> + p_b 1 = [c_s^2 (rho_i - <rho>) + p_b] 1 - C4 (tau_i - <tau>): the osmotic C3
+        and any pressure offset drop out; p_b = sph.background_pressure (0 unless set) stays.
         """
         st, d = self.state, self.d
         n, D2 = st.n_owned, self.dim * self.dim
@@ -285,14 +285,15 @@ class Rates:
             mean = self.comm.allreduce_sum(local) / d.n_particles
         self._rho_mean = mean[0]
         self._tau_mean[:] = mean[1:]
-        self._pressure_const = -d.C5 * mean[0]
+        self._pressure_const = -d.C5 * mean[0] + d.background_pressure  # (sph.background_pressure kept)
 
     def left_out_stress(self):
-        """The box-mean stress <Pi> that the momentum equation left out (sph.subtract_mean_stress), else 0."""
+        """The box-mean stress <Pi> - p_b 1 that the momentum equation left out (sph.subtract_mean_stress; p_b
+        = sph.background_pressure, which it keeps), else 0."""
         if not self.subtract_mean_stress:
             return 0.0
         d, D = self.d, self.dim
-        return ((d.C5 * self._rho_mean + self.C3_momentum - d.pressure_offset) * np.eye(D)
+        return ((d.C5 * self._rho_mean + self.C3_momentum - d.pressure_offset - d.background_pressure) * np.eye(D)
                 - self.C4_momentum * self._tau_mean.reshape(D, D))
 
     def _rates_full(self, step, halo, virials=None, near=None):

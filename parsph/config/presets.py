@@ -14,11 +14,14 @@ particles, which the mean-stress subtraction leaves without the lattice's restor
 diffusion acts on the conformation tensor (of the conformation representation, or the control variate's
 closed moment). The sample noise stays independent (polymer.sample_noise): measured with FENE b = 50,
 K = 8, shared noise keeps the lattice exact but leaves the box with 8 realisations (3 SE of 10-30 % over
-80 lambda_H), while independent noise is accurate at Wi = 1 and disorders the lattice from Wi ~ 5
+80 lambda_H), while independent noise disorders the lattice from Wi ~ 5 without a background pressure and
+is within 1.3 % of Brownian dynamics at Wi = 1, 5, 10 with the tenth of c_s^2 rho0 the preset keeps for it
 (docs/validation.md#sample-dumbbells-that-push-on-the-flow).
 Keys a model refuses are left out: the mean-stress subtraction and the control variate with the
 energy equation, polymer diffusion or walls; the pressure offset with the ideal solvent. Next to walls,
-sample dumbbells keep a tenth of the background pressure (WALL_SAMPLES_BACKGROUND_FRACTION).
+sample dumbbells keep a tenth of the background pressure (SAMPLES_BACKGROUND_FRACTION), and so do noisy
+sample dumbbells in steady Lees-Edwards shear without a body force (sph.background_pressure, which pins a
+weakly driven arrangement; not the Hookean control variate, which is the conformation tensor).
 """
 from __future__ import annotations
 
@@ -38,18 +41,22 @@ SMOOTH_CONFORMATION_DIFFUSION_NUMBER = 0.15625
 KERNEL_SCALED_DIFFUSIVITY = object()
 # the value that stands for "c_s^2 rho0 of the configuration as the preset makes it"
 NO_BACKGROUND_PRESSURE = object()
-# sample dumbbells next to walls: a background pressure of this fraction of c_s^2 rho0 is kept. Their
-# stress noise disorders the particles without one (K = 8, independent noise, Oldroyd-B Poiseuille flow at
-# 40 x 40: a particle crossed the wall at t = 2.9); with the whole c_s^2 rho0 the transient is 2 % off
-# (the conformation tensor too), with 0.1 of it 0.95 % (conformation tensor), measured
-WALL_SAMPLES_BACKGROUND_FRACTION = 0.1
-WALL_SAMPLES_BACKGROUND_PRESSURE = object()
+# sample dumbbells whose stress carries noise keep a background pressure of this fraction of c_s^2 rho0:
+# without one the noise disorders the particles. Next to walls (K = 8, independent noise, Oldroyd-B
+# Poiseuille flow at 40 x 40) a particle crossed the wall at t = 2.9; with the whole c_s^2 rho0 the transient
+# is 2 % off (the conformation tensor too), with 0.1 of it 0.95 % (conformation tensor), measured. In a
+# sheared box (FENE b = 50, K = 8, Wi = 10, the mean stress taken out) the lattice disordered from t ~ 1.5
+# (eta_p +147 %); with 0.1 c_s^2 rho0 kept it stays ordered (eta_p within 0.1 % of Brownian dynamics)
+SAMPLES_BACKGROUND_FRACTION = 0.1
+WALL_SAMPLES_BACKGROUND_PRESSURE = object()  # fluid.pressure_offset: (1 - the fraction) c_s^2 rho0
+SAMPLES_BACKGROUND_PRESSURE = object()  # sph.background_pressure: the fraction times c_s^2 rho0
 PRESETS = {
     "paper": {},
     "smooth": {"polymer.representation": "conformation", "fluid.pressure_offset": NO_BACKGROUND_PRESSURE,
                "sph.density": "summation", "sph.subtract_mean_stress": True, "sph.kernel": "wendland_c2",
                "polymer.conformation_diffusivity": KERNEL_SCALED_DIFFUSIVITY,
-               "polymer.stress_estimator": "control_variate"},
+               "polymer.stress_estimator": "control_variate",
+               "sph.background_pressure": SAMPLES_BACKGROUND_PRESSURE},
 }
 
 
@@ -72,6 +79,14 @@ def _applicable(values, cfg):
     estimator = "sample_mean" if "polymer.stress_estimator" in drop else final("polymer.stress_estimator")
     if not (final("polymer.representation") == "conformation" or estimator == "control_variate"):
         drop.add("polymer.conformation_diffusivity")
+    # the background pressure where the momentum equation reads a noisy sample stress (not the conformation
+    # tensor, nor the Hookean control variate, which is the conformation tensor), with the mean stress out
+    # in steady Lees-Edwards shear only: it pins a slowly driven arrangement (a body-force flow stays at rest)
+    noiseless = (final("polymer.representation") == "conformation"
+                 or (final("polymer.spring") == "hookean" and estimator == "control_variate"))
+    if (noiseless or "sph.subtract_mean_stress" in drop or not final("sph.subtract_mean_stress")
+            or final("body_force.kind") != "none" or final("lees_edwards.protocol") != "steady"):
+        drop.add("sph.background_pressure")
     return {k: v for k, v in values.items() if k not in drop}
 
 
@@ -95,12 +110,14 @@ def preset_values(name: str, cfg: dict, assignments=(), extra=()) -> dict:
     if values.get("polymer.conformation_diffusivity") is KERNEL_SCALED_DIFFUSIVITY:
         rc = values.get("sph.cutoff", cfg["sph"]["cutoff"])
         values["polymer.conformation_diffusivity"] = SMOOTH_CONFORMATION_DIFFUSION_NUMBER * rc ** 2
-    fraction = {NO_BACKGROUND_PRESSURE: 0.0, WALL_SAMPLES_BACKGROUND_PRESSURE: WALL_SAMPLES_BACKGROUND_FRACTION}
-    offset = values.get("fluid.pressure_offset")
-    if offset in fraction:
-        others = {k: v for k, v in values.items() if k != "fluid.pressure_offset"}
-        values["fluid.pressure_offset"] = (1.0 - fraction[offset]) * resolve(merge(cfg, _nested(others),
-                                                                                   "the preset")).C5
+    fraction = {NO_BACKGROUND_PRESSURE: 1.0, WALL_SAMPLES_BACKGROUND_PRESSURE: 1.0 - SAMPLES_BACKGROUND_FRACTION,
+                SAMPLES_BACKGROUND_PRESSURE: SAMPLES_BACKGROUND_FRACTION}
+    pending = [k for k in ("fluid.pressure_offset", "sph.background_pressure") if values.get(k) in fraction]
+    if pending:  # fractions of c_s^2 rho0 (rho0 = 1) of the configuration with the rest of the preset
+        others = {k: v for k, v in values.items() if k not in pending}
+        C5 = resolve(merge(cfg, _nested(others), "the preset")).C5
+        for k in pending:
+            values[k] = fraction[values[k]] * C5
     return values
 
 

@@ -47,6 +47,7 @@ class Derived:
     C2: float
     C3: float
     pressure_offset: float
+    background_pressure: float  # sph.background_pressure: kept after the mean stress is taken out
     C4: float
     C5: float
     eta_p: float
@@ -118,7 +119,8 @@ def _resolve(cfg: dict) -> Derived:
     d = box["dim"]
     return Derived(**box, **particles, mass=1.0 * box["volume"] / walls["lattice_sites"], rho0=1.0, eta=eta,
                    **viscosity, c_s=c_s, C1=5.0 * eta / 3.0, C2=C2, C3=C3,
-                   pressure_offset=cfg["fluid"]["pressure_offset"], C4=C4, C5=C5, eta_p=C3, psi_1=2.0 * C3,
+                   pressure_offset=cfg["fluid"]["pressure_offset"],
+                   background_pressure=cfg["sph"]["background_pressure"], C4=C4, C5=C5, eta_p=C3, psi_1=2.0 * C3,
                    Q2_eq=d * C2 ** 2, shear_rate=protocol.shear_rate, **polymer, **energy,
                    max_shear_rate=protocol.max_shear_rate(), **walls, dt=step["dt"], dt_limit=step["dt_limit"],
                    dt_limits=",".join(k for k, v in step["automatic"].items() if math.isfinite(v)), **run, si=si)
@@ -147,6 +149,18 @@ def _particles(cfg, lengths, volume, dim):
     if not 0.0 <= sph["shifting"] <= 0.05:
         raise ConfigError(f"sph.shifting = {sph['shifting']}: use 0 (off) or a small coefficient up to 0.05 "
                           "(0.003 was tested)")
+    if sph["background_pressure"] < 0:
+        raise ConfigError(f"sph.background_pressure = {sph['background_pressure']}: must be >= 0 (a negative one "
+                          "pulls particles together: the tensile instability)")
+    if sph["background_pressure"] > 0 and not sph["subtract_mean_stress"]:
+        raise ConfigError(f"sph.background_pressure = {sph['background_pressure']} is the pressure kept when the "
+                          "mean stress is taken out: set sph.subtract_mean_stress = true, or leave it at 0 and "
+                          "set the pressure by fluid.pressure_offset (P = c_s^2 rho - pressure_offset)")
+    if sph["background_pressure"] > 0 and cfg["body_force"]["kind"] != "none":
+        raise ConfigError(f"sph.background_pressure = {sph['background_pressure']} with body_force.kind = "
+                          f"{cfg['body_force']['kind']!r}: a background pressure pins a slowly driven particle "
+                          "arrangement (measured: the sinusoidal body-force start-up at g = 0.05 stays at rest with "
+                          "0.1 c_s^2 rho0); it is for Lees-Edwards shear: set it to 0")
     if sph["cfl"] <= 0:
         raise ConfigError(f"sph.cfl = {sph['cfl']}: the Courant number must be positive (e.g. 0.25)")
     n = sph["n_particles"]

@@ -76,6 +76,15 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                   "every step (not in the paper): a uniform stress exerts no force on a periodic or "
                                   "Lees-Edwards flow, but on SPH particles it drives the pairing/tensile instability of "
                                   "the lattice; makes fluid.pressure_offset irrelevant; isothermal model only"),
+        "background_pressure": P(0.0, float, "rho0 v0^2",
+                                 "with subtract_mean_stress: a uniform pressure kept in the momentum equation after "
+                                 "the box mean is taken out. It exerts no net force and none on an even arrangement; "
+                                 "where particles crowd or thin out it pushes them back to even spacing (the "
+                                 "regularising effect of SPH's background pressure), which keeps a sheared box from "
+                                 "disordering under the noise of sample dumbbells. It also pins a weakly driven "
+                                 "arrangement (a body-force flow stays at rest): for steady Lees-Edwards shear, "
+                                 "refused with a body force (the smooth preset keeps 0.1 c_s^2 rho0 for noisy samples "
+                                 "in steady shear; docs/physics.md#background-pressure); 0 = none"),
         "cfl": P(0.25, float, "1", "acoustic Courant number for the automatic dt; dt above 2x this limit is refused"),
         "min_neighbours": P(20, int, "1", "refuse configurations with fewer mean neighbours than this"),
     },

@@ -1,0 +1,131 @@
+"""The background pressure kept after the mean stress is taken out (sph.background_pressure).
+
+Claims checked: it is refused where it has no meaning; the smooth preset gives it (0.1 c_s^2 rho0) to
+noisy sample dumbbells only; it exerts no force on an even lattice; and it keeps a sheared box ordered
+where the box without it disorders: a Newtonian lattice at gdot = 10 seeded with a small velocity noise,
+and FENE sample dumbbells (K = 8) with stress feedback at Wi = 10. Fixed seeds.
+"""
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from parsph import config
+from parsph.config.resolve import resolve
+from parsph.errors import ConfigError
+from parsph.simulation import Simulation
+from util import reduced_config
+
+quiet = dict(log=lambda *a: None)
+BD = Path(__file__).parent / "data" / "fene_bd_reference.json"
+
+
+def _smooth(*sets):
+    return resolve(config.load_discretised(None, list(sets), "smooth"))
+
+
+def test_refusals():
+    with pytest.raises(ConfigError, match="subtract_mean_stress = true"):
+        reduced_config(n_side=16, extra=["sph.background_pressure=1.0"])
+    with pytest.raises(ConfigError, match="must be >= 0"):
+        reduced_config(n_side=16, extra=["sph.subtract_mean_stress=true", "sph.background_pressure=-1.0"])
+    with pytest.raises(ConfigError, match="pins a slowly driven"):
+        reduced_config(n_side=16, extra=["sph.subtract_mean_stress=true", "sph.background_pressure=1.0",
+                                         "body_force.kind=sinusoidal", "body_force.magnitude=0.05"])
+
+
+def test_the_smooth_preset_gives_it_to_noisy_samples_only():
+    fene = _smooth("polymer.representation=samples", "polymer.dumbbells_per_particle=8", "polymer.spring=fene")
+    assert fene.background_pressure == pytest.approx(0.1 * fene.C5 * fene.rho0, rel=1e-15)
+    raw = _smooth("polymer.representation=samples", "polymer.stress_estimator=sample_mean")
+    assert raw.background_pressure == pytest.approx(0.1 * raw.C5, rel=1e-15)
+    for noiseless in (_smooth(), _smooth("polymer.representation=samples", "polymer.dumbbells_per_particle=8")):
+        assert noiseless.background_pressure == 0.0  # the conformation tensor; the Hookean control variate
+    for other_flow in (["body_force.kind=sinusoidal", "body_force.magnitude=0.05"],
+                       ["lees_edwards.protocol=oscillatory", "lees_edwards.angular_frequency=1.0",
+                        "lees_edwards.strain_amplitude=0.5"]):
+        fene_elsewhere = _smooth("polymer.representation=samples", "polymer.spring=fene", *other_flow)
+        assert fene_elsewhere.background_pressure == 0.0
+    mine = _smooth("polymer.representation=samples", "polymer.spring=fene", "sph.background_pressure=5.0")
+    assert mine.background_pressure == 5.0
+    assert resolve(config.load_discretised(None, [], "paper")).background_pressure == 0.0
+
+
+def _seeded_shear(background, extra=(), amplitude=1e-2, t_end=4.0, side=50, observe_from=None):
+    """A box of side^2 particles at the paper's spacing (the smooth preset, gdot = 10), velocities seeded with
+    a Gaussian noise of the given amplitude; (peculiar kinetic energy at the start, at t_end, SPH shear rate
+    / gdot at t_end, the rows observed every 0.25 from observe_from)."""
+    L = side * 0.02
+    cfg = config.load_discretised(None, ["lees_edwards.shear_rate=10", "run.progress_seconds=0", "run.t_end=100",
+                                         f"box.lengths=[{L}, {L}]", f"sph.n_particles={side * side}",
+                                         f"sph.background_pressure={background}", *extra], "smooth")
+    sim = Simulation(cfg, **quiet)
+    st = sim.state
+    n = st.n_owned
+    st.v[:n] += amplitude * np.random.default_rng(3).normal(size=(n, 2))
+    sim.rates.fill_aux()
+    sim.advance(1)
+    first = sim.observables()["kinetic_energy_peculiar"]
+    rows = []
+    if observe_from is not None:
+        sim.advance(int(round(observe_from / sim.dt)))
+        every = int(round(0.25 / sim.dt))
+        while sim.stepper.step * sim.dt < t_end:
+            sim.advance(every)
+            rows.append(sim.observables())
+    else:
+        sim.advance(int(round(t_end / sim.dt)))
+        rows.append(sim.observables())
+    row = rows[-1]
+    return first, row["kinetic_energy_peculiar"], row["shear_rate_sph"] / 10.0, rows, sim.d
+
+
+def test_no_force_on_an_even_lattice():
+    """On the initial lattice every particle's p_b terms cancel: the accelerations equal those without it
+    to round-off of p_b's own terms (c_s^2 rho0 / (rho0 rc) ~ 2e4 here)."""
+    def acc(background):
+        cfg = config.load_discretised(None, ["lees_edwards.shear_rate=10", "run.progress_seconds=0",
+                                             f"sph.background_pressure={background}"], "smooth")
+        sim = Simulation(cfg, **quiet)
+        sim.advance(1)
+        return sim.state.acc[:sim.state.n_owned].copy(), sim.d
+    plain, d = acc(0.0)
+    kept, _ = acc(0.1 * 1386.0)
+    scale = 0.1 * d.C5 * d.rho0 / (d.rho0 * d.cutoff)
+    assert np.max(np.abs(kept - plain)) < 1e-12 * scale
+    assert np.max(np.abs(plain)) > 0.0  # the polymer and friction terms are there
+
+
+def test_a_seeded_newtonian_lattice_stays_ordered_with_it():
+    """Newtonian (stress feedback off), gdot = 10, velocity noise 1e-2: without a background pressure the
+    noise grows and disorders the lattice (measured: peculiar energy 1.7e-5 -> 2e-2, gdot_SPH 0.82 gdot by
+    t = 6); with 0.1 c_s^2 rho0 it is damped."""
+    start, end, gdot_ratio, _, _ = _seeded_shear(138.6, ["polymer.stress_feedback=false"])
+    assert end < 0.5 * start and gdot_ratio > 0.997
+    start0, end0, gdot_ratio0, _, _ = _seeded_shear(0.0, ["polymer.stress_feedback=false"], t_end=5.0)
+    assert end0 > 30.0 * start0 and gdot_ratio0 < 0.99
+
+
+def test_fene_samples_with_feedback_at_wi_10_against_brownian_dynamics():
+    """FENE b = 50, K = 8 samples (control variate) pushing on the flow at gdot = lambda_H = 10 from an even
+    lattice, a 24^2 box: with the preset's background pressure the lattice stays ordered and eta_p, Psi_1
+    are those of homogeneous FENE shear (tools/fene_bd.py's reference, no SPH) within 3 SE + 2 % over
+    t = 3-9 (blocks of 1.5); without it the sample noise disorders the box by t = 3 (measured at the paper's
+    size: eta_p +147 %)."""
+    sets = ["polymer.representation=samples", "polymer.dumbbells_per_particle=8", "polymer.spring=fene"]
+    _, _, gdot_ratio0, _, _ = _seeded_shear(0.0, sets, amplitude=0.0, t_end=3.0, side=24)
+    assert gdot_ratio0 < 0.97
+    _, _, gdot_ratio, rows, d = _seeded_shear(138.6, sets, amplitude=0.0, t_end=9.0, side=24, observe_from=3.0)
+    assert gdot_ratio > 0.997
+    reference = next(c for c in json.loads(BD.read_text())["cases"]
+                     if c["dim"] == 2 and c.get("spring", "fene") == "fene" and c["wi"] == 10.0)
+    stress = np.array([r["polymer_stress"] for r in rows])
+    measured = {"eta_p": -stress[:, 0, 1] / (10.0 * d.C3),
+                "Psi_1": (stress[:, 1, 1] - stress[:, 0, 0]) / (100.0 * d.C3)}
+    for name, series in measured.items():
+        blocks = series[:len(series) // 4 * 4].reshape(4, -1).mean(axis=1)
+        mean, se = blocks.mean(), blocks.std(ddof=1) / 2.0
+        ref, ref_se = reference[name], reference[name + "_se"]
+        assert abs(mean / ref - 1.0) <= 3.0 * math.hypot(se, ref_se) / ref + 0.02, (name, mean, se, ref)
