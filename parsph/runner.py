@@ -115,6 +115,11 @@ class SnapshotOutput:
         o, dt = sim.cfg["output"], sim.dt
         self.every = int(round(o["snapshot_every"] / dt)) if o["snapshot_every"] > 0 else 0
         self.at = {int(round(t / dt)) for t in o["snapshot_times"]}
+        # the last multiple of snapshot_every within the run may fall beyond its last step once the interval
+        # is rounded to whole steps (0.5 as 1056 steps of a 52786-step run to t = 25): it is then taken there
+        n_end = sim.d.n_steps
+        if self.every and int(math.floor(n_end * dt / o["snapshot_every"] + 1e-9)) * self.every > n_end:
+            self.at.add(n_end)
         self.xdmf = None  # rank 0: particles.xdmf (io/xdmf.py), from the first snapshot on
 
     def steps(self):

@@ -109,3 +109,15 @@ def test_full_model_derived_constants():
     assert d.diffusivity == pytest.approx(0.25 * d.C2 ** 2, rel=1e-12)
     assert d.Q0sq == pytest.approx(20.0 * d.C2 ** 2, rel=1e-12)
     assert d.particle_number_density and d.non_isothermal and d.ideal_pressure
+
+
+def test_a_viscous_step_unstable_with_wendland_is_refused():
+    """run.dt = 0.075 rc^2/(a + a b) diverges with the Wendland C2 kernel (stable at 0.072; measured on a 30^2
+    lattice): refused; 0.07 is accepted."""
+    sets = ["fluid.input_units=reduced", "fluid.eta=1.0", "fluid.c_s=1.0", "sph.kernel=wendland_c2",
+            "box.lengths=[1.0, 1.0]", "sph.n_particles=900", "sph.cutoff=0.134", "run.t_end=1"]
+    d = config.resolve(config.load(assignments=sets))
+    unit = d.cutoff ** 2 / (d.visc_a + d.visc_ab)
+    assert config.resolve(config.load(assignments=sets + [f"run.dt={0.07 * unit}"])).dt == pytest.approx(0.07 * unit)
+    with pytest.raises(ConfigError, match="exceeds the stability limit"):
+        config.resolve(config.load(assignments=sets + [f"run.dt={0.075 * unit}"]))

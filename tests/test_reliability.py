@@ -309,3 +309,18 @@ def test_stale_temporary_files_are_removed_when_the_run_starts(finished_run):
     assert r.returncode == 0, r.stdout + r.stderr
     assert "removed 3 temporary file(s) left by an interrupted run" in r.stdout
     assert not any(p.exists() for p in stale)
+
+
+def test_snapshot_every_keeps_the_last_step():
+    """output.snapshot_every = 0.5 with a dt whose rounded interval (1056 steps) does not divide the run
+    (52786 steps to t = 25): the snapshot at t_end is still taken, as the time series takes its last row."""
+    from types import SimpleNamespace
+    from parsph.runner import SnapshotOutput
+    dt = 25.0 / 52786
+    sim = SimpleNamespace(cfg={"output": {"snapshot_every": 0.5, "snapshot_times": []}}, dt=dt,
+                          d=SimpleNamespace(n_steps=52786))
+    out = SnapshotOutput(sim)
+    steps = out.steps()
+    assert out.every == 1056 and 52786 % 1056 != 0
+    assert max(steps) == 52786 and out.due(52786) and out.due(1056) and not out.due(1057)
+    assert len(steps) == 50  # 49 whole intervals and the end

@@ -2,8 +2,8 @@
 
 Each limit is a bound of the explicit kick-drift-kick scheme on one process. The automatic dt
 (run.dt = 0) is the smallest `automatic` value; a given run.dt above the smallest `refused`
-value (`refused_factor` x automatic) is refused. The factors of 2 leave a margin below the
-measured instability. The table is printed in docs/configuration.md.
+value (`refused_factor` x automatic) is refused. The factors (2, or less where the measured
+instability is closer) leave a margin below it. The table is printed in docs/configuration.md.
 """
 from __future__ import annotations
 
@@ -25,9 +25,9 @@ TIME_STEP_LIMITS = (
                   "sound crossing the kernel; c the (adiabatic) sound speed, |v|max = max shear rate Ly/2, "
                   "sph.cfl = 0.25; x 0.6 for the ideal solvent with summation density (unstable at Courant "
                   "0.25, stable at 0.15, measured)"),
-    TimeStepLimit("viscous", "0.05 rc^2 / (a + a b)", 2.0, "always",
-                  "friction of Eq. 56: unstable at 0.106 rc^2/(a + a b), stable at 0.1 (30^2 Lucy lattice, "
-                  "50 neighbours)"),
+    TimeStepLimit("viscous", "0.05 rc^2 / (a + a b)", 1.4, "always",
+                  "friction of Eq. 56: unstable at 0.106 rc^2/(a + a b) with Lucy (stable at 0.1) and at 0.075 "
+                  "with Wendland C2 (stable at 0.072; 30^2 lattice, 50 neighbours, measured)"),
     TimeStepLimit("relaxation", "0.1 lambda_H", 1.0, "always", "dumbbell relaxation"),
     TimeStepLimit("heat", "0.015 rc^2 c_v / kappa", 2.0, "energy.model = 'non_isothermal', kappa > 0",
                   "heat conduction: unstable at 0.04 (Wendland C2) and 0.07 (Lucy) rc^2 c_v/kappa, stable at "
