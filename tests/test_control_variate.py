@@ -172,10 +172,11 @@ def test_fene_control_variate_diffuses_its_closed_moment():
 @pytest.mark.parametrize("noise", ["independent", "shared"])
 def test_fene_control_variate_is_independent_of_the_rank_count(comm, noise):
     """Deterministic mode: P ranks give the 1-rank state bit for bit, shadows and c included (the regression
-    coefficient from the reproducible reduction)."""
+    coefficient from the reproducible reduction), with a background pressure kept (the preset's for FENE)."""
     from mpi4py import MPI
     cfg = _smooth_samples(3.0, ["polymer.spring=fene", "polymer.stress_estimator=control_variate",
-                                "run.deterministic=true", f"polymer.sample_noise={noise}"], n_side=24)
+                                "run.deterministic=true", f"polymer.sample_noise={noise}",
+                                "sph.background_pressure=10.0"], n_side=24)
     ref = Simulation(cfg, comm=MPI.COMM_SELF, **quiet)
     par = Simulation(cfg, comm=comm, **quiet)
     for sim in (ref, par):
