@@ -120,9 +120,9 @@ def run(per_radius, period, t_end, wi=None, elasticity=6.0, sets=(), background_
     # Oldroyd-B: a background pressure of the size of the pressure jump across the cylinder, K eta U/(2H)
     # with the benchmark's K and the expected U: it keeps the pressure in the wake positive (without it, at
     # Wi = 0.3, fluid was pulled into the cylinder's rear at t = 2, measured), at a bias of its zeroth-order
-    # error of ~0.5 % (1.3 per rho0 v0^2 of K at eta U = 0.017, measured on the lattice; on disordered particles
-    # it raised the Newtonian K by ~5 %, docs/validation.md#flow-past-a-confined-cylinder). The Newtonian runs have none: with
-    # it, at 24 per radius, fluid entered the cylinder at t = 7.4 (measured)
+    # error of ~0.5 % (1.3 per rho0 v0^2 of K at eta U = 0.017, measured on the lattice; on disordered
+    # particles it raised the Newtonian K by ~5 %, docs/validation.md#flow-past-a-confined-cylinder). The
+    # Newtonian runs have none: with it, at 24 per radius, fluid entered the cylinder at t = 7.4 (measured)
     background = background_scale * BENCHMARK_K * eta * wi * R / (4.0 * R) if wi is not None else 0.0
     cfg = cylinder_config(per_radius, period, t_end,
                           [*extra, f"fluid.pressure_offset={c_s ** 2 * rho_lattice - background!r}"])
