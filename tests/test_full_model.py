@@ -17,9 +17,9 @@ affinely sheared lattice is again a Bravais lattice (also across the Lees-Edward
 so every particle has the same density and the flow stays affine: the SPH velocity
 gradient differs from the imposed one only by the lattice factor M_yy of
 docs/validation.md#conventions (measured below: |gdot_sph/gdot - 1| <= 0.15 % in 2D with ~50
-neighbours, 0.45 % in 3D with ~80). The eta of each test keeps dt below 0.6 of the automatic
-viscous bound 0.125 rc^2/(a + ab) (config.py), which lies above the measured stability limit
-of the kick-predict scheme, ~0.1 rc^2/(a + ab) on these lattices. With the
+neighbours, 0.45 % in 3D with ~80). The viscous time step is at most 0.07 rc^2/(a + ab) (larger is
+refused; the automatic one is 0.05, parsph/config/timestep.py), inside the measured stability limit
+of the kick-predict scheme, 0.106 rc^2/(a + ab) with Lucy and 0.075 with Wendland C2. With the
 paper's background pressure c_s^2 rho0 the square lattice is unstable (velocities grow
 from round-off to ~0.05 within one time unit at c_s = 10, eta = 0.1), so it is not used here.
 
