@@ -1,7 +1,41 @@
-"""Steady-state statistics with block-average standard errors, and Hookean theory."""
+"""Steady-state statistics with block-average standard errors, Hookean theory, and the stored
+Brownian-dynamics references of FENE springs."""
+import json
 import math
+from pathlib import Path
 
 import numpy as np
+
+# tools/fene_bd.py's stored outputs (absent when parsph is installed without its tests folder)
+FENE_BD_DATA = Path(__file__).resolve().parents[1] / "tests" / "data"
+
+
+def fene_bd_cases(paths=None):
+    """The steady-shear FENE cases with eta_p of tools/fene_bd.py outputs, in file order: the given files
+    (a file that cannot be read raises), or else the readable tests/data/fene_bd_*.json of the repository.
+    Each case: dim, b, wi (= gdot lambda_H) and eta_p/C3, Psi_1/C3, <Q^2>/C2^2 with their standard errors."""
+    if paths is None:
+        paths, strict = sorted(FENE_BD_DATA.glob("fene_bd_*.json")), False
+    else:
+        strict = True
+    cases = []
+    for path in paths:
+        try:
+            found = json.loads(Path(path).read_text()).get("cases", [])
+        except (OSError, ValueError) as e:
+            if strict:
+                raise ValueError(f"{path}: {e}") from None
+            continue
+        cases += [c for c in found if c.get("spring", "fene") == "fene" and "eta_p" in c]
+    return cases
+
+
+def fene_reference(dim, b, rate, paths=None):
+    """The case of fene_bd_cases(paths) with this dim, b and Wi = rate (lambda_H = 1; a later file wins), or
+    None."""
+    match = [c for c in fene_bd_cases(paths) if c.get("dim") == dim and c.get("b") == b
+             and abs(c.get("wi", -1.0) - rate) < 1e-9 * max(rate, 1.0)]
+    return match[-1] if match else None
 
 
 def block_mean(t, y, t_min, block_time):

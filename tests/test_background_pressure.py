@@ -5,21 +5,21 @@ noisy sample dumbbells only; it exerts no force on an even lattice; and it keeps
 where the box without it disorders: a Newtonian lattice at gdot = 10 seeded with a small velocity noise,
 and FENE sample dumbbells (K = 8) with stress feedback at Wi = 10. Fixed seeds.
 """
-import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from parsph import config
+from parsph import analysis, config
+from parsph.config.presets import SAMPLES_BACKGROUND_FRACTION
 from parsph.config.resolve import resolve
 from parsph.errors import ConfigError
 from parsph.simulation import Simulation
 from util import reduced_config
 
 quiet = dict(log=lambda *a: None)
-BD = Path(__file__).parent / "data" / "fene_bd_reference.json"
+# the smooth preset's background pressure for noisy samples in the paper's case (0.1 c_s^2 rho0 = 138.6)
+PRESET_PB = SAMPLES_BACKGROUND_FRACTION * resolve(config.load()).C5
 
 
 def _smooth(*sets):
@@ -92,8 +92,8 @@ def test_no_force_on_an_even_lattice():
         sim.advance(1)
         return sim.state.acc[:sim.state.n_owned].copy(), sim.d
     plain, d = acc(0.0)
-    kept, _ = acc(0.1 * 1386.0)
-    scale = 0.1 * d.C5 * d.rho0 / (d.rho0 * d.cutoff)
+    kept, _ = acc(PRESET_PB)
+    scale = PRESET_PB / (d.rho0 * d.cutoff)
     assert np.max(np.abs(kept - plain)) < 1e-12 * scale
     assert np.max(np.abs(plain)) > 0.0  # the polymer and friction terms are there
 
@@ -102,7 +102,7 @@ def test_a_seeded_newtonian_lattice_stays_ordered_with_it():
     """Newtonian (stress feedback off), gdot = 10, velocity noise 1e-2: without a background pressure the
     noise grows and disorders the lattice (measured: peculiar energy 1.7e-5 -> 2e-2, gdot_SPH 0.82 gdot by
     t = 6); with 0.1 c_s^2 rho0 it is damped."""
-    start, end, gdot_ratio, _, _ = _seeded_shear(138.6, ["polymer.stress_feedback=false"])
+    start, end, gdot_ratio, _, _ = _seeded_shear(PRESET_PB, ["polymer.stress_feedback=false"])
     assert end < 0.5 * start and gdot_ratio > 0.997
     start0, end0, gdot_ratio0, _, _ = _seeded_shear(0.0, ["polymer.stress_feedback=false"], t_end=5.0)
     assert end0 > 30.0 * start0 and gdot_ratio0 < 0.99
@@ -117,10 +117,9 @@ def test_fene_samples_with_feedback_at_wi_10_against_brownian_dynamics():
     sets = ["polymer.representation=samples", "polymer.dumbbells_per_particle=8", "polymer.spring=fene"]
     _, _, gdot_ratio0, _, _ = _seeded_shear(0.0, sets, amplitude=0.0, t_end=3.0, side=24)
     assert gdot_ratio0 < 0.97
-    _, _, gdot_ratio, rows, d = _seeded_shear(138.6, sets, amplitude=0.0, t_end=9.0, side=24, observe_from=3.0)
+    _, _, gdot_ratio, rows, d = _seeded_shear(PRESET_PB, sets, amplitude=0.0, t_end=9.0, side=24, observe_from=3.0)
     assert gdot_ratio > 0.997
-    reference = next(c for c in json.loads(BD.read_text())["cases"]
-                     if c["dim"] == 2 and c.get("spring", "fene") == "fene" and c["wi"] == 10.0)
+    reference = analysis.fene_reference(2, 50.0, 10.0)
     stress = np.array([r["polymer_stress"] for r in rows])
     measured = {"eta_p": -stress[:, 0, 1] / (10.0 * d.C3),
                 "Psi_1": (stress[:, 1, 1] - stress[:, 0, 0]) / (100.0 * d.C3)}

@@ -10,8 +10,8 @@ samples and the control-variate stress (the smooth preset's default for samples)
         --set polymer.dumbbells_per_particle=8 --set polymer.spring=fene
 
 For every rate with a 2D reference case at Wi = gdot lambda_H (tools/fene_bd.py: homogeneous shear, no
-SPH, an integrator extrapolated to dt -> 0; default references tests/data/fene_bd_reference.json and
-tests/data/fene_bd_wi5.json) it prints eta_p/C3, Psi_1/C3 and <Q^2>/C2^2 of the run (block means over
+SPH, an integrator extrapolated to dt -> 0; default references tests/data/fene_bd_*.json, e.g.
+fene_bd_reference.json and fene_bd_wi5.json) it prints eta_p/C3, Psi_1/C3 and <Q^2>/C2^2 of the run (block means over
 t >= steady-after, blocks of block-time; SE = block scatter), the reference, the deviation and the
 pass rule |dev| <= 3 SE + 2 % (SE of run and reference combined), and 3 SE of the run <= 10 % of the
 reference (else the row fails as unresolved). Also the steady-state identity of
@@ -22,7 +22,6 @@ the window) and in time (variance of the raw box mean over that of the one the f
 solvent's velocity noise u_rms. Exit status 0 if every checked row passes, 1 otherwise, 2 on bad input.
 """
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -35,21 +34,9 @@ sys.path.insert(0, str(ROOT))
 from parsph import analysis  # noqa: E402
 from parsph.experiments.analyze import analyse_run, find_runs, read_run_timeseries  # noqa: E402
 
-DEFAULT_REFERENCES = [ROOT / "tests" / "data" / "fene_bd_reference.json", ROOT / "tests" / "data" / "fene_bd_wi5.json"]
 TOLERANCE = 0.02         # + 3 SE, eta_p, Psi_1, <Q^2>
 IDENTITY_TOLERANCE = 0.005
 UNRESOLVED = 0.10        # 3 SE above this share of the reference: the row fails as unresolved
-
-
-def load_references(paths):
-    """{Wi: case} of the 2D FENE cases in the given tools/fene_bd.py outputs (later files win)."""
-    cases = {}
-    for path in paths:
-        data = json.loads(Path(path).read_text())
-        for case in data["cases"]:
-            if case["dim"] == 2 and case.get("spring", "fene") == "fene" and "eta_p" in case:
-                cases[float(case["wi"])] = case
-    return cases
 
 
 def run_values(folder, steady_after, block_time):
@@ -93,7 +80,11 @@ def main(argv=None):
     if not folder.is_dir():
         print(f"error: {folder} is not a folder", file=sys.stderr)
         return 2
-    refs = load_references(a.reference or [r for r in DEFAULT_REFERENCES if r.is_file()])
+    try:  # {Wi: case} of the 2D cases, later files winning
+        refs = {float(c["wi"]): c for c in analysis.fene_bd_cases(a.reference) if c["dim"] == 2}
+    except ValueError as e:
+        print(f"error: cannot read the reference {e}", file=sys.stderr)
+        return 2
     runs, _ = find_runs(folder)
     if not runs:
         print(f"error: no gdot_<rate> runs in {folder}", file=sys.stderr)

@@ -31,26 +31,9 @@ from pathlib import Path
 import numpy as np
 
 
-def fene_reference(dim, b, rate):
-    """The steady-shear Brownian-dynamics case of the repository's tests/data/fene_bd_*.json (tools/fene_bd.py)
-    with this dim, b and Wi = rate (lambda_H = 1), or None (no such case, or parsph installed without its
-    tests folder): eta_p/C3, Psi_1/C3 and <Q^2>/C2^2 with their standard errors."""
-    import json
-    folder = Path(__file__).resolve().parents[2] / "tests" / "data"
-    for path in sorted(folder.glob("fene_bd_*.json")):
-        try:
-            cases = json.loads(path.read_text()).get("cases", [])
-        except (OSError, ValueError):
-            continue
-        for case in cases:
-            if case.get("dim") == dim and case.get("b") == b and abs(case.get("wi", -1.0) - rate) < 1e-9 * max(rate, 1.0):
-                return case
-    return None
-
-
 def stress_theory(run, t):
     """(label, -tau_xy(t), N1(t), Q2(t)/Q2_eq or None) of the run's polymer in homogeneous shear, or None."""
-    from .. import theory
+    from .. import analysis, theory
     from ..config.resolve import shear_protocol
     from ..models.constitutive import summary_theory
     cfg, p = run.config, run.parameters
@@ -70,7 +53,7 @@ def stress_theory(run, t):
         return ("Hookean theory", C4 * A[:, 0, 1], C4 * (A[:, 0, 0] - A[:, 1, 1]) if homogeneous else None,
                 np.trace(A, axis1=1, axis2=2) / (dim * C2 * C2) if homogeneous else None)
     if po["representation"] == "samples" and po["spring"] == "fene" and protocol.kind == "steady":
-        case = fene_reference(dim, float(po["fene_b"]), protocol.shear_rate)
+        case = analysis.fene_reference(dim, float(po["fene_b"]), protocol.shear_rate)
         if case is None:
             return None
         C3, rate, ones = C4 * C2 * C2, protocol.shear_rate, np.ones_like(t)
@@ -119,6 +102,7 @@ def figures(run, out):
         stress.append((th[1], "k--", f"-P_xy ({th[0]})"))
         if th[2] is not None:
             stress.append((th[2], "k:", f"N1 ({th[0]})"))
+        if th[3] is not None:
             q2.append((th[3], "k--", th[0]))
     paths = [
         _against_time(plt, out / "stress.png", t, stress, f"stress [{ts.units['polymer_stress']}]", "polymer stress"),
