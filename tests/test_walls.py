@@ -429,6 +429,35 @@ def test_wall_forces_and_torques_equal_the_pair_sums_from_the_fluid_side(cylinde
         assert abs(torques[2]) < 1e-9 * scale * radius
 
 
+@pytest.mark.parametrize("n_tensor", [0, 4])
+def test_the_2d_solid_extrapolation_is_the_general_loop_bit_for_bit(n_tensor):
+    """pairs.extrapolate_solid_rows in 2D (scalar sums, compacted neighbours) against its loops over D on the
+    same state: a channel with two cylinders under a body force after 300 steps, the fluid's stress columns
+    made uneven so that the fit's slopes matter; the solid rows' v, rho and fitted columns equal bitwise."""
+    from parsph.kernels import pairs
+    cfg = channel(40, ["body_force.kind=uniform", "body_force.magnitude=0.8", "box.lengths=[2, 1]",
+                       "sph.n_particles=3200", "walls.cylinders=[0.2, 0.62, 0.25, 1.2, 0.38, 0.25]"])
+    sim = Simulation(cfg, **quiet)
+    sim.advance(300)
+    st, d, dom, rates = sim.state, sim.d, sim.domain, sim.rates
+    first, end = dom.solid_range(st)
+    aux = st.aux.copy()
+    aux[:first] += np.random.default_rng(3).normal(size=aux[:first].shape)
+    got = []
+    for loop in (pairs._extrapolate_solid_rows_2d, pairs._extrapolate_solid_rows_nd):
+        v, rho, a = st.v_pred.copy(), st.rho_pred.copy(), aux.copy()
+        args = (st.x, v, rho, a, first, end, dom.solid_start, dom.solid_rows, dom.solid_velocity[:dom.n_solid],
+                dom.solid_surface, rates._wall_gravity[1], d.cutoff, rates.cw, rates.kernel_id, d.mass, 1.0 / d.C5,
+                d.rho0, n_tensor, rates.walls.half_spacing)
+        loop(*(args + ((-1, dom.solid_temperature) if loop is pairs._extrapolate_solid_rows_nd else ())))
+        got.append((v[first:end], rho[first:end], a[first:end, :max(n_tensor, 1)]))
+    assert end - first > 500
+    if n_tensor:
+        assert np.abs(got[0][2]).max() > 0.0  # a fit to compare
+    for mine, general in zip(*got):
+        assert np.array_equal(mine, general)
+
+
 PERIODIC_CYLINDER = ["box.lengths=[2, 2]", "sph.n_particles=6400", "lees_edwards.shear_rate=0.0", "run.t_end=100",
                      "run.progress_seconds=0", "body_force.kind=uniform", "body_force.magnitude=0.1",
                      "polymer.stress_feedback=false", "fluid.input_units=reduced", "fluid.eta=1", "fluid.c_s=10",

@@ -1449,6 +1449,20 @@ def extrapolate_solid_rows(x, v, rho, aux, s_begin, s_end, list_start, list_rows
     surface (rows, 2 D + 2): the solid row's body surface, [n | offset | c | R]: the cylinder
     phi(x) = |(x - c)_xy| - R (along z) when R > 0, else the plane phi(x) = n.x - offset.
     """
+    if x.shape[1] == 2 and n_tensor <= 4 and theta_column < 0:
+        _extrapolate_solid_rows_2d(x, v, rho, aux, s_begin, s_end, list_start, list_rows, wall_velocity, surface,
+                                   gravity, rc, cw, kernel_id, mass, inv_c2, rho_alone, n_tensor, min_distance)
+    else:
+        _extrapolate_solid_rows_nd(x, v, rho, aux, s_begin, s_end, list_start, list_rows, wall_velocity, surface,
+                                   gravity, rc, cw, kernel_id, mass, inv_c2, rho_alone, n_tensor, min_distance,
+                                   theta_column, wall_temperature)
+
+
+@njit(cache=True, error_model="numpy")
+def _extrapolate_solid_rows_nd(x, v, rho, aux, s_begin, s_end, list_start, list_rows, wall_velocity, surface,
+                               gravity, rc, cw, kernel_id, mass, inv_c2, rho_alone, n_tensor, min_distance,
+                               theta_column, wall_temperature):
+    """extrapolate_solid_rows for any D, fitted columns and temperature (the loops)."""
     dim = x.shape[1]
     rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
     vs = np.zeros(dim)
@@ -1511,6 +1525,115 @@ def extrapolate_solid_rows(x, v, rho, aux, s_begin, s_end, list_start, list_rows
         else:
             for a in range(dim):
                 v[s, a] = wall_velocity[row, a]
+            rho[s] = rho_alone
+            for c in range(n_tensor):
+                aux[s, c] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _extrapolate_solid_rows_2d(x, v, rho, aux, s_begin, s_end, list_start, list_rows, wall_velocity, surface,
+                               gravity, rc, cw, kernel_id, mass, inv_c2, rho_alone, n_tensor, min_distance):
+    """extrapolate_solid_rows for D = 2, at most 4 fitted columns and no temperature: the same operations in
+    the same order (bitwise the same rows), the sums over a row's neighbours in scalar locals instead of
+    the small M, R and p arrays of the loops over D (3.6x faster, measured on the channel with cylinders)."""
+    rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
+    M = np.zeros((3, 3))
+    R = np.zeros((3, max(n_tensor, 1)))
+    longest = 0
+    for row in range(s_end - s_begin):
+        longest = max(longest, list_start[row + 1] - list_start[row])
+    width = longest + VECTOR_PAD
+    near_row = np.zeros(width, np.uint32)  # rows beyond a row's count stay valid indices (the phi loop reads them)
+    near_r2 = np.ones(width)
+    near_w = np.empty(width)
+    near_phi = np.empty(width)
+    for s in range(s_begin, s_end):
+        row = s - s_begin
+        xs0 = x[s, 0]
+        xs1 = x[s, 1]
+        g0 = gravity[row, 0]
+        g1 = gravity[row, 1]
+        w_sum = rho_sum = head = phi_sum = vs0 = vs1 = 0.0
+        m00 = m01 = m02 = m11 = m12 = m21 = m22 = 0.0
+        r00 = r01 = r02 = r03 = r10 = r11 = r12 = r13 = r20 = r21 = r22 = r23 = 0.0
+        phi_s = surface_distance(surface, row, x, s, 2)
+        # the fluid neighbours within rc, compacted without a branch, then their W and phi in a loop that
+        # vectorises (the square roots), then the sums in list order
+        m = compact_row_2d(x, list_rows[list_start[row]:list_start[row + 1]], s, rc2, True, near_row, near_r2)
+        for q in range((m + VECTOR_PAD - 1) & -VECTOR_PAD):
+            near_w[q] = density_pair(mass, near_r2[q], inv_rc, cw, kernel_id)
+            near_phi[q] = surface_distance(surface, row, x, near_row[q], 2)
+        for q in range(m):
+            f = near_row[q]
+            W = near_w[q]
+            rho_f = rho[f]
+            w_sum += W
+            rho_sum += rho_f * W
+            phi_sum += near_phi[q] * W
+            p1 = x[f, 0] - xs0
+            p2 = x[f, 1] - xs1
+            vs0 += v[f, 0] * W
+            vs1 += v[f, 1] * W
+            head -= g0 * rho_f * p1 * W
+            head -= g1 * rho_f * p2 * W
+            w0 = W * 1.0  # W p_a with the basis p = [1, p1, p2], as the loops form it
+            w1 = W * p1
+            w2 = W * p2
+            m00 += w0 * 1.0
+            m01 += w0 * p1  # M[1, 0] is the same sum, w1 * 1.0 = W p1 (and M[2, 0] = M[0, 2])
+            m02 += w0 * p2
+            m11 += w1 * p1
+            m12 += w1 * p2
+            m21 += w2 * p1  # (W p2) p1: not always M[1, 2] to the last bit
+            m22 += w2 * p2
+            if n_tensor > 0:
+                a0 = aux[f, 0]
+                r00 += w0 * a0
+                r10 += w1 * a0
+                r20 += w2 * a0
+            if n_tensor > 1:
+                a1 = aux[f, 1]
+                r01 += w0 * a1
+                r11 += w1 * a1
+                r21 += w2 * a1
+            if n_tensor > 2:
+                a2 = aux[f, 2]
+                r02 += w0 * a2
+                r12 += w1 * a2
+                r22 += w2 * a2
+            if n_tensor > 3:
+                a3 = aux[f, 3]
+                r03 += w0 * a3
+                r13 += w1 * a3
+                r23 += w2 * a3
+        if w_sum > 0.0:
+            ratio = phi_s / max(phi_sum / w_sum, min_distance)  # phi_s / phibar
+            v[s, 0] = wall_velocity[row, 0] + (vs0 / w_sum - wall_velocity[row, 0]) * ratio
+            v[s, 1] = wall_velocity[row, 1] + (vs1 / w_sum - wall_velocity[row, 1]) * ratio
+            rho[s] = (rho_sum + head * inv_c2) / w_sum
+            if n_tensor == 0:
+                continue
+            damping = STRESS_FIT_DAMPING * w_sum * rc2
+            M[0, 0] = m00
+            M[0, 1] = m01
+            M[0, 2] = m02
+            M[1, 0] = m01
+            M[1, 1] = m11 + damping
+            M[1, 2] = m12
+            M[2, 0] = m02
+            M[2, 1] = m21
+            M[2, 2] = m22 + damping
+            rs = (r00, r01, r02, r03, r10, r11, r12, r13, r20, r21, r22, r23)
+            for c in range(n_tensor):
+                R[0, c] = rs[c]
+                R[1, c] = rs[4 + c]
+                R[2, c] = rs[8 + c]
+            solve_in_place(M, R, 3, n_tensor)
+            for c in range(n_tensor):
+                aux[s, c] = R[0, c]
+        else:
+            v[s, 0] = wall_velocity[row, 0]
+            v[s, 1] = wall_velocity[row, 1]
             rho[s] = rho_alone
             for c in range(n_tensor):
                 aux[s, c] = 0.0
