@@ -27,7 +27,8 @@ middle resolution (the images' effect, target < 1 %).
 Wi = lam U/R, at --wi-per-radius, with the elasticity number E = lam eta/(rho0 R^2) (default 6, so
 Re = Wi/E <= 0.1 at Wi = 0.6), to t = 10 lam; g is set for U ~ Wi R/lam and Wi is the measured one;
 c_s keeps the density change across the cylinder near 1 %, and the background pressure P0 the wake's
-pressure positive.
+pressure positive; the conformation diffusion is held at D_c = 5/512 R^2/lam at every resolution
+(CONFORMATION_DIFFUSIVITY, below).
 Compared with the benchmark's K(Wi) (Alves et al. 2001: 130.36, 126.62, 123.19, 120.59, 118.83, 117.78
 at Wi = 0.1 ... 0.6, interpolated at the measured Wi; target 3 %). Writes DIR/cylinder.txt (default
 runs/cylinder).
@@ -46,6 +47,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config.presets import SMOOTH_CONFORMATION_DIFFUSION_NUMBER
+
 BENCHMARK_K = 132.36  # Alves, Pinho & Oliveira (2001), Newtonian, R/H = 0.5, Re -> 0
 # Oldroyd-B, beta = 0.59 (same benchmark): K at Wi = 0.1 ... 0.6
 BENCHMARK_WI = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
@@ -53,6 +56,13 @@ BENCHMARK_K_WI = (130.36, 126.62, 123.19, 120.59, 118.83, 117.78)
 BETA, C2_OB = 0.59, 0.1
 U_PER_G = 0.197  # U/(g R^2 rho0/eta) of an Oldroyd-B run (Wi ~ 0.36, 8 per radius, L = 8R): sets g for a Wi
 R, ETA, G, C_S = 1.0, 1.0, 0.1, 10.0
+# The Oldroyd-B runs' conformation diffusion, fixed in the flow's units: the smooth preset's
+# SMOOTH_CONFORMATION_DIFFUSION_NUMBER rc^2 at 16 per radius (rc = R/4), D_c = 5/512 R^2/lam (diffusion
+# length sqrt(D_c lam) = 0.1 R). The preset's own D_c shrinks with rc^2, so its diffusion length stays 1.6
+# spacings at every resolution, the polymer stress layer on the cylinder is never resolved, and K levelled
+# off 3.7 % above the benchmark at Wi 0.6 from 24 to 32 per radius; with D_c held fixed K converges
+# (measured: docs/validation.md#flow-past-a-confined-cylinder).
+CONFORMATION_DIFFUSIVITY = SMOOTH_CONFORMATION_DIFFUSION_NUMBER * (4.0 * R / 16) ** 2
 
 
 def cylinder_config(per_radius, period, t_end, extra=()):
@@ -88,7 +98,8 @@ def oldroyd_b_settings(wi, elasticity):
     eta = elasticity
     g = wi * eta / U_PER_G
     c_s = C_S * max(1.0, (BENCHMARK_K * eta * wi * R / (4.0 * R)) ** 0.5)
-    return ["polymer.stress_feedback=true", f"fluid.eta={BETA * eta!r}", f"polymer.C2={C2_OB}",
+    return ["polymer.stress_feedback=true", f"polymer.conformation_diffusivity={CONFORMATION_DIFFUSIVITY!r}",
+            f"fluid.eta={BETA * eta!r}", f"polymer.C2={C2_OB}",
             f"polymer.C4={(1 - BETA) * eta / C2_OB ** 2!r}", f"body_force.magnitude={g!r}", f"fluid.c_s={c_s!r}"], \
         eta, g, c_s
 

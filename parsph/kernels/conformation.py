@@ -228,7 +228,14 @@ def _inverse(A, out):
 @njit(cache=True, error_model="numpy")
 def conformation_stress(conf, n, law, parameter, aux):
     """aux[i, :D*D] = tau_i of rows [0, n): c (Oldroyd-B, Giesekus) or f(c) c (FENE-P)."""
-    dim = conf.shape[1]
+    if conf.shape[1] == 2:  # the loops over D unrolled (kernels/integrate.py's notes): the same bits
+        _conformation_stress_rows(conf, n, law, parameter, aux, 2)
+    else:
+        _conformation_stress_rows(conf, n, law, parameter, aux, conf.shape[1])
+
+
+@njit(inline="always")
+def _conformation_stress_rows(conf, n, law, parameter, aux, dim):
     for i in range(n):
         f = peterlin(conf[i], parameter) if law == FENE_P else 1.0  # 1.0 * c is c, bit for bit
         for a in range(dim):

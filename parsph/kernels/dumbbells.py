@@ -579,7 +579,14 @@ def add_symmetric_rows(tensors, rows, n, coef):
     """tensors[i] += coef * rows[i] for i in [0, n), rows holding the upper triangle (a <= b, row by
     row) of symmetric D x D tensors: the explicit step c_i += dt D_c lap(c)_i of the conformation
     diffusion (coef = dt D_c [L0^2])."""
-    dim = tensors.shape[1]
+    if tensors.shape[1] == 2:  # the loops over D unrolled (kernels/integrate.py's notes): the same bits
+        _add_symmetric_rows(tensors, rows, n, coef, 2)
+    else:
+        _add_symmetric_rows(tensors, rows, n, coef, tensors.shape[1])
+
+
+@njit(inline="always")
+def _add_symmetric_rows(tensors, rows, n, coef, dim):
     for i in range(n):
         k = 0
         for a in range(dim):

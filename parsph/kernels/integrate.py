@@ -6,6 +6,10 @@ import math
 import numpy as np
 from numba import njit
 
+# Per-row loops over D (or a few columns) are written once, in an inline="always" function that takes D as
+# an argument; the kernel calls it with the literal 2 where D is 2, so that LLVM unrolls the inner loops
+# (3-6x faster for these memory-light loops at 4e4 rows, measured), and with D otherwise: one body, the
+# same operations in the same order, so the same bits either way.
 
 
 @njit(cache=True, error_model="numpy")
@@ -15,7 +19,14 @@ def first_half(x, v, v_pred, rho, rho_pred, acc, drhodt, n, dt, evolve_rho):
     After the call: v = v^{n+1/2}, x = x^{n+1}, rho = rho^{n+1/2},
     v_pred = v + dt/2 a^n and rho_pred = rho + dt/2 drho^n (used by the rates).
     """
-    dim = x.shape[1]
+    if x.shape[1] == 2:  # (D a constant: module notes)
+        _first_half_rows(x, v, v_pred, rho, rho_pred, acc, drhodt, n, dt, evolve_rho, 2)
+    else:
+        _first_half_rows(x, v, v_pred, rho, rho_pred, acc, drhodt, n, dt, evolve_rho, x.shape[1])
+
+
+@njit(inline="always")
+def _first_half_rows(x, v, v_pred, rho, rho_pred, acc, drhodt, n, dt, evolve_rho, dim):
     h = 0.5 * dt
     for i in range(n):
         for a in range(dim):
@@ -34,7 +45,14 @@ def first_half(x, v, v_pred, rho, rho_pred, acc, drhodt, n, dt, evolve_rho):
 @njit(cache=True, error_model="numpy")
 def second_half(v, rho, acc, drhodt, n, dt, evolve_rho):
     """Final kick: v^{n+1} = v^{n+1/2} + dt/2 a^{n+1} (and rho likewise)."""
-    dim = v.shape[1]
+    if v.shape[1] == 2:
+        _second_half_rows(v, rho, acc, drhodt, n, dt, evolve_rho, 2)
+    else:
+        _second_half_rows(v, rho, acc, drhodt, n, dt, evolve_rho, v.shape[1])
+
+
+@njit(inline="always")
+def _second_half_rows(v, rho, acc, drhodt, n, dt, evolve_rho, dim):
     h = 0.5 * dt
     for i in range(n):
         for a in range(dim):
@@ -212,7 +230,13 @@ def max_peculiar_displacement2(x, x_build, n, strain_since_build, y_ref):
     displacement (up to gdot Ly/2 per unit time) would force rebuilds every
     few steps at high shear.
     """
-    dim = x.shape[1]
+    if x.shape[1] == 2:
+        return _max_peculiar_rows(x, x_build, n, strain_since_build, y_ref, 2)
+    return _max_peculiar_rows(x, x_build, n, strain_since_build, y_ref, x.shape[1])
+
+
+@njit(inline="always")
+def _max_peculiar_rows(x, x_build, n, strain_since_build, y_ref, dim):
     m = 0.0
     for i in range(n):
         s = 0.0
@@ -235,7 +259,13 @@ def next_peculiar_displacement2(x, v, acc, x_build, n, dt, strain_since_build, y
     the next step would compute: the rebuild decision's reduction can be posted
     a step ahead and its latency hidden behind the next step's first half.
     """
-    dim = x.shape[1]
+    if x.shape[1] == 2:
+        return _next_peculiar_rows(x, v, acc, x_build, n, dt, strain_since_build, y_ref, 2)
+    return _next_peculiar_rows(x, v, acc, x_build, n, dt, strain_since_build, y_ref, x.shape[1])
+
+
+@njit(inline="always")
+def _next_peculiar_rows(x, v, acc, x_build, n, dt, strain_since_build, y_ref, dim):
     h = 0.5 * dt
     m = 0.0
     for i in range(n):
@@ -314,6 +344,14 @@ def column_sums(values, n, k, out):
     to right): the order and so the bits of numpy's values[:n, :k].sum(axis=0) on a row-major array
     (its iterator adds whole rows into the output), without numpy's per-row inner-loop call
     (0.5 ms -> 0.05 ms for 4e4 rows of 4 columns). out[c] = 0.0 when n = 0."""
+    if k == 4:  # (the mean stress of D = 2)
+        _column_sums(values, n, 4, out)
+    else:
+        _column_sums(values, n, k, out)
+
+
+@njit(inline="always")
+def _column_sums(values, n, k, out):
     for c in range(k):
         out[c] = values[0, c] if n > 0 else 0.0
     for i in range(1, n):
