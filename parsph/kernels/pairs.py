@@ -1594,26 +1594,14 @@ def _extrapolate_solid_rows_2d(x, v, rho, aux, s_begin, s_end, list_start, list_
             m12 += w1 * p2
             m21 += w2 * p1  # (W p2) p1: not always M[1, 2] to the last bit
             m22 += w2 * p2
-            if n_tensor > 0:
-                a0 = aux[f, 0]
-                r00 += w0 * a0
-                r10 += w1 * a0
-                r20 += w2 * a0
+            if n_tensor > 0:  # R[:, c] += W p aux_f,c, column by column
+                r00, r10, r20 = _fit_column_terms(w0, w1, w2, aux[f, 0], r00, r10, r20)
             if n_tensor > 1:
-                a1 = aux[f, 1]
-                r01 += w0 * a1
-                r11 += w1 * a1
-                r21 += w2 * a1
+                r01, r11, r21 = _fit_column_terms(w0, w1, w2, aux[f, 1], r01, r11, r21)
             if n_tensor > 2:
-                a2 = aux[f, 2]
-                r02 += w0 * a2
-                r12 += w1 * a2
-                r22 += w2 * a2
+                r02, r12, r22 = _fit_column_terms(w0, w1, w2, aux[f, 2], r02, r12, r22)
             if n_tensor > 3:
-                a3 = aux[f, 3]
-                r03 += w0 * a3
-                r13 += w1 * a3
-                r23 += w2 * a3
+                r03, r13, r23 = _fit_column_terms(w0, w1, w2, aux[f, 3], r03, r13, r23)
         if w_sum > 0.0:
             ratio = phi_s / max(phi_sum / w_sum, min_distance)  # phi_s / phibar
             v[s, 0] = wall_velocity[row, 0] + (vs0 / w_sum - wall_velocity[row, 0]) * ratio
@@ -1645,6 +1633,12 @@ def _extrapolate_solid_rows_2d(x, v, rho, aux, s_begin, s_end, list_start, list_
             rho[s] = rho_alone
             for c in range(n_tensor):
                 aux[s, c] = 0.0
+
+
+@njit(inline="always")
+def _fit_column_terms(w0, w1, w2, value, r0, r1, r2):
+    """(r0, r1, r2) + (w0, w1, w2) value: one neighbour's terms of a column of the stress fit's right-hand side."""
+    return r0 + w0 * value, r1 + w1 * value, r2 + w2 * value
 
 
 @njit(inline="always")
