@@ -369,6 +369,22 @@ def test_cylinder_drag_converges_and_the_forces_balance():
     assert abs(finer["deviation"]) < abs(coarse["deviation"])
 
 
+@pytest.mark.parametrize("per_radius", [16, 24, 32])
+def test_cylinder_oldroyd_b_runs_hold_the_conformation_diffusion_fixed(per_radius):
+    """The Oldroyd-B cylinder's D_c is 5/512 R^2/lam at every resolution: the smooth preset's
+    0.15625 rc^2 at 16 per radius (rc = R/4), so the 16-per-radius runs are the preset's; --set still wins."""
+    from parsph.config import SMOOTH_CONFORMATION_DIFFUSION_NUMBER, resolve
+    from parsph.experiments import cylinder
+    extra = cylinder.oldroyd_b_settings(0.3, 6.0)[0]
+    d = resolve(cylinder.cylinder_config(per_radius, 8.0, 1.0, extra))
+    assert d.conformation_diffusivity == 5.0 / 512.0
+    assert d.conformation_diffusivity == SMOOTH_CONFORMATION_DIFFUSION_NUMBER * (4.0 / 16) ** 2
+    preset = resolve(cylinder.cylinder_config(per_radius, 8.0, 1.0))
+    assert (preset.conformation_diffusivity == d.conformation_diffusivity) == (per_radius == 16)
+    mine = resolve(cylinder.cylinder_config(per_radius, 8.0, 1.0, [*extra, "polymer.conformation_diffusivity=0.002"]))
+    assert mine.conformation_diffusivity == 0.002
+
+
 def torque_from_the_fluid_side(sim):
     """Per body the force and z torque of the fluid on it, summed pair by pair from the fluid's side: each
     (fluid f, solid s) pair within rc as a one-entry gather list of a copy of row f, its force -m f_fs
