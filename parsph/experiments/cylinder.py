@@ -56,13 +56,21 @@ BENCHMARK_K_WI = (130.36, 126.62, 123.19, 120.59, 118.83, 117.78)
 BETA, C2_OB = 0.59, 0.1
 U_PER_G = 0.197  # U/(g R^2 rho0/eta) of an Oldroyd-B run (Wi ~ 0.36, 8 per radius, L = 8R): sets g for a Wi
 R, ETA, G, C_S = 1.0, 1.0, 0.1, 10.0
+CUTOFF_SPACINGS = 4.0  # rc in lattice spacings at every resolution
+
+
+def cutoff(per_radius):
+    """rc [L0] at per_radius lattice spacings per radius."""
+    return CUTOFF_SPACINGS * R / per_radius
+
+
 # The Oldroyd-B runs' conformation diffusion, fixed in the flow's units: the smooth preset's
 # SMOOTH_CONFORMATION_DIFFUSION_NUMBER rc^2 at 16 per radius (rc = R/4), D_c = 5/512 R^2/lam (diffusion
 # length sqrt(D_c lam) = 0.1 R). The preset's own D_c shrinks with rc^2, so its diffusion length stays 1.6
 # spacings at every resolution, the polymer stress layer on the cylinder is never resolved, and K levelled
 # off 3.7 % above the benchmark at Wi 0.6 from 24 to 32 per radius; with D_c held fixed K converges
 # (measured: docs/validation.md#flow-past-a-confined-cylinder).
-CONFORMATION_DIFFUSIVITY = SMOOTH_CONFORMATION_DIFFUSION_NUMBER * (4.0 * R / 16) ** 2
+CONFORMATION_DIFFUSIVITY = SMOOTH_CONFORMATION_DIFFUSION_NUMBER * cutoff(16) ** 2
 
 
 def cylinder_config(per_radius, period, t_end, extra=()):
@@ -73,7 +81,7 @@ def cylinder_config(per_radius, period, t_end, extra=()):
     return config.load_discretised(None, [
         f"box.lengths=[{Lx}, {Ly}]", f"sph.n_particles={n}", "walls.kind=channel", f"walls.cylinders=[{Lx / 2}, {Ly / 2}, {R}]",
         "lees_edwards.shear_rate=0.0", "run.progress_seconds=0", f"run.t_end={t_end}", "polymer.stress_feedback=false",
-        "fluid.input_units=reduced", f"fluid.eta={ETA}", f"fluid.c_s={C_S}", f"sph.cutoff={4.0 / per_radius}",
+        "fluid.input_units=reduced", f"fluid.eta={ETA}", f"fluid.c_s={C_S}", f"sph.cutoff={cutoff(per_radius)}",
         f"sph.skin={0.5 / per_radius}", "body_force.kind=uniform", f"body_force.magnitude={G}", *extra], "smooth")
 
 

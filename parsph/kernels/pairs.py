@@ -1508,19 +1508,19 @@ def _extrapolate_solid_rows_nd(x, v, rho, aux, s_begin, s_end, list_start, list_
             for a in range(dim):
                 p[a + 1] = x[f, a] - x[s, a]
                 vs[a] += v[f, a] * W
-                head -= gravity[row, a] * rho[f] * p[a + 1] * W  # x_sf = -p (exactly)
+                head -= hydrostatic_term(gravity[row, a], rho[f], p[a + 1], W)
             for a in range(dim + 1):
                 for b in range(dim + 1):
                     M[a, b] += W * p[a] * p[b]
                 for c in range(n_tensor):
                     R[a, c] += W * p[a] * aux[f, c]
         if w_sum > 0.0:
-            ratio = phi_s / max(phi_sum / w_sum, min_distance)  # phi_s / phibar
+            ratio = surface_ratio(phi_s, phi_sum, w_sum, min_distance)
             for a in range(dim):
-                v[s, a] = wall_velocity[row, a] + (vs[a] / w_sum - wall_velocity[row, a]) * ratio
-            rho[s] = (rho_sum + head * inv_c2) / w_sum
+                v[s, a] = wall_line(wall_velocity[row, a], vs[a], w_sum, ratio)
+            rho[s] = solid_density(rho_sum, head, inv_c2, w_sum)
             for a in range(1, dim + 1):
-                M[a, a] += STRESS_FIT_DAMPING * w_sum * rc2
+                M[a, a] += fit_damping(w_sum, rc2)
             solve_in_place(M, R, dim + 1, n_tensor)
             for c in range(n_tensor):
                 aux[s, c] = R[0, c]
@@ -1529,7 +1529,7 @@ def _extrapolate_solid_rows_nd(x, v, rho, aux, s_begin, s_end, list_start, list_
                 if np.isnan(T_s):
                     aux[s, theta_column] = cond_theta / cond_sum
                 else:
-                    aux[s, theta_column] = T_s + (theta_sum / w_sum - T_s) * ratio
+                    aux[s, theta_column] = wall_line(T_s, theta_sum, w_sum, ratio)
         else:
             for a in range(dim):
                 v[s, a] = wall_velocity[row, a]
@@ -1543,7 +1543,10 @@ def _extrapolate_solid_rows_2d(x, v, rho, aux, s_begin, s_end, list_start, list_
                                gravity, rc, cw, kernel_id, mass, inv_c2, rho_alone, n_tensor, min_distance):
     """extrapolate_solid_rows for D = 2, at most 4 fitted columns and no temperature: the same operations in
     the same order (bitwise the same rows), the sums over a row's neighbours in scalar locals instead of
-    the small M, R and p arrays of the loops over D (3.6x faster, measured on the channel with cylinders)."""
+    the small M, R and p arrays of the loops over D (1.8x faster on the channel with cylinders; those loops
+    with D a constant 2 were 1.6x slower than this, and filling M and R for a shared finish 1.2x, measured).
+    The formulas are the loops' own: hydrostatic_term, surface_ratio, wall_line, solid_density,
+    fit_damping."""
     rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
     M = np.zeros((3, 3))
     R = np.zeros((3, max(n_tensor, 1)))
@@ -1582,8 +1585,8 @@ def _extrapolate_solid_rows_2d(x, v, rho, aux, s_begin, s_end, list_start, list_
             p2 = x[f, 1] - xs1
             vs0 += v[f, 0] * W
             vs1 += v[f, 1] * W
-            head -= g0 * rho_f * p1 * W
-            head -= g1 * rho_f * p2 * W
+            head -= hydrostatic_term(g0, rho_f, p1, W)
+            head -= hydrostatic_term(g1, rho_f, p2, W)
             w0 = W * 1.0  # W p_a with the basis p = [1, p1, p2], as the loops form it
             w1 = W * p1
             w2 = W * p2
@@ -1603,13 +1606,13 @@ def _extrapolate_solid_rows_2d(x, v, rho, aux, s_begin, s_end, list_start, list_
             if n_tensor > 3:
                 r03, r13, r23 = _fit_column_terms(w0, w1, w2, aux[f, 3], r03, r13, r23)
         if w_sum > 0.0:
-            ratio = phi_s / max(phi_sum / w_sum, min_distance)  # phi_s / phibar
-            v[s, 0] = wall_velocity[row, 0] + (vs0 / w_sum - wall_velocity[row, 0]) * ratio
-            v[s, 1] = wall_velocity[row, 1] + (vs1 / w_sum - wall_velocity[row, 1]) * ratio
-            rho[s] = (rho_sum + head * inv_c2) / w_sum
+            ratio = surface_ratio(phi_s, phi_sum, w_sum, min_distance)
+            v[s, 0] = wall_line(wall_velocity[row, 0], vs0, w_sum, ratio)
+            v[s, 1] = wall_line(wall_velocity[row, 1], vs1, w_sum, ratio)
+            rho[s] = solid_density(rho_sum, head, inv_c2, w_sum)
             if n_tensor == 0:
                 continue
-            damping = STRESS_FIT_DAMPING * w_sum * rc2
+            damping = fit_damping(w_sum, rc2)
             M[0, 0] = m00
             M[0, 1] = m01
             M[0, 2] = m02
@@ -1633,6 +1636,39 @@ def _extrapolate_solid_rows_2d(x, v, rho, aux, s_begin, s_end, list_start, list_
             rho[s] = rho_alone
             for c in range(n_tensor):
                 aux[s, c] = 0.0
+
+
+# the solid rows' formulas (extrapolate_solid_rows), one home for both of its loops
+
+@njit(inline="always")
+def hydrostatic_term(g_a, rho_f, p_a, W):
+    """g_a rho_f (x_f - x_s)_a W_sf: a neighbour's term of the hydrostatic head, subtracted (x_sf = -p)."""
+    return g_a * rho_f * p_a * W
+
+
+@njit(inline="always")
+def surface_ratio(phi_s, phi_sum, w_sum, min_distance):
+    """phi_s / phibar, phibar = sum_f phi_f W_sf / sum_f W_sf taken at least min_distance."""
+    return phi_s / max(phi_sum / w_sum, min_distance)
+
+
+@njit(inline="always")
+def wall_line(wall_value, weighted_sum, w_sum, ratio):
+    """The body's value at the surface continued through the fluid's weighted mean into the wall:
+    U_s + (sum_f v_f W_sf / sum_f W_sf - U_s) phi_s/phibar (velocity, or a fixed wall temperature)."""
+    return wall_value + (weighted_sum / w_sum - wall_value) * ratio
+
+
+@njit(inline="always")
+def solid_density(rho_sum, head, inv_c2, w_sum):
+    """rho_s = [sum_f rho_f W_sf + g_s . sum_f rho_f x_sf W_sf / c^2] / sum_f W_sf."""
+    return (rho_sum + head * inv_c2) / w_sum
+
+
+@njit(inline="always")
+def fit_damping(w_sum, rc2):
+    """The damping of the stress fit's slopes, STRESS_FIT_DAMPING sum_f W_sf rc^2."""
+    return STRESS_FIT_DAMPING * w_sum * rc2
 
 
 @njit(inline="always")
