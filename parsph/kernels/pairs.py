@@ -1554,8 +1554,10 @@ def _extrapolate_solid_rows_2d(x, v, rho, aux, s_begin, s_end, list_start, list_
     for row in range(s_end - s_begin):
         longest = max(longest, list_start[row + 1] - list_start[row])
     width = longest + VECTOR_PAD
-    near_row = np.zeros(width, np.uint32)  # rows beyond a row's count stay valid indices (the phi loop reads them)
+    near_row = np.zeros(width, np.uint32)  # rows beyond a row's count stay valid indices (the loops read them)
     near_r2 = np.ones(width)
+    near_x0 = np.zeros(width)
+    near_x1 = np.zeros(width)
     near_w = np.empty(width)
     near_phi = np.empty(width)
     for s in range(s_begin, s_end):
@@ -1571,9 +1573,22 @@ def _extrapolate_solid_rows_2d(x, v, rho, aux, s_begin, s_end, list_start, list_
         # the fluid neighbours within rc, compacted without a branch, then their W and phi in a loop that
         # vectorises (the square roots), then the sums in list order
         m = compact_row_2d(x, list_rows[list_start[row]:list_start[row + 1]], s, rc2, True, near_row, near_r2)
-        for q in range((m + VECTOR_PAD - 1) & -VECTOR_PAD):
+        padded = (m + VECTOR_PAD - 1) & -VECTOR_PAD
+        for q in range(padded):  # the neighbours' positions into contiguous scratch, for the loops below
+            f = near_row[q]
+            near_x0[q] = x[f, 0]
+            near_x1[q] = x[f, 1]
+        for q in range(padded):
             near_w[q] = density_pair(mass, near_r2[q], inv_rc, cw, kernel_id)
-            near_phi[q] = surface_distance(surface, row, x, near_row[q], 2)
+        radius = surface[row, 5]
+        if radius > 0.0:  # the branch out of the loop, so that its square roots vectorise
+            c0 = surface[row, 3]
+            c1 = surface[row, 4]
+            for q in range(padded):
+                near_phi[q] = cylinder_distance(c0, c1, radius, near_x0[q], near_x1[q])
+        else:
+            for q in range(padded):
+                near_phi[q] = surface_distance(surface, row, x, near_row[q], 2)
         for q in range(m):
             f = near_row[q]
             W = near_w[q]
@@ -1581,8 +1596,8 @@ def _extrapolate_solid_rows_2d(x, v, rho, aux, s_begin, s_end, list_start, list_
             w_sum += W
             rho_sum += rho_f * W
             phi_sum += near_phi[q] * W
-            p1 = x[f, 0] - xs0
-            p2 = x[f, 1] - xs1
+            p1 = near_x0[q] - xs0
+            p2 = near_x1[q] - xs1
             vs0 += v[f, 0] * W
             vs1 += v[f, 1] * W
             head -= hydrostatic_term(g0, rho_f, p1, W)
@@ -1682,13 +1697,19 @@ def surface_distance(surface, row, x, i, dim):
     """phi(x_i) of the surface in surface[row] (extrapolate_solid_rows): > 0 in the fluid [L]."""
     radius = surface[row, 2 * dim + 1]
     if radius > 0.0:
-        d0 = x[i, 0] - surface[row, dim + 1]
-        d1 = x[i, 1] - surface[row, dim + 2]
-        return math.sqrt(d0 * d0 + d1 * d1) - radius
+        return cylinder_distance(surface[row, dim + 1], surface[row, dim + 2], radius, x[i, 0], x[i, 1])
     phi = -surface[row, dim]
     for a in range(dim):
         phi += surface[row, a] * x[i, a]
     return phi
+
+
+@njit(inline="always")
+def cylinder_distance(c0, c1, radius, x0, x1):
+    """|(x0, x1) - (c0, c1)| - radius: the signed distance from a cylinder along z [L]."""
+    d0 = x0 - c0
+    d1 = x1 - c1
+    return math.sqrt(d0 * d0 + d1 * d1) - radius
 
 
 @njit(inline="always")
