@@ -155,6 +155,28 @@ def deviate_rows(deviates, n_k, n):
     return z[0], z[1]
 
 
+# rows per block of the 2D sample update (_hookean_k): its columns stay in L1
+SAMPLE_BLOCK = 64
+
+
+@njit(inline="always")
+def _linear_sample_step_2d(q0, q1, a00, a01, a10, a11, h, hh, decay, sig, z0, z1):
+    """One sample's 2D step (_hookean_k): advection h q.A + h^2/2 (q.A).A, the exact OU step with the
+    deviates (z0, z1) (normals(sample_key(seed, step, gid, alpha)) for D = 2), advection; the
+    arithmetic of the general loop in its order. Returns the new (q0, q1)."""
+    for half in range(2):
+        t0 = q0 * a00 + q1 * a10
+        t1 = q0 * a01 + q1 * a11
+        s0 = t0 * a00 + t1 * a10
+        s1 = t0 * a01 + t1 * a11
+        q0 += h * t0 + hh * s0
+        q1 += h * t1 + hh * s1
+        if half == 0:
+            q0 = decay * q0 + sig * z0
+            q1 = decay * q1 + sig * z1
+    return q0, q1
+
+
 @njit(cache=True, error_model="numpy")
 def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors, deviates, filled=False):
     """Linear-spring samples: the Strang/OU update per sample (relax rate f_i/2, f_i = factors[i], or 1
@@ -166,34 +188,41 @@ def _hookean_k(Q, gradv, gid, theta, n, dt, C2, seed, step, factors, deviates, f
     hh = 0.5 * h * h
     decay, root = ou_coefficients(dt, 0.5, 1.0)  # sig = (C2 sqrt(theta)) root, as ou_coefficients forms it
     if dim == 2:
-        # the 2D form: scalar locals, the same arithmetic in the same order as the general loop; the
-        # deviates first, in a loop that vectorises (rng.normal_pair has no call and no branch)
+        # the 2D form (_linear_sample_step_2d): the deviates first, in a loop that vectorises
+        # (rng.normal_pair has no call and no branch)
         z0, z1 = deviate_rows(deviates, n_k, n)
         if not filled:
             fill_normal_pairs(z0, z1, gid, n, seed, step)
-        for i in range(n):
-            if factors is not None:  # pruned by numba for the Hookean samples (factors = None)
-                decay, root = ou_coefficients(dt, 0.5 * factors[i], 1.0)
-            sig = (C2 * math.sqrt(theta[i])) * root
-            a00 = gradv[i, 0, 0]
-            a01 = gradv[i, 0, 1]
-            a10 = gradv[i, 1, 0]
-            a11 = gradv[i, 1, 1]
+        # block by block: the rows' gradv, sig (and decay) and each sample's Q copied into contiguous
+        # columns, so that the loop of the arithmetic vectorises over the rows (the same IEEE operations
+        # on each sample, so the same values)
+        B = SAMPLE_BLOCK
+        cols = np.empty((8, B))  # a00, a01, a10, a11, sig, decay, q0, q1
+        for start in range(0, n, B):
+            k = min(B, n - start)
+            for r in range(k):
+                i = start + r
+                if factors is not None:  # pruned by numba for the Hookean samples (factors = None)
+                    decay, root = ou_coefficients(dt, 0.5 * factors[i], 1.0)
+                cols[0, r] = gradv[i, 0, 0]
+                cols[1, r] = gradv[i, 0, 1]
+                cols[2, r] = gradv[i, 1, 0]
+                cols[3, r] = gradv[i, 1, 1]
+                cols[4, r] = (C2 * math.sqrt(theta[i])) * root
+                cols[5, r] = decay
             for al in range(n_k):
-                q0 = Q[i, al, 0]
-                q1 = Q[i, al, 1]
-                for half in range(2):
-                    t0 = q0 * a00 + q1 * a10
-                    t1 = q0 * a01 + q1 * a11
-                    s0 = t0 * a00 + t1 * a10
-                    s1 = t0 * a01 + t1 * a11
-                    q0 += h * t0 + hh * s0
-                    q1 += h * t1 + hh * s1
-                    if half == 0:  # normals(sample_key(seed, step, gid[i], al), xi) for D = 2
-                        q0 = decay * q0 + sig * z0[al, i]
-                        q1 = decay * q1 + sig * z1[al, i]
-                Q[i, al, 0] = q0
-                Q[i, al, 1] = q1
+                for r in range(k):
+                    cols[6, r] = Q[start + r, al, 0]
+                    cols[7, r] = Q[start + r, al, 1]
+                for r in range(k):
+                    q0, q1 = _linear_sample_step_2d(cols[6, r], cols[7, r], cols[0, r], cols[1, r], cols[2, r],
+                                                    cols[3, r], h, hh, cols[5, r], cols[4, r], z0[al, start + r],
+                                                    z1[al, start + r])
+                    cols[6, r] = q0
+                    cols[7, r] = q1
+                for r in range(k):
+                    Q[start + r, al, 0] = cols[6, r]
+                    Q[start + r, al, 1] = cols[7, r]
         return
     # advection h q.A + h^2/2 (q.A).A, OU step, advection (tests/reference_dumbbells.py writes it out)
     xi = np.empty(dim)
