@@ -324,28 +324,37 @@ class Rates:
             pairs.compute_rates_3d(*args)
 
     def _rates_2d(self, step, halo, virials=None, near=None):
-        """The 2D rates of the paper's model in two parts: owned entries, then (halo in) ghost entries.
+        """The 2D rates of the paper's model: one pass over every row's entries, or, while a halo refresh is
+        in flight, two: the owned entries, then (halo in) the ghost entries.
 
-        halo: a refresh posted by domain.update_start, received between the parts,
-        or None when the ghosts are current. Either way the sums are bitwise those
-        of one pass (pairs.pair_pass_2d). near: the rows' entries within rc at the current x
-        (summation_density), read in place of the list, or None.
+        halo: a refresh posted by domain.update_start, received between the parts, or None when the
+        ghosts are current (then one pass: each row's second part costs its set-up again, and the rows
+        next to a wall or a slab edge are many). Either way the sums are bitwise those of one pass
+        (pairs.pair_pass_2d), except the virials, which each part adds to the totals row by row: with
+        virials the pass keeps its two parts, so that the time series is the same to the last bit.
+        near: the rows' entries within rc at the current x (summation_density), read in place of the list,
+        or None.
         """
         st, d = self.state, self.d
-        n = st.n_owned
+        n, nt = st.n_owned, st.n_total
         rows_in, rows_out, rows_self = self._packed_rows()
         # conformation diffusion: lap(c) from the same x, rho_pred and aux, in the same pass (bitwise)
         field, lap = ((st.aux[:, self._conf_offset:] if self._conf_offset else st.aux, self._laplacian_out())
                       if self.fused_laplacian else (None, None))
-        self._stress_isothermal(0, n)
-        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, n, rows_in, field)
-        self._pass_2d(False, virials, lap, near)
-        if halo is not None:
-            self.domain.update_finish(st, halo, step)
-        nt = st.n_total
-        self._stress_isothermal(n, nt)
-        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, nt, rows_in, field)
-        self._pass_2d(True, virials, lap, near)
+        if halo is None and virials is None:
+            self._stress_isothermal(0, nt)
+            pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, nt, rows_in, field)
+            self._pass_2d(None, virials, lap, near)
+        else:
+            self._stress_isothermal(0, n)
+            pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, n, rows_in, field)
+            self._pass_2d(False, virials, lap, near)
+            if halo is not None:
+                self.domain.update_finish(st, halo, step)
+            nt = st.n_total
+            self._stress_isothermal(n, nt)
+            pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, nt, rows_in, field)
+            self._pass_2d(True, virials, lap, near)
         pairs.finish_rates_2d(rows_out, rows_self, st.rho_pred, d.mass, n, st.acc, st.drhodt, st.gradv)
 
     def _packed_rows(self):
@@ -357,17 +366,18 @@ class Rates:
                 st.scratch("rows_self_2d", (st.capacity, 8)))
 
     def _pass_2d(self, ghosts, virials, lap=None, near=None):
-        """pair_pass_2d over the owned entries of every row (ghosts False: the sums start from zero), or over
-        its ghost entries (True: they continue); of the list, or of near = (rows, mid, end), the entries
-        within rc (summation_density)."""
+        """pair_pass_2d over the owned entries of every row (ghosts False: the sums start from zero), over its
+        ghost entries (True: they continue), or over all its entries (None: from zero); of the list, or of
+        near = (rows, mid, end), the entries within rc (summation_density)."""
         st, d, dom = self.state, self.d, self.domain
         n = st.n_owned
         if near is None:
             entries, split, stop = dom.nbr_rows, dom.nbr_split, dom.nbr_start[1:]
         else:
             entries, split, stop = near
-        begin, end = (split[:n], stop[:n]) if ghosts else (dom.nbr_start[:n], split[:n])
-        pairs.pair_pass_2d(*self._packed_rows(), entries, begin, end, n, ghosts,
+        begin = split[:n] if ghosts else dom.nbr_start[:n]
+        end = split[:n] if ghosts is False else stop[:n]
+        pairs.pair_pass_2d(*self._packed_rows(), entries, begin, end, n, bool(ghosts),
                            d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length,
                            virials, lap, self._continuity, self.laplacian_weight() if lap is not None else None)
 
@@ -380,7 +390,7 @@ class Rates:
         virials = self.virials
         if self.packed_2d:
             pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, st.n_total, self._packed_rows()[0])
-            self._pass_2d(False, virials)
+            self._pass_2d(False, virials)  # in the two parts of an observed step's pass (_rates_2d)
             self._pass_2d(True, virials)
         else:
             self._pair_pass(st.scratch("acc_obs", (n, D)), st.scratch("drhodt_obs", (n,)),

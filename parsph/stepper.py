@@ -44,7 +44,9 @@ class Stepper:
         # rebuild decision travel while the owned pairs are summed; bitwise the same result
         # (not with step strain: the jump moves x after the decision was posted)
         # (not with walls: the solid rows are extrapolated from the refreshed ghosts before the pass)
-        self.overlap = rates.packed_2d and self.evolve_rho and domain.walls is None
+        # (not on one rank: its halo is its own rows, nothing travels, and the pass in two parts would
+        # set up every row with ghost entries twice)
+        self.overlap = rates.packed_2d and self.evolve_rho and domain.walls is None and comm.size > 1
         self._criterion_ahead = not step_strain
         # virials_at(step) is True when the time series observes `step`: the rate evaluation of that
         # step then also sums the pair virials (the runner sets it)
