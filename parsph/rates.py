@@ -337,25 +337,24 @@ class Rates:
         """
         st, d = self.state, self.d
         n, nt = st.n_owned, st.n_total
-        rows_in, rows_out, rows_self = self._packed_rows()
+        rows_in = self._packed_rows()[0]
         # conformation diffusion: lap(c) from the same x, rho_pred and aux, in the same pass (bitwise)
         field, lap = ((st.aux[:, self._conf_offset:] if self._conf_offset else st.aux, self._laplacian_out())
                       if self.fused_laplacian else (None, None))
-        if halo is None and virials is None:
+        if halo is None and virials is None:  # one pass; the last pass finishes each row (acc, drho/dt, grad v)
             self._stress_isothermal(0, nt)
             pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, nt, rows_in, field)
-            self._pass_2d(None, virials, lap, near)
-        else:
-            self._stress_isothermal(0, n)
-            pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, n, rows_in, field)
-            self._pass_2d(False, virials, lap, near)
-            if halo is not None:
-                self.domain.update_finish(st, halo, step)
-            nt = st.n_total
-            self._stress_isothermal(n, nt)
-            pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, nt, rows_in, field)
-            self._pass_2d(True, virials, lap, near)
-        pairs.finish_rates_2d(rows_out, rows_self, st.rho_pred, d.mass, n, st.acc, st.drhodt, st.gradv)
+            self._pass_2d(None, virials, lap, near, finish=True)
+            return
+        self._stress_isothermal(0, n)
+        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, n, rows_in, field)
+        self._pass_2d(False, virials, lap, near)
+        if halo is not None:
+            self.domain.update_finish(st, halo, step)
+        nt = st.n_total
+        self._stress_isothermal(n, nt)
+        pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, nt, rows_in, field)
+        self._pass_2d(True, virials, lap, near, finish=True)
 
     def _packed_rows(self):
         """The scratch of the 2D pass (pack_rows_2d's rows; the Newton's-third-law sums O and a row's own
@@ -365,10 +364,11 @@ class Rates:
                 st.scratch("rows_out_2d", (st.capacity, 11 if wide else 8)),
                 st.scratch("rows_self_2d", (st.capacity, 8)))
 
-    def _pass_2d(self, ghosts, virials, lap=None, near=None):
+    def _pass_2d(self, ghosts, virials, lap=None, near=None, finish=False):
         """pair_pass_2d over the owned entries of every row (ghosts False: the sums start from zero), over its
         ghost entries (True: they continue), or over all its entries (None: from zero); of the list, or of
-        near = (rows, mid, end), the entries within rc (summation_density)."""
+        near = (rows, mid, end), the entries within rc (summation_density). finish (the last pass, ghosts True
+        or None): the pass also writes acc, drho/dt and grad v, row by row (pairs.finish_row_2d)."""
         st, d, dom = self.state, self.d, self.domain
         n = st.n_owned
         if near is None:
@@ -379,7 +379,8 @@ class Rates:
         end = split[:n] if ghosts is False else stop[:n]
         pairs.pair_pass_2d(*self._packed_rows(), entries, begin, end, n, bool(ghosts),
                            d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length,
-                           virials, lap, self._continuity, self.laplacian_weight() if lap is not None else None)
+                           virials, lap, self._continuity, self.laplacian_weight() if lap is not None else None,
+                           *((st.acc, st.drhodt, st.gradv) if finish else (None, None, None)))
 
     def pair_virials(self):
         """The pair virials of the current list and rate inputs (x, v_pred, rho_pred and Pi/rho^2 of the last

@@ -5,7 +5,9 @@
 - the conformation Laplacian summed inside pairs.pair_pass_2d (lap=...) against
   compute_field_laplacian_2d3, in one part and in the step's two parts (owned entries, then ghost
   entries), and the rates of the fused pass against the pass without it;
-- Simulation: the lap(c) the 2D step leaves against a separate _conformation_laplacian.
+- Simulation: the lap(c) the 2D step leaves against a separate _conformation_laplacian;
+- the rows that pairs.pair_pass_2d finishes itself (acc, drho/dt, grad v; in one pass and in the ghost
+  part) against O + S summed here.
 """
 import numpy as np
 import pytest
@@ -198,3 +200,35 @@ def test_step_with_the_near_list_is_the_list_step_bitwise():
     ref = [a[:n].copy() for a in (st.acc, st.drhodt, st.gradv, rates.conformation_laplacian)] + [rates.virials.copy()]
     for a, b in zip(got, ref):
         assert same_bits(a, b)
+
+
+@pytest.mark.parametrize("split", [False, True])
+@pytest.mark.parametrize("continuity", [True, None])
+def test_rows_the_pass_finishes_are_o_plus_s_bitwise(split, continuity):
+    """acc = O + S, drho/dt = O + S and grad v = (O + S) m/rho (numpy, here) against the rows the pass finishes
+    as they end, over whole rows or in the step's two parts; with and without the continuity sums."""
+    sim = _smooth_sim()
+    st, d, dom = sim.state, sim.d, sim.domain
+    n = st.n_owned
+    P = _rows(sim, None)
+    args = (d.cutoff, sim.rates.cw, sim.rates.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length, None,
+            None, continuity, None)
+    O, S = np.zeros((n, 8)), np.zeros((n, 8))
+    pairs.pair_pass_2d(P, O, S, dom.nbr_rows, dom.nbr_start[:n], dom.nbr_split[:n], n, False, *args)
+    pairs.pair_pass_2d(P, O, S, dom.nbr_rows, dom.nbr_split[:n], dom.nbr_start[1:n + 1], n, True, *args)
+    total = O + S
+    want = (total[:, :2], total[:, 2], total[:, 3:7] * (d.mass / P[:n, 4])[:, None])
+    acc, drhodt, gradv = np.full((n, 2), np.nan), np.full(n, np.nan), np.full((n, 2, 2), np.nan)
+    O2, S2 = np.full((n, 8), np.nan), np.full((n, 8), np.nan)  # S2 is not read by a pass over whole rows
+    if split:
+        pairs.pair_pass_2d(P, O2, S2, dom.nbr_rows, dom.nbr_start[:n], dom.nbr_split[:n], n, False, *args)
+        pairs.pair_pass_2d(P, O2, S2, dom.nbr_rows, dom.nbr_split[:n], dom.nbr_start[1:n + 1], n, True, *args,
+                           acc, drhodt, gradv)
+    else:
+        pairs.pair_pass_2d(P, O2, S2, dom.nbr_rows, dom.nbr_start[:n], dom.nbr_start[1:n + 1], n, False, *args,
+                           acc, drhodt, gradv)
+    assert same_bits(acc, want[0]) and same_bits(drhodt, want[1]) and same_bits(gradv.reshape(n, 4), want[2])
+    assert np.any(acc != 0.0) and (continuity is None or np.any(drhodt != 0.0))
+    # rows without entries in a part occur (finished from O alone, or from what the first part left in S)
+    parts = (dom.nbr_split[:n] - dom.nbr_start[:n], dom.nbr_start[1:n + 1] - dom.nbr_split[:n])
+    assert np.any(parts[1] == 0) and np.any(parts[1] > 0)

@@ -119,15 +119,15 @@ def assert_same_owned_rows(a, b, names):
 
 def rates_2d_one_pass(x, v, rho, stress_rho2, n_owned, nbr_start, nbr_rows, rc, cw, kernel_id, mass, visc_a,
                       visc_ab, acc, drhodt, gradv, rows_in, rows_out, n_rows, max_row_length):
-    """The 2D step's rates over whole rows in one pass (pack_rows_2d, pair_pass_2d, finish_rates_2d),
+    """The 2D step's rates over whole rows in one pass (pack_rows_2d, then pair_pass_2d finishing the rows),
     with the argument list of pairs.compute_rates plus the packed-row scratch."""
     import numpy as np
     from parsph.kernels import pairs
     rows_self = np.empty((n_owned, 8))
     pairs.pack_rows_2d(x, v, rho, stress_rho2, 0, n_rows, rows_in)
     pairs.pair_pass_2d(rows_in, rows_out, rows_self, nbr_rows, nbr_start[:n_owned], nbr_start[1:n_owned + 1],
-                       n_owned, False, rc, cw, kernel_id, mass, visc_a, visc_ab, max_row_length)
-    pairs.finish_rates_2d(rows_out, rows_self, rho, mass, n_owned, acc, drhodt, gradv)
+                       n_owned, False, rc, cw, kernel_id, mass, visc_a, visc_ab, max_row_length, None, None, True,
+                       None, acc, drhodt, gradv)
 
 
 def launcher_env():

@@ -30,7 +30,7 @@ Layout of this module
 - Rate loops, each written once (momentum, continuity, velocity gradient; the optional terms are
   compile-time flags: an optional output passed as None is not computed, numba removes its branches and
   compiles, and caches, one specialisation per combination):
-    half list   pair_pass_2d (packed rows, D = 2: pack_rows_2d, finish_rates_2d; virials),
+    half list   pair_pass_2d (packed rows, D = 2: pack_rows_2d; finish_row_2d; virials),
                 compute_rates_3d (D = 3; virials),
                 compute_rates (any D; virials, energy, dumbbell number);
     full list   compute_rates_gather (-> _rates_gather_2d, _rates_gather_3d, _rates_gather_nd, bitwise
@@ -418,7 +418,7 @@ def compute_stress_rho2_full(rho, aux, n_rows, pressure_coef, ideal, pressure_of
 # Together about 30 % faster than the plain form at 4e4 particles (measured side by side); the square
 # root of F and the division of friction_e, computed in a vectorised loop over the compacted row
 # before the sums, another 20 % (bitwise the same values: the same IEEE operations per pair).
-# A step is pack_rows_2d + pair_pass_2d + finish_rates_2d (Simulation._rates_2d); a parallel
+# A step is pack_rows_2d + pair_pass_2d, which finishes the rows (Rates._rates_2d); a parallel
 # step makes the first two in two parts, owned entries and then ghost entries, with bitwise
 # the result of one pass. The stress is taken as symmetric (S_yx = S_xy).
 
@@ -449,7 +449,8 @@ def pack_rows_2d(x, v, rho, stress_rho2, r_begin, r_end, rows_in, field=None):
 
 @njit(cache=True, error_model="numpy")
 def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_id, mass, visc_a, visc_ab,
-                 max_row_length, virials=None, lap=None, continuity=True, lap_weight=None):
+                 max_row_length, virials=None, lap=None, continuity=True, lap_weight=None, acc=None, drhodt=None,
+                 gradv=None):
     """The 2D pair terms of the list entries [begin[i], end[i]) of every owned row i (MUL form).
 
     P: packed rows (pack_rows_2d) of every row the entries name. O[j]: the
@@ -470,6 +471,11 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
     continuity None: drho/dt is not summed (the summation density; column 2 of O and S stays 0).
     lap_weight (rows,) or None: a factor of each neighbour's term of the Laplacian (0 leaves a solid row out:
     no flux through a wall); None: all 1.
+    acc, drhodt, gradv or None: the last part (a pass over whole rows, or the ghost part) finishes each row
+    as it ends, into these (finish_row_2d: acc = O + S, drho/dt = O + S, grad v = (O + S) m/rho; S is then
+    not written, and not zeroed by a pass over whole rows): row i's O is complete when row i starts, because
+    only the owned entries of rows < i write it. Finishing in the pass saves a pass over O and S (1-2.5 ms
+    of a 4e4 step, measured).
     """
     rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
     if lap is not None and O.shape[1] < 11:
@@ -478,7 +484,8 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
         for i in range(n_owned):
             for c in range(8):
                 O[i, c] = 0.0
-                S[i, c] = 0.0
+                if acc is None:
+                    S[i, c] = 0.0
         if virials is not None:
             virials[:, :, :] = 0.0
         if lap is not None:
@@ -505,6 +512,11 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
                 lap[i, 0] = O[i, 8]
                 lap[i, 1] = O[i, 9]
                 lap[i, 2] = O[i, 10]
+            if acc is not None and resume:
+                finish_row_2d(O, i, S[i, 0], S[i, 1], S[i, 2], S[i, 3], S[i, 4], S[i, 5], S[i, 6], P[i, 4], mass,
+                              acc, drhodt, gradv)
+            elif acc is not None:
+                finish_row_2d(O, i, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, P[i, 4], mass, acc, drhodt, gradv)
             continue
         m = compact_row_2d(P, nbr_rows[begin[i]:end[i]], i, rc2, False, near_row, near_r2, near_dx0, near_dx1,
                            near_dv0, near_dv1)
@@ -521,13 +533,15 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
         sxx = P[i, 5]
         sxy = P[i, 6]
         syy = P[i, 7]
-        a0 = S[i, 0]
-        a1 = S[i, 1]
-        dri = S[i, 2]
-        g00 = S[i, 3]
-        g01 = S[i, 4]
-        g10 = S[i, 5]
-        g11 = S[i, 6]
+        a0 = a1 = dri = g00 = g01 = g10 = g11 = 0.0  # (S[i] after the zeroing)
+        if acc is None or resume:
+            a0 = S[i, 0]
+            a1 = S[i, 1]
+            dri = S[i, 2]
+            g00 = S[i, 3]
+            g01 = S[i, 4]
+            g10 = S[i, 5]
+            g11 = S[i, 6]
         fi0 = fi1 = fi2 = l0 = l1 = l2 = 0.0
         if lap is not None:
             fi0 = P[i, 9]
@@ -604,29 +618,32 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
             lap[i, 0] = l0
             lap[i, 1] = l1
             lap[i, 2] = l2
-        S[i, 0] = a0
-        S[i, 1] = a1
-        S[i, 2] = dri
-        S[i, 3] = g00
-        S[i, 4] = g01
-        S[i, 5] = g10
-        S[i, 6] = g11
+        if acc is None:
+            S[i, 0] = a0
+            S[i, 1] = a1
+            S[i, 2] = dri
+            S[i, 3] = g00
+            S[i, 4] = g01
+            S[i, 5] = g10
+            S[i, 6] = g11
+        else:
+            finish_row_2d(O, i, a0, a1, dri, g00, g01, g10, g11, rhoi, mass, acc, drhodt, gradv)
         if virials is not None:
             flush_virials(virials, vrow, mass)
 
 
-@njit(cache=True, error_model="numpy")
-def finish_rates_2d(O, S, rho, mass, n_owned, acc, drhodt, gradv):
-    """acc, drho/dt and grad v of the owned rows from the pair sums of pair_pass_2d (O + S)."""
-    for i in range(n_owned):
-        d_inv = volume_of(mass, rho[i], 0.0, MUL)
-        acc[i, 0] = O[i, 0] + S[i, 0]
-        acc[i, 1] = O[i, 1] + S[i, 1]
-        drhodt[i] = O[i, 2] + S[i, 2]
-        gradv[i, 0, 0] = (O[i, 3] + S[i, 3]) * d_inv
-        gradv[i, 0, 1] = (O[i, 4] + S[i, 4]) * d_inv
-        gradv[i, 1, 0] = (O[i, 5] + S[i, 5]) * d_inv
-        gradv[i, 1, 1] = (O[i, 6] + S[i, 6]) * d_inv
+@njit(inline="always")
+def finish_row_2d(O, i, a0, a1, dri, g00, g01, g10, g11, rho_i, mass, acc, drhodt, gradv):
+    """acc, drho/dt and grad v of owned row i: what the other rows gave it (O[i]) plus its own sums."""
+    d_inv = volume_of(mass, rho_i, 0.0, MUL)
+    acc[i, 0] = O[i, 0] + a0
+    acc[i, 1] = O[i, 1] + a1
+    drhodt[i] = O[i, 2] + dri
+    gradv[i, 0, 0] = (O[i, 3] + g00) * d_inv
+    gradv[i, 0, 1] = (O[i, 4] + g01) * d_inv
+    gradv[i, 1, 0] = (O[i, 5] + g10) * d_inv
+    gradv[i, 1, 1] = (O[i, 6] + g11) * d_inv
+
 
 
 # --- half list, D = 3 ------------------------------------------------------------------------
