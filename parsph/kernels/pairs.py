@@ -512,11 +512,9 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
                 lap[i, 0] = O[i, 8]
                 lap[i, 1] = O[i, 9]
                 lap[i, 2] = O[i, 10]
-            if acc is not None and resume:
-                finish_row_2d(O, i, S[i, 0], S[i, 1], S[i, 2], S[i, 3], S[i, 4], S[i, 5], S[i, 6], P[i, 4], mass,
-                              acc, drhodt, gradv)
-            elif acc is not None:
-                finish_row_2d(O, i, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, P[i, 4], mass, acc, drhodt, gradv)
+            if acc is not None:
+                a0, a1, dri, g00, g01, g10, g11 = own_sums_2d(S, i, resume)
+                finish_row_2d(O, i, a0, a1, dri, g00, g01, g10, g11, P[i, 4], mass, acc, drhodt, gradv)
             continue
         m = compact_row_2d(P, nbr_rows[begin[i]:end[i]], i, rc2, False, near_row, near_r2, near_dx0, near_dx1,
                            near_dv0, near_dv1)
@@ -533,15 +531,7 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
         sxx = P[i, 5]
         sxy = P[i, 6]
         syy = P[i, 7]
-        a0 = a1 = dri = g00 = g01 = g10 = g11 = 0.0  # (S[i] after the zeroing)
-        if acc is None or resume:
-            a0 = S[i, 0]
-            a1 = S[i, 1]
-            dri = S[i, 2]
-            g00 = S[i, 3]
-            g01 = S[i, 4]
-            g10 = S[i, 5]
-            g11 = S[i, 6]
+        a0, a1, dri, g00, g01, g10, g11 = own_sums_2d(S, i, acc is None or resume)
         fi0 = fi1 = fi2 = l0 = l1 = l2 = 0.0
         if lap is not None:
             fi0 = P[i, 9]
@@ -630,6 +620,15 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
             finish_row_2d(O, i, a0, a1, dri, g00, g01, g10, g11, rhoi, mass, acc, drhodt, gradv)
         if virials is not None:
             flush_virials(virials, vrow, mass)
+
+
+@njit(inline="always")
+def own_sums_2d(S, i, from_s):
+    """Row i's running sums (a_x, a_y, drho/dt, the four gradient sums) where a part starts: S[i, 0:7] when
+    from_s, else zeros (a pass over whole rows that finishes its rows neither zeroes nor reads S)."""
+    if from_s:
+        return S[i, 0], S[i, 1], S[i, 2], S[i, 3], S[i, 4], S[i, 5], S[i, 6]
+    return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
 
 
 @njit(inline="always")
