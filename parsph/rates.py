@@ -344,17 +344,17 @@ class Rates:
         if halo is None and virials is None:  # one pass; the last pass finishes each row (acc, drho/dt, grad v)
             self._stress_isothermal(0, nt)
             pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, nt, rows_in, field)
-            self._pass_2d(None, virials, lap, near, finish=True)
+            self._pass_2d("whole", virials, lap, near, finish=True)
             return
         self._stress_isothermal(0, n)
         pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, n, rows_in, field)
-        self._pass_2d(False, virials, lap, near)
+        self._pass_2d("owned", virials, lap, near)
         if halo is not None:
             self.domain.update_finish(st, halo, step)
         nt = st.n_total
         self._stress_isothermal(n, nt)
         pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, n, nt, rows_in, field)
-        self._pass_2d(True, virials, lap, near, finish=True)
+        self._pass_2d("ghosts", virials, lap, near, finish=True)
 
     def _packed_rows(self):
         """The scratch of the 2D pass (pack_rows_2d's rows; the Newton's-third-law sums O and a row's own
@@ -364,20 +364,20 @@ class Rates:
                 st.scratch("rows_out_2d", (st.capacity, 11 if wide else 8)),
                 st.scratch("rows_self_2d", (st.capacity, 8)))
 
-    def _pass_2d(self, ghosts, virials, lap=None, near=None, finish=False):
-        """pair_pass_2d over the owned entries of every row (ghosts False: the sums start from zero), over its
-        ghost entries (True: they continue), or over all its entries (None: from zero); of the list, or of
-        near = (rows, mid, end), the entries within rc (summation_density). finish (the last pass, ghosts True
-        or None): the pass also writes acc, drho/dt and grad v, row by row (pairs.finish_row_2d)."""
+    def _pass_2d(self, part, virials, lap=None, near=None, finish=False):
+        """pair_pass_2d over every row's entries of `part`: "owned" (the sums start from zero), "ghosts" (they
+        continue) or "whole" (from zero); of the list, or of near = (rows, mid, end), the entries within rc
+        (summation_density). finish (the last part, "ghosts" or "whole"): the pass also writes acc, drho/dt
+        and grad v, row by row (pairs.finish_row_2d)."""
         st, d, dom = self.state, self.d, self.domain
         n = st.n_owned
         if near is None:
             entries, split, stop = dom.nbr_rows, dom.nbr_split, dom.nbr_start[1:]
         else:
             entries, split, stop = near
-        begin = split[:n] if ghosts else dom.nbr_start[:n]
-        end = split[:n] if ghosts is False else stop[:n]
-        pairs.pair_pass_2d(*self._packed_rows(), entries, begin, end, n, bool(ghosts),
+        begin = split[:n] if part == "ghosts" else dom.nbr_start[:n]
+        end = split[:n] if part == "owned" else stop[:n]
+        pairs.pair_pass_2d(*self._packed_rows(), entries, begin, end, n, part == "ghosts",
                            d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length,
                            virials, lap, self._continuity, self.laplacian_weight() if lap is not None else None,
                            *((st.acc, st.drhodt, st.gradv) if finish else (None, None, None)))
@@ -391,8 +391,8 @@ class Rates:
         virials = self.virials
         if self.packed_2d:
             pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, st.n_total, self._packed_rows()[0])
-            self._pass_2d(False, virials)  # in the two parts of an observed step's pass (_rates_2d)
-            self._pass_2d(True, virials)
+            self._pass_2d("owned", virials)  # in the two parts of an observed step's pass (_rates_2d)
+            self._pass_2d("ghosts", virials)
         else:
             self._pair_pass(st.scratch("acc_obs", (n, D)), st.scratch("drhodt_obs", (n,)),
                             st.scratch("gradv_obs", (n, D, D)), virials)

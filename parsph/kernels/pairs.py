@@ -480,6 +480,7 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
     rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
     if lap is not None and O.shape[1] < 11:
         raise ValueError("pair_pass_2d: with lap, O needs 11 columns")
+    sums_in_s = acc is None or resume  # a row's own sums start from S[i] (else from zero: S is not used)
     if not resume:
         for i in range(n_owned):
             for c in range(8):
@@ -513,7 +514,7 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
                 lap[i, 1] = O[i, 9]
                 lap[i, 2] = O[i, 10]
             if acc is not None:
-                a0, a1, dri, g00, g01, g10, g11 = own_sums_2d(S, i, resume)
+                a0, a1, dri, g00, g01, g10, g11 = own_sums_2d(S, i, sums_in_s)
                 finish_row_2d(O, i, a0, a1, dri, g00, g01, g10, g11, P[i, 4], mass, acc, drhodt, gradv)
             continue
         m = compact_row_2d(P, nbr_rows[begin[i]:end[i]], i, rc2, False, near_row, near_r2, near_dx0, near_dx1,
@@ -531,7 +532,7 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
         sxx = P[i, 5]
         sxy = P[i, 6]
         syy = P[i, 7]
-        a0, a1, dri, g00, g01, g10, g11 = own_sums_2d(S, i, acc is None or resume)
+        a0, a1, dri, g00, g01, g10, g11 = own_sums_2d(S, i, sums_in_s)
         fi0 = fi1 = fi2 = l0 = l1 = l2 = 0.0
         if lap is not None:
             fi0 = P[i, 9]
@@ -642,7 +643,6 @@ def finish_row_2d(O, i, a0, a1, dri, g00, g01, g10, g11, rho_i, mass, acc, drhod
     gradv[i, 0, 1] = (O[i, 4] + g01) * d_inv
     gradv[i, 1, 0] = (O[i, 5] + g10) * d_inv
     gradv[i, 1, 1] = (O[i, 6] + g11) * d_inv
-
 
 
 # --- half list, D = 3 ------------------------------------------------------------------------
