@@ -534,23 +534,23 @@ class SlabDomain:
         ghost_cells = self.cell_of[n:nt]
         cells.bin_rows(ghost_cells, nt - n, n_cells_total, self.cell_start, self.cell_rows)
         ghost_rows = self.cell_rows[:nt - n] + n
-        build = cells.build_full_list_sorted if self.deterministic else cells.build_half_list_sorted
+        if not self.deterministic and len(self.nbr_split) < n:
+            self.nbr_split = np.zeros(int(n * 1.5) + 16, np.int64)
         while True:
-            k = build(state.x, n, self.cell_of, self.owned_start, self.cell_start,
-                      ghost_rows, self.n_cells, self.width, self.nbr_start, self.nbr_rows)
+            args = (state.x, n, self.cell_of, self.owned_start, self.cell_start, ghost_rows, self.n_cells,
+                    self.width, self.nbr_start, self.nbr_rows)
+            # the half list also writes each row's first ghost entry: the overlapped step's split
+            k = (cells.build_full_list_sorted(*args) if self.deterministic else
+                 cells.build_half_list_sorted(*args, self.nbr_split))
             if k >= 0:
                 break
             self.nbr_rows = np.zeros(-k, np.int32)  # -k: an upper bound (its untouched pages cost no memory)
         widest = max(np.max(np.diff(self.owned_start), initial=0), np.max(np.diff(self.cell_start), initial=0))
-        room = int(k * 1.2) + int(widest) + 16  # an append writes up to a cell's candidates ahead
+        room = int(k * 1.2) + 3 * int(widest) + 16  # an append writes up to a run of 3 cells' candidates ahead
         if len(self.nbr_rows) > 1.5 * room:  # trimmed after a grown list: ~1.2 entries of memory per entry
             self.nbr_rows = self.nbr_rows[:room].copy()
         if self.deterministic:
             cells.sort_rows_by_gid(self.nbr_start, self.nbr_rows, state.gid, n)
-        else:  # owned entries before ghost entries in every row: the overlapped step's split
-            if len(self.nbr_split) < n:
-                self.nbr_split = np.zeros(int(n * 1.5) + 16, np.int64)
-            cells.ghost_split(self.nbr_start, self.nbr_rows, n, self.nbr_split)
         self.max_row_length = int(np.max(np.diff(self.nbr_start[:n + 1]))) if n else 0
         if self.walls is not None:
             self._build_solid_list(state)

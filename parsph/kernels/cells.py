@@ -39,18 +39,6 @@ def bin_rows(cell_of, n_rows, n_cells_total, cell_start, cell_rows):
         fill[c] += 1
 
 
-@njit(cache=True)
-def half_stencil(dim):
-    """Cell offsets (da, db, de) > 0 in lexicographic order: each neighbour-cell pair once."""
-    out = []
-    for a in range(-1, 2):
-        for b in range(-1, 2):
-            for e in range(-1, 2) if dim == 3 else range(0, 1):
-                if (a, b, e) > (0, 0, 0):
-                    out.append((a, b, e))
-    return out
-
-
 @njit(inline="always")
 def append_within(x, lo, hi, ghost_rows, skip, xi0, xi1, xi2, dim, r2max, nbr_rows, k):
     """Append the candidates p in [lo, hi) (rows p, or ghost_rows[p] when ghost_rows is not None) that
@@ -81,85 +69,81 @@ def append_or_count(x, lo, hi, ghost_rows, skip, xi0, xi1, xi2, dim, r2max, nbr_
     return k + (hi - lo), True
 
 
+@njit(inline="always")
+def cell_coordinates(c, n_cells, dim):
+    """(a, b, e) of flat cell c (row-major, the last axis fastest; in 2D (a, 0, b): e is always the last
+    axis)."""
+    if dim == 2:
+        return c // n_cells[1], 0, c % n_cells[1]
+    return c // (n_cells[1] * n_cells[2]), (c // n_cells[2]) % n_cells[1], c % n_cells[2]
+
+
+@njit(inline="always")
+def last_axis_run(a, b, e_lo, e_hi, n_cells, dim):
+    """(first cell, one past the last cell) of the cells (a, b, e_lo ... e_hi) clipped to the grid (in 2D
+    (a, e_lo ... e_hi): b unused), or an empty run when (a, b) lies outside it. The cells of a run are
+    consecutive in the flat index, so the rows of a cell-sorted array in them are one contiguous range."""
+    n_last = n_cells[dim - 1]
+    lo = max(e_lo, 0)
+    hi = min(e_hi, n_last - 1)
+    if a < 0 or a >= n_cells[0] or (dim == 3 and (b < 0 or b >= n_cells[1])) or lo > hi:
+        return 0, 0
+    head = a * n_cells[1] + b if dim == 3 else a
+    return head * n_last + lo, head * n_last + hi + 1
+
+
 @njit(cache=True)
 def build_half_list_sorted(x, n_owned, cell_of, owned_start, ghost_start, ghost_rows, n_cells, r_list,
-                           nbr_start, nbr_rows):
+                           nbr_start, nbr_rows, split):
     """Verlet half list with a half stencil; owned rows must be sorted by cell.
 
-    Owned pairs: the same cell (j > i) and the forward half of the neighbour
-    cells, so each owned pair is visited once. Ghosts (binned apart, only near
-    the box faces) are searched in all neighbour cells. Row i lists owned j > i
-    and every ghost within r_list (half the candidate checks of a full
-    stencil). Returns the number of entries, or, when nbr_rows is too small, -k with k an upper bound of
-    the entries needed (append_or_count): a list of k entries has room for them all.
+    Owned pairs: the rest of row i's own cell (j > i) and the forward half of the neighbour cells, in
+    lexicographic order of the cell offset, so each owned pair is visited once. Ghosts (binned apart, only
+    near the box faces) are searched in all neighbour cells. Row i lists owned j > i and every ghost within
+    r_list (half the candidate checks of a full stencil), its owned entries first: split[i] is its first
+    ghost entry (the overlapped step sums [nbr_start[i], split[i]) before the halo arrives). Cells that
+    differ in the last axis only are consecutive, so a stencil row's candidates are read as one range
+    (in 2D 2 owned and 3 ghost ranges per row in place of 5 and 9 cells: the same entries in the same
+    order).
+    Returns the number of entries, or, when nbr_rows is too small, -k with k an upper bound of the
+    entries needed (append_or_count): a list of k entries has room for them all.
     """
     dim = x.shape[1]
     r2max = r_list * r_list
     cap = nbr_rows.shape[0]
-    stencil = half_stencil(dim)
-    ns = len(stencil)
-    nc1 = n_cells[1]
-    nc2 = n_cells[2] if dim == 3 else 1
     k = 0
     overflow = False
     for i in range(n_owned):
         nbr_start[i] = k
-        c = cell_of[i]
-        if dim == 3:
-            ca = c // (nc1 * nc2)
-            cb = (c // nc2) % nc1
-            ce = c % nc2
-        else:
-            ca = c // nc1
-            cb = c % nc1
-            ce = 0
+        ca, cb, ce = cell_coordinates(cell_of[i], n_cells, dim)
         xi0 = x[i, 0]
         xi1 = x[i, 1]
         xi2 = x[i, 2] if dim == 3 else 0.0
-        # owned rows: the rest of i's own cell, then the forward cells
-        for s in range(-1, ns):
-            if s < 0:
-                lo = i + 1
-                hi = owned_start[c + 1]
-            else:
-                a = ca + stencil[s][0]
-                b = cb + stencil[s][1]
-                e = ce + stencil[s][2]
-                if a < 0 or a >= n_cells[0] or b < 0 or b >= nc1 or e < 0 or e >= nc2:
-                    continue
-                cf = (a * nc1 + b) * nc2 + e
-                lo = owned_start[cf]
-                hi = owned_start[cf + 1]
-            k, full = append_or_count(x, lo, hi, None, -1, xi0, xi1, xi2, dim, r2max, nbr_rows, k, cap)
+        # owned rows: the rest of i's own cell and the next cell along the last axis, then the forward
+        # stencil rows, each e - 1 ... e + 1: leading offset (1) in 2D, (0, 1), (1, -1), (1, 0), (1, 1) in 3D
+        first, end = last_axis_run(ca, cb, ce, ce + 1, n_cells, dim)
+        k, full = append_or_count(x, i + 1, owned_start[end], None, -1, xi0, xi1, xi2, dim, r2max, nbr_rows, k,
+                                  cap)
+        overflow |= full
+        for lead in range(1 if dim == 2 else 4):
+            da = 1 if (dim == 2 or lead > 0) else 0
+            db = 1 if lead == 0 else lead - 2
+            first, end = last_axis_run(ca + da, cb + db, ce - 1, ce + 1, n_cells, dim)
+            k, full = append_or_count(x, owned_start[first], owned_start[end], None, -1, xi0, xi1, xi2, dim,
+                                      r2max, nbr_rows, k, cap)
             overflow |= full
-        # ghost rows in all neighbour cells
-        for a in range(max(ca - 1, 0), min(ca + 1, n_cells[0] - 1) + 1):
-            for b in range(max(cb - 1, 0), min(cb + 1, nc1 - 1) + 1):
-                for e in range(max(ce - 1, 0), min(ce + 1, nc2 - 1) + 1):
-                    cf = (a * nc1 + b) * nc2 + e
-                    k, full = append_or_count(x, ghost_start[cf], ghost_start[cf + 1], ghost_rows, -1, xi0, xi1,
-                                              xi2, dim, r2max, nbr_rows, k, cap)
-                    overflow |= full
+        split[i] = k
+        # ghost rows in all neighbour cells, the leading offsets in order
+        for da in range(-1, 2):
+            for db in range(-1 if dim == 3 else 0, 2 if dim == 3 else 1):
+                first, end = last_axis_run(ca + da, cb + db, ce - 1, ce + 1, n_cells, dim)
+                k, full = append_or_count(x, ghost_start[first], ghost_start[end], ghost_rows, -1, xi0, xi1,
+                                          xi2, dim, r2max, nbr_rows, k, cap)
+                overflow |= full
     nbr_start[n_owned] = k
     if overflow:
         return -k
     return k
-
-
-@njit(cache=True)
-def ghost_split(nbr_start, nbr_rows, n_owned, split):
-    """split[i] = first entry of row i that names a ghost row (>= n_owned), or the row's end.
-
-    build_half_list_sorted lists a row's owned neighbours before its ghosts, so
-    [nbr_start[i], split[i]) can be summed before the halo arrives (the
-    overlapped step) and [split[i], nbr_start[i + 1]) after it.
-    """
-    for i in range(n_owned):
-        k = nbr_start[i]
-        end = nbr_start[i + 1]
-        while k < end and nbr_rows[k] < n_owned:
-            k += 1
-        split[i] = k
 
 
 @njit(cache=True)
@@ -169,8 +153,8 @@ def build_full_list_sorted(x, n_owned, cell_of, owned_start, ghost_start, ghost_
 
     Row i lists every other owned row and every ghost row within r_list, found in
     all 3^D neighbour cells (never i itself): each owned pair appears in both
-    rows. The entries come in cell order; sort_rows_by_gid puts them in the
-    order that makes a gather kernel's sums independent of the storage order.
+    rows. The entries come in the order of the stencil rows (owned, then ghosts); sort_rows_by_gid puts
+    them in the order that makes a gather kernel's sums independent of the storage order.
     Returns the number of entries, or -k as build_half_list_sorted does.
     row_begin > 0: the list of rows [row_begin, n_owned) instead, entry range i - row_begin (the solid
     rows' fluid neighbours: then n_owned is their end, owned_start the fluid's cells and the ghosts
@@ -179,35 +163,24 @@ def build_full_list_sorted(x, n_owned, cell_of, owned_start, ghost_start, ghost_
     dim = x.shape[1]
     r2max = r_list * r_list
     cap = nbr_rows.shape[0]
-    nc1 = n_cells[1]
-    nc2 = n_cells[2] if dim == 3 else 1
     k = 0
     overflow = False
     for i in range(row_begin, n_owned):
         nbr_start[i - row_begin] = k
-        c = cell_of[i]
-        if dim == 3:
-            ca = c // (nc1 * nc2)
-            cb = (c // nc2) % nc1
-            ce = c % nc2
-        else:
-            ca = c // nc1
-            cb = c % nc1
-            ce = 0
+        ca, cb, ce = cell_coordinates(cell_of[i], n_cells, dim)
         xi0 = x[i, 0]
         xi1 = x[i, 1]
         xi2 = x[i, 2] if dim == 3 else 0.0
-        for a in range(max(ca - 1, 0), min(ca + 1, n_cells[0] - 1) + 1):
-            for b in range(max(cb - 1, 0), min(cb + 1, nc1 - 1) + 1):
-                for e in range(max(ce - 1, 0), min(ce + 1, nc2 - 1) + 1):
-                    cf = (a * nc1 + b) * nc2 + e
-                    # owned rows of cell cf (contiguous), then its ghosts
-                    k, full = append_or_count(x, owned_start[cf], owned_start[cf + 1], None, i, xi0, xi1, xi2,
-                                              dim, r2max, nbr_rows, k, cap)
-                    overflow |= full
-                    k, full = append_or_count(x, ghost_start[cf], ghost_start[cf + 1], ghost_rows, -1, xi0, xi1,
-                                              xi2, dim, r2max, nbr_rows, k, cap)
-                    overflow |= full
+        # per stencil row (the leading offsets in order): its owned rows (contiguous), then its ghosts
+        for da in range(-1, 2):
+            for db in range(-1 if dim == 3 else 0, 2 if dim == 3 else 1):
+                first, end = last_axis_run(ca + da, cb + db, ce - 1, ce + 1, n_cells, dim)
+                k, full = append_or_count(x, owned_start[first], owned_start[end], None, i, xi0, xi1, xi2, dim,
+                                          r2max, nbr_rows, k, cap)
+                overflow |= full
+                k, full = append_or_count(x, ghost_start[first], ghost_start[end], ghost_rows, -1, xi0, xi1,
+                                          xi2, dim, r2max, nbr_rows, k, cap)
+                overflow |= full
     nbr_start[n_owned - row_begin] = k
     if overflow:
         return -k
