@@ -348,7 +348,7 @@ class Rates:
             return
         self._stress_isothermal(0, n)
         pairs.pack_rows_2d(st.x, st.v_pred, st.rho_pred, st.stress_rho2, 0, n, rows_in, field)
-        self._pass_2d("owned", virials, lap, near)
+        self._pass_2d("owned", virials, lap, near, finish=True)  # the rows without ghost entries
         if halo is not None:
             self.domain.update_finish(st, halo, step)
         nt = st.n_total
@@ -367,8 +367,8 @@ class Rates:
     def _pass_2d(self, part, virials, lap=None, near=None, finish=False):
         """pair_pass_2d over every row's entries of `part`: "owned" (the sums start from zero), "ghosts" (they
         continue) or "whole" (from zero); of the list, or of near = (rows, mid, end), the entries within rc
-        (summation_density). finish (the last part, "ghosts" or "whole"): the pass also writes acc, drho/dt
-        and grad v, row by row (pairs.finish_row_2d)."""
+        (summation_density). finish (both parts of a split, or a pass over whole rows): the pass also writes
+        acc, drho/dt and grad v, each row as its entries end (pairs.finish_row_2d)."""
         st, d, dom = self.state, self.d, self.domain
         n = st.n_owned
         if near is None:
@@ -380,7 +380,8 @@ class Rates:
         pairs.pair_pass_2d(*self._packed_rows(), entries, begin, end, n, part == "ghosts",
                            d.cutoff, self.cw, self.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length,
                            virials, lap, self._continuity, self.laplacian_weight() if lap is not None else None,
-                           *((st.acc, st.drhodt, st.gradv) if finish else (None, None, None)))
+                           *((st.acc, st.drhodt, st.gradv) if finish else (None, None, None)),
+                           stop[:n] if part == "owned" else None)
 
     def pair_virials(self):
         """The pair virials of the current list and rate inputs (x, v_pred, rho_pred and Pi/rho^2 of the last

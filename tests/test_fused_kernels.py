@@ -206,7 +206,8 @@ def test_step_with_the_near_list_is_the_list_step_bitwise():
 @pytest.mark.parametrize("continuity", [True, None])
 def test_rows_the_pass_finishes_are_o_plus_s_bitwise(split, continuity):
     """acc = O + S, drho/dt = O + S and grad v = (O + S) m/rho (numpy, here) against the rows the pass finishes
-    as they end, over whole rows or in the step's two parts; with and without the continuity sums."""
+    as they end, over whole rows or in the step's two parts (each row finished by the part its entries end
+    in); with and without the continuity sums."""
     sim = _smooth_sim()
     st, d, dom = sim.state, sim.d, sim.domain
     n = st.n_owned
@@ -219,9 +220,10 @@ def test_rows_the_pass_finishes_are_o_plus_s_bitwise(split, continuity):
     total = O + S
     want = (total[:, :2], total[:, 2], total[:, 3:7] * (d.mass / P[:n, 4])[:, None])
     acc, drhodt, gradv = np.full((n, 2), np.nan), np.full(n, np.nan), np.full((n, 2, 2), np.nan)
-    O2, S2 = np.full((n, 8), np.nan), np.full((n, 8), np.nan)  # S2 is not read by a pass over whole rows
-    if split:
-        pairs.pair_pass_2d(P, O2, S2, dom.nbr_rows, dom.nbr_start[:n], dom.nbr_split[:n], n, False, *args)
+    O2, S2 = np.full((n, 8), np.nan), np.full((n, 8), np.nan)  # S2: read only where the owned part wrote it
+    if split:  # the owned part finishes the rows without ghost entries, the ghost part the others
+        pairs.pair_pass_2d(P, O2, S2, dom.nbr_rows, dom.nbr_start[:n], dom.nbr_split[:n], n, False, *args,
+                           acc, drhodt, gradv, dom.nbr_start[1:n + 1])
         pairs.pair_pass_2d(P, O2, S2, dom.nbr_rows, dom.nbr_split[:n], dom.nbr_start[1:n + 1], n, True, *args,
                            acc, drhodt, gradv)
     else:

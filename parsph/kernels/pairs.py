@@ -450,13 +450,13 @@ def pack_rows_2d(x, v, rho, stress_rho2, r_begin, r_end, rows_in, field=None):
 @njit(cache=True, error_model="numpy")
 def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_id, mass, visc_a, visc_ab,
                  max_row_length, virials=None, lap=None, continuity=True, lap_weight=None, acc=None, drhodt=None,
-                 gradv=None):
+                 gradv=None, row_end=None):
     """The 2D pair terms of the list entries [begin[i], end[i]) of every owned row i (MUL form).
 
     P: packed rows (pack_rows_2d) of every row the entries name. O[j]: the
     Newton's-third-law sums that other rows give owned row j; S[i]: row i's own
-    running sums. resume = False zeroes both (and virials) first; resume = True continues
-    them. A row's sums run over its entries in list order whatever the split,
+    running sums where a later part continues them. resume = False zeroes O (and virials) first;
+    resume = True continues. A row's sums run over its entries in list order whatever the split,
     and only owned neighbours (j < n_owned) write to O, so splitting every row
     into its owned entries and then its ghost entries (the list keeps them in
     that order) gives bitwise the result of one pass: the parallel step computes
@@ -471,22 +471,22 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
     continuity None: drho/dt is not summed (the summation density; column 2 of O and S stays 0).
     lap_weight (rows,) or None: a factor of each neighbour's term of the Laplacian (0 leaves a solid row out:
     no flux through a wall); None: all 1.
-    acc, drhodt, gradv or None: the last part (a pass over whole rows, or the ghost part) finishes each row
-    as it ends, into these (finish_row_2d: acc = O + S, drho/dt = O + S, grad v = (O + S) m/rho; S is then
-    not written, and not zeroed by a pass over whole rows): row i's O is complete when row i starts, because
-    only the owned entries of rows < i write it. Finishing in the pass saves a pass over O and S (1-2.5 ms
-    of a 4e4 step, measured).
+    acc, drhodt, gradv or None: each row is finished as its entries end, into these (finish_row_2d: acc =
+    O + own sums, drho/dt likewise, grad v = (O + own sums) m/rho), and S is then not written for it: row i's
+    O is complete when row i starts, because only the owned entries of rows < i write it. Give them to both
+    parts of a split or to neither. row_end (the first part of a split): where each row's entries end; a row
+    whose entries end in this part (end[i] == row_end[i]: no ghost entries) is finished in it, the others
+    leave their sums in S for the ghost part, which finishes them and passes over the rows it has no entries
+    of. None: every row ends in this part. Finishing in the pass saves a pass over O and S (1-2.5 ms of a
+    4e4 step, measured), also in the overlapped step, where most rows have no ghost entries.
     """
     rc2, f0, inv_rc = kernel_constants(rc, cw, kernel_id)
     if lap is not None and O.shape[1] < 11:
         raise ValueError("pair_pass_2d: with lap, O needs 11 columns")
-    sums_in_s = acc is None or resume  # a row's own sums start from S[i] (else from zero: S is not used)
     if not resume:
         for i in range(n_owned):
             for c in range(8):
                 O[i, c] = 0.0
-                if acc is None:
-                    S[i, c] = 0.0
         if virials is not None:
             virials[:, :, :] = 0.0
         if lap is not None:
@@ -508,14 +508,17 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
     near_fe = np.empty(width)
     vrow = np.zeros((2, 2, 2))  # virial sums of row i: conservative, friction
     for i in range(n_owned):
-        if begin[i] == end[i]:
-            if lap is not None and not resume:  # what the other rows gave row i is its Laplacian so far
-                lap[i, 0] = O[i, 8]
-                lap[i, 1] = O[i, 9]
-                lap[i, 2] = O[i, 10]
-            if acc is not None:
-                a0, a1, dri, g00, g01, g10, g11 = own_sums_2d(S, i, sums_in_s)
-                finish_row_2d(O, i, a0, a1, dri, g00, g01, g10, g11, P[i, 4], mass, acc, drhodt, gradv)
+        finish = acc is not None and (row_end is None or end[i] == row_end[i])
+        if begin[i] == end[i]:  # no entries in this part: the ghost part has nothing to add
+            if not resume:
+                if lap is not None:  # what the other rows gave row i is its Laplacian so far
+                    lap[i, 0] = O[i, 8]
+                    lap[i, 1] = O[i, 9]
+                    lap[i, 2] = O[i, 10]
+                if finish:
+                    finish_row_2d(O, i, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, P[i, 4], mass, acc, drhodt, gradv)
+                else:
+                    store_sums_2d(S, i, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
             continue
         m = compact_row_2d(P, nbr_rows[begin[i]:end[i]], i, rc2, False, near_row, near_r2, near_dx0, near_dx1,
                            near_dv0, near_dv1)
@@ -532,7 +535,7 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
         sxx = P[i, 5]
         sxy = P[i, 6]
         syy = P[i, 7]
-        a0, a1, dri, g00, g01, g10, g11 = own_sums_2d(S, i, sums_in_s)
+        a0, a1, dri, g00, g01, g10, g11 = own_sums_2d(S, i, resume)
         fi0 = fi1 = fi2 = l0 = l1 = l2 = 0.0
         if lap is not None:
             fi0 = P[i, 9]
@@ -609,16 +612,10 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
             lap[i, 0] = l0
             lap[i, 1] = l1
             lap[i, 2] = l2
-        if acc is None:
-            S[i, 0] = a0
-            S[i, 1] = a1
-            S[i, 2] = dri
-            S[i, 3] = g00
-            S[i, 4] = g01
-            S[i, 5] = g10
-            S[i, 6] = g11
-        else:
+        if finish:
             finish_row_2d(O, i, a0, a1, dri, g00, g01, g10, g11, rhoi, mass, acc, drhodt, gradv)
+        else:
+            store_sums_2d(S, i, a0, a1, dri, g00, g01, g10, g11)
         if virials is not None:
             flush_virials(virials, vrow, mass)
 
@@ -626,10 +623,22 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
 @njit(inline="always")
 def own_sums_2d(S, i, from_s):
     """Row i's running sums (a_x, a_y, drho/dt, the four gradient sums) where a part starts: S[i, 0:7] when
-    from_s, else zeros (a pass over whole rows that finishes its rows neither zeroes nor reads S)."""
+    from_s (the ghost part continues what the owned part left), else zeros."""
     if from_s:
         return S[i, 0], S[i, 1], S[i, 2], S[i, 3], S[i, 4], S[i, 5], S[i, 6]
     return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+
+
+@njit(inline="always")
+def store_sums_2d(S, i, a0, a1, dri, g00, g01, g10, g11):
+    """S[i, 0:7] = row i's running sums, for the part that continues them."""
+    S[i, 0] = a0
+    S[i, 1] = a1
+    S[i, 2] = dri
+    S[i, 3] = g00
+    S[i, 4] = g01
+    S[i, 5] = g10
+    S[i, 6] = g11
 
 
 @njit(inline="always")
