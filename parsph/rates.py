@@ -360,7 +360,7 @@ class Rates:
         """The scratch of the 2D pass (pack_rows_2d's rows; the Newton's-third-law sums O and a row's own
         sums S), one row per row of the state; wider with the fused Laplacian (its field, 1/rho, sums)."""
         st, wide = self.state, self.fused_laplacian
-        return (st.scratch("rows_in_2d", (st.capacity, 12 if wide else 8)),
+        return (st.scratch("rows_in_2d", (st.capacity, 12 if wide else 9)),
                 st.scratch("rows_out_2d", (st.capacity, 11 if wide else 8)),
                 st.scratch("rows_self_2d", (st.capacity, 8)))
 

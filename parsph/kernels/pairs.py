@@ -406,12 +406,12 @@ def compute_stress_rho2_full(rho, aux, n_rows, pressure_coef, ideal, pressure_of
 
 
 # --- half list, D = 2: the step of the paper's model ----------------------------------------
-# - the inputs of rows [0, n_rows) (owned + ghost) are packed into rows_in (>= n_rows, 8) =
-#   [x, y, v_x, v_y, rho, S_xx, S_xy, S_yy] and the Newton's-third-law sums go to rows_out
-#   (>= n_owned, 8): a neighbour costs one cache line to read and one to update; with the
-#   Laplacian's field (rows of 12) also 1/rho, once per row instead of once per pair (the same
-#   division of the same operand: the same value); without it the row stays one cache line
-#   and the pass divides (a ninth column made that pass 3 % slower, measured);
+# - the inputs of rows [0, n_rows) (owned + ghost) are packed into rows_in (>= n_rows, 9) =
+#   [x, y, v_x, v_y, rho, S_xx, S_xy, S_yy, 1/rho] and the Newton's-third-law sums go to rows_out
+#   (>= n_owned, 8): a neighbour costs about one cache line to read and one to update; 1/rho once
+#   per row instead of once per pair (the same division of the same operand: the same value;
+#   0.7-3.5 % faster than 8 columns and a division per pair on an AVX2 host, 3 % slower on an
+#   AVX-512 host, measured); with the Laplacian's field rows of 12;
 # - the list entries within rc are first compacted without a branch (the cut-off test is
 #   unpredictable once particles are disordered), with x_ij, r^2 and v_ij, then the pair terms run
 #   over them.
@@ -425,15 +425,16 @@ def compute_stress_rho2_full(rho, aux, n_rows, pressure_coef, ideal, pressure_of
 
 @njit(cache=True, error_model="numpy")
 def pack_rows_2d(x, v, rho, stress_rho2, r_begin, r_end, rows_in, field=None):
-    """rows_in[r] = [x, y, v_x, v_y, rho, S_xx, S_xy, S_yy] of rows r in [r_begin, r_end); with field
-    (rows, 4), the symmetric 2 x 2 tensor field[r] = [f_xx, f_xy, f_yx, f_yy] (aux: the stress tensor
-    the conformation carries) too, as columns 9-11 = [f_xx, f_xy, f_yy], and 1/rho as column 8
-    (rows_in >= 12 columns): the inputs of the Laplacian that pair_pass_2d sums with the rates."""
-    if rows_in.shape[1] < (12 if field is not None else 8):
+    """rows_in[r] = [x, y, v_x, v_y, rho, S_xx, S_xy, S_yy, 1/rho] of rows r in [r_begin, r_end) (1/rho once
+    per row, not per pair: the same value, one division per row); with field (rows, 4), the symmetric 2 x 2
+    tensor field[r] = [f_xx, f_xy, f_yx, f_yy] (aux: the stress tensor the conformation carries) too, as
+    columns 9-11 = [f_xx, f_xy, f_yy] (rows_in >= 12 columns): the inputs of the Laplacian that
+    pair_pass_2d sums with the rates."""
+    if rows_in.shape[1] < (12 if field is not None else 9):
         raise ValueError("pack_rows_2d: rows_in has too few columns")
     for r in range(r_begin, r_end):
+        rows_in[r, 8] = 1.0 / rho[r]
         if field is not None:
-            rows_in[r, 8] = 1.0 / rho[r]
             rows_in[r, 9] = field[r, 0]
             rows_in[r, 10] = field[r, 1]
             rows_in[r, 11] = field[r, 3]
@@ -531,7 +532,7 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
             near_vr[q] = vr
             near_fe[q] = friction_e(visc_ab, vr, r2)
         rhoi = P[i, 4]
-        inv_rhoi = P[i, 8] if lap is not None else 1.0 / rhoi  # (pack_rows_2d)
+        inv_rhoi = P[i, 8]  # (pack_rows_2d)
         sxx = P[i, 5]
         sxy = P[i, 6]
         syy = P[i, 7]
@@ -559,7 +560,7 @@ def pair_pass_2d(P, O, S, nbr_rows, begin, end, n_owned, resume, rc, cw, kernel_
             vr = near_vr[q]
             fe = near_fe[q]
             rhoj = P[j, 4]
-            inv_rhoj = P[j, 8] if lap is not None else 1.0 / rhoj
+            inv_rhoj = P[j, 8]
             mF = mass * F  # pair_coefficients, with fe from the vectorised loop
             cv = over_rho_pair(mF, rhoi, rhoj, inv_rhoi, inv_rhoj, MUL)
             txx = sxx + P[j, 5]
