@@ -95,7 +95,7 @@ def test_specialised_rate_kernels_match_generic(dim):
     outs = [(np.zeros((n, dim)), np.zeros(n), np.zeros((n, dim, dim))) for _ in range(2)]
     pairs.compute_rates(*args, *outs[0], np.zeros((2, dim, dim)))
     if dim == 2:
-        rates_2d_one_pass(*args, *outs[1], np.empty((st.n_total, 9)), np.empty((n, 8)), st.n_total,
+        rates_2d_one_pass(*args, *outs[1], np.empty((st.n_total, 9)), np.empty((st.n_total, 8)), st.n_total,
                           sim.domain.max_row_length)
     else:
         pairs.compute_rates_3d(*args, *outs[1])

@@ -79,7 +79,7 @@ def test_laplacian_in_the_pair_pass_is_the_laplacian_pass_bitwise(split):
     P = _rows(sim, field)
     outs = {}
     for with_lap in (False, True):
-        O = np.zeros((n, 11))
+        O = np.zeros((len(P), 11))  # a row for every packed row: ghost rows collect (unread) sums too
         S = np.zeros((n, 8))
         lap = np.full((n, 3), np.nan) if with_lap else None
         args = (d.cutoff, sim.rates.cw, sim.rates.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length, None, lap)
@@ -91,7 +91,7 @@ def test_laplacian_in_the_pair_pass_is_the_laplacian_pass_bitwise(split):
         outs[with_lap] = (O, S, lap)
     assert same_bits(outs[True][2], ref)
     # the rates' sums (O's columns 8-10 hold the Laplacian's sums from other rows)
-    assert same_bits(outs[True][0][:, :8], outs[False][0][:, :8]) and same_bits(outs[True][1], outs[False][1])
+    assert same_bits(outs[True][0][:n, :8], outs[False][0][:n, :8]) and same_bits(outs[True][1], outs[False][1])
     assert np.any(ref != 0.0)
 
 
@@ -173,7 +173,7 @@ def test_pass_over_the_density_near_list_is_the_list_pass_bitwise():
     pairs.pack_rows_2d(x, st.v_pred, st.rho_pred, st.stress_rho2, 0, nt, P, st.aux)
     outs = []
     for entries, split, stop in ((dom.nbr_rows, dom.nbr_split, start[1:]), (near_rows, near_mid, near_end)):
-        O = np.zeros((n, 11))
+        O = np.zeros((nt, 11))
         S = np.zeros((n, 8))
         lap = np.full((n, 3), np.nan)
         virials = np.zeros((2, 2, 2))
@@ -181,7 +181,7 @@ def test_pass_over_the_density_near_list_is_the_list_pass_bitwise():
                 virials, lap)
         pairs.pair_pass_2d(P, O, S, entries, start[:n], split[:n], n, False, *args)
         pairs.pair_pass_2d(P, O, S, entries, split[:n], stop[:n], n, True, *args)
-        outs.append((O, S, lap, virials))
+        outs.append((O[:n], S, lap, virials))
     for a, b in zip(*outs):
         assert same_bits(a, b)
     assert np.all(np.isfinite(outs[0][0])) and np.any(outs[0][2] != 0.0)
@@ -214,13 +214,14 @@ def test_rows_the_pass_finishes_are_o_plus_s_bitwise(split, continuity):
     P = _rows(sim, None)
     args = (d.cutoff, sim.rates.cw, sim.rates.kernel_id, d.mass, d.visc_a, d.visc_ab, dom.max_row_length, None,
             None, continuity, None)
-    O, S = np.zeros((n, 8)), np.zeros((n, 8))
+    O, S = np.zeros((len(P), 8)), np.zeros((n, 8))
     pairs.pair_pass_2d(P, O, S, dom.nbr_rows, dom.nbr_start[:n], dom.nbr_split[:n], n, False, *args)
     pairs.pair_pass_2d(P, O, S, dom.nbr_rows, dom.nbr_split[:n], dom.nbr_start[1:n + 1], n, True, *args)
-    total = O + S
+    total = O[:n] + S
     want = (total[:, :2], total[:, 2], total[:, 3:7] * (d.mass / P[:n, 4])[:, None])
     acc, drhodt, gradv = np.full((n, 2), np.nan), np.full(n, np.nan), np.full((n, 2, 2), np.nan)
-    O2, S2 = np.full((n, 8), np.nan), np.full((n, 8), np.nan)  # S2: read only where the owned part wrote it
+    # S2: read only where the owned part wrote it; O2's ghost rows are never zeroed nor read
+    O2, S2 = np.full((len(P), 8), np.nan), np.full((n, 8), np.nan)
     if split:  # the owned part finishes the rows without ghost entries, the ghost part the others
         pairs.pair_pass_2d(P, O2, S2, dom.nbr_rows, dom.nbr_start[:n], dom.nbr_split[:n], n, False, *args,
                            acc, drhodt, gradv, dom.nbr_start[1:n + 1])
