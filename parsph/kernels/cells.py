@@ -121,7 +121,7 @@ def build_half_list_sorted(x, n_owned, cell_of, owned_start, ghost_start, ghost_
         xi2 = x[i, 2] if dim == 3 else 0.0
         # owned rows: the rest of i's own cell and the next cell along the last axis, then the forward
         # stencil rows, each e - 1 ... e + 1: leading offset (1) in 2D, (0, 1), (1, -1), (1, 0), (1, 1) in 3D
-        first, end = last_axis_run(ca, cb, ce, ce + 1, n_cells, dim)
+        _, end = last_axis_run(ca, cb, ce, ce + 1, n_cells, dim)  # starts at i + 1, not at the run's first cell
         k, full = append_or_count(x, i + 1, owned_start[end], None, -1, xi0, xi1, xi2, dim, r2max, nbr_rows, k,
                                   cap)
         overflow |= full
