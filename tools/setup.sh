@@ -31,7 +31,7 @@ T0=$SECONDS
 
 H5PY_VERSION=${H5PY_VERSION:-3.16.0}
 MPI4PY_VERSION=${MPI4PY_VERSION:-4.1.2}
-BASE_PACKAGES=(numpy numba pytest pytest-mpi pytest-timeout matplotlib vtk "setuptools>=77" wheel)
+BASE_PACKAGES=(numpy numba pytest pytest-mpi pytest-timeout pytest-xdist matplotlib vtk "setuptools>=77" wheel)
 BUILD_PACKAGES=("cython>=3,<4" pkgconfig packaging)   # only when h5py is built here
 
 NSTEPS=8
@@ -232,7 +232,7 @@ else
 fi
 
 # ---------------------------------------------------------------------------------------
-step "python packages (numpy numba pytest pytest-mpi pytest-timeout matplotlib vtk)" \
+step "python packages (numpy numba pytest pytest-mpi pytest-timeout pytest-xdist matplotlib vtk)" \
      "check that PyPI is reachable: $VPY -m pip download --no-deps -d /tmp/x pytest"
 
 # Never upgrade: a resolver must not touch a built mpi4py/h5py
