@@ -31,7 +31,7 @@ T0=$SECONDS
 
 H5PY_VERSION=${H5PY_VERSION:-3.16.0}
 MPI4PY_VERSION=${MPI4PY_VERSION:-4.1.2}
-BASE_PACKAGES=(numpy numba pytest pytest-mpi pytest-timeout pytest-xdist matplotlib vtk "setuptools>=77" wheel)
+BASE_PACKAGES=(numpy numba pytest pytest-mpi pytest-timeout "pytest-xdist>=3.2" matplotlib vtk "setuptools>=77" wheel)
 BUILD_PACKAGES=("cython>=3,<4" pkgconfig packaging)   # only when h5py is built here
 
 NSTEPS=8
