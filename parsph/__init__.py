@@ -8,7 +8,20 @@
     run = parsph.open_run("out")             # the results: docs/output.md#reading-a-run-in-python
     run.timeseries["polymer_stress"], run.snapshot(time=10.0)["Q2"]
 """
+import os as _os
+import sys as _sys
+
 from .version import __version__
+
+# LLVM's SLP vectoriser packs the independent scalar operations of a loop body (the components of a
+# pair's force, velocity gradient and Laplacian) into vector instructions: the 2D pair pass is ~20 %
+# faster with it, every result bitwise the same (IEEE operations are not reordered; the bitwise harness
+# and tests/test_bitwise_harness.py check it). numba has left it off by default since 0.57, after
+# miscompilations in the LLVM of that time. A NUMBA_SLP_VECTORIZE set by the user wins (0 = off).
+# It must be set before numba compiles anything; numba reads it at import, or from its config later.
+_os.environ.setdefault("NUMBA_SLP_VECTORIZE", "1")
+if "numba" in _sys.modules:
+    _sys.modules["numba"].config.SLP_VECTORIZE = int(_os.environ["NUMBA_SLP_VECTORIZE"])
 
 
 def load_config(path=None, assignments=None, discretisation="smooth"):

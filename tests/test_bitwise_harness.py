@@ -58,3 +58,21 @@ def test_array_comparison():
     b[1, 1] = 0.0  # a NaN that went away
     assert bh._compare_arrays(a, b, tol=1.0)[1:3] == (float("inf"), False)
     assert bh._compare_arrays(np.arange(3), np.arange(4))[0] is False
+
+
+def test_slp_vectoriser_changes_no_bit(tmp_path, capsys, monkeypatch):
+    """parsph turns on LLVM's SLP vectoriser (parsph/__init__.py), which numba leaves off by default
+    after miscompilations: every kernel these cases run, compiled afresh with it and without it, gives
+    bitwise the same end state and time series (2D packed passes of both discretisations, summation
+    density, Laplacian, samples with their noise, the full model's loops, 3D)."""
+    bh = harness()
+    cases = "paper,smooth_samples_gdot1,full,paper_3d"
+    monkeypatch.setenv("NUMBA_SLP_VECTORIZE", "0")
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache_without"))  # compiled here, not loaded
+    assert bh.main(["record", str(tmp_path / "ref"), "--case", cases]) == 0
+    monkeypatch.setenv("NUMBA_SLP_VECTORIZE", "1")
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache_with"))
+    capsys.readouterr()
+    assert bh.main(["compare", str(tmp_path / "ref"), "--case", cases]) == 0
+    assert "all bitwise equal: 4 case(s)" in capsys.readouterr().out
+    assert any((tmp_path / "cache_without").rglob("*.nbi")) and any((tmp_path / "cache_with").rglob("*.nbi"))
