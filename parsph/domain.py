@@ -26,9 +26,10 @@ import math
 import numpy as np
 
 from .config import max_ranks
-from .errors import ConfigError, RuntimeGuardError
+from .errors import ConfigError
 from .kernels import cells, integrate
 from .parallel.comm import SelfComm, float_as_ids, ids_as_float
+from .solid_rows import SolidRows
 
 
 def slab_bounds(Ly, P, width, per_row=None):
@@ -111,7 +112,7 @@ class LeesEdwardsBox:
         return s - math.floor(s / Lx) * Lx
 
 
-class SlabDomain:
+class SlabDomain(SolidRows):
     """Slabs along y over a ring of ranks: ownership, migration, halo, cell-ordered rows, Verlet list.
 
     comm: a parallel.comm communicator (SelfComm for one rank).
@@ -169,25 +170,7 @@ class SlabDomain:
         self.copy_src = np.zeros(0, np.int64)
         self.copy_shift = np.zeros((0, dim))
         self.ghost_iy = np.zeros(0, np.int64)  # y image index of every ghost row (tests, diagnostics)
-        # solid rows (walls, cylinders): this rank's own, rows [n_owned + n_halo, + n_solid) (the solid
-        # particles in its slab), then n_solid_halo received from the neighbour slabs like the fluid's
-        # halo, all placed at every build, before the periodic copies (which copy them too); per ghost
-        # row its body (-1: fluid); per own solid row its fluid neighbours within rc + skin (solid_start,
-        # solid_rows: a full list in particle-id order)
-        self.n_solid = 0
-        self.n_solid_halo = 0
-        self.n_solid_from_below = 0
-        self.solid_send_up = np.zeros(0, np.int64)
-        self.solid_send_down = np.zeros(0, np.int64)
-        self.solid_halo_shift = np.zeros((0, dim))
-        self.solid_halo_iy = np.zeros(0, np.int64)
-        self.solid_x_build = np.zeros((0, dim))  # every solid row (own, then received): at the build,
-        self.solid_velocity = np.zeros((0, dim))  # and its body's velocity
-        self.solid_surface = np.zeros((0, 2 * dim + 2))  # own solid rows: their body's surface
-        self.solid_temperature = np.zeros(0)  # and temperature (NaN: adiabatic)
-        self.ghost_body = np.zeros(0, np.int64)
-        self.solid_start = np.zeros(1, np.int64)
-        self.solid_rows = np.zeros(0, np.int32)
+        self._init_solid_rows(dim)
 
     # --- rebuild decision -------------------------------------------------
     def must_rebuild(self, state, step, pending=None):
@@ -244,26 +227,6 @@ class SlabDomain:
         state.x_build[:n] = state.x[:n]
         self.step_build = step
         self.n_builds += 1
-
-    def _check_inside_walls(self, state, step):
-        """RuntimeGuardError on every rank when an owned fluid particle has left 0 <= y < Ly through a
-        wall (a collective), naming the particles."""
-        n = state.n_owned
-        y = state.x[:n, 1]
-        out = np.nonzero(self.walls.fluid_inside(state.x[:n]))[0]
-        found = [(int(state.gid[i]), float(y[i])) for i in out[:5]]
-        gathered = self.comm.gather((len(out), found))
-        message = None
-        if self.comm.rank == 0:
-            total = sum(k for k, _ in gathered)
-            if total:
-                named = ", ".join(f"{g} (y = {yy:.4g})" for _, f in gathered for g, yy in f)
-                message = (f"{total} fluid particle(s) entered a solid body by step {step} (t = {step * self.box.dt:.4g}), "
-                           f"ids {named}: the flow is too fast for the wall's pressure (raise fluid.c_s or reduce "
-                           f"the driving) or the time step too large")
-        message = self.comm.bcast(message)
-        if message:
-            raise RuntimeGuardError(message)
 
     def owner_of(self, y):
         """Rank owning each y (positions inside [0, Ly); edges clamp)."""
@@ -408,44 +371,6 @@ class SlabDomain:
                               state.aux, start, shift, iy, 0.0, self.box.shear_velocity_at(step))
         return send_up, send_down, from_below.shape[0], shift, iy, float_as_ids(received[:, c + dim + 1])
 
-    def _place_solids(self, state, first, offset, step, gid, iy_all, body_all, walled):
-        """The solid particles of this slab as rows from `first`, then those of the neighbour slabs within
-        the halo width (a collective); returns the next free row."""
-        walls = self.walls
-        owner, x = walls.owned_by(self.bounds, step)
-        mine = np.nonzero(owner == self.comm.rank)[0]
-        self.n_solid = len(mine)
-        self.solid_surface = walls.surface[mine]
-        self.solid_temperature = walls.temperature[mine]
-        state.reserve(first + self.n_solid)
-        rows = slice(first, first + self.n_solid)
-        state.x[rows] = x[mine]
-        state.v_pred[rows] = walls.velocity[mine]
-        state.rho_pred[rows] = 1.0
-        state.aux[rows] = 0.0
-        state.gid[rows] = walls.gid[mine]  # the halo messages carry them
-        (self.solid_send_up, self.solid_send_down, self.n_solid_from_below, self.solid_halo_shift,
-         self.solid_halo_iy, halo_gid) = self._halo_rows(state, first, self.n_solid, offset, step, walled)
-        self.n_solid_halo = len(halo_gid)
-        end = first + self.n_solid + self.n_solid_halo
-        self.solid_x_build = state.x[first:end].copy()
-        index = np.concatenate([mine, halo_gid - walls.gid_base]).astype(np.int64)  # of every solid row
-        self.solid_velocity = walls.velocity[index]
-        gid.append(walls.gid[index])
-        iy_all.append(np.concatenate([np.zeros(self.n_solid, np.int64), self.solid_halo_iy]))
-        body_all.append(walls.body[index])
-        return end
-
-    def refresh_solids(self, state):
-        """Send the own solid rows' current fields (after their extrapolation) to the neighbour slabs' solid
-        ghosts, then make the periodic copies (a collective)."""
-        pending = self._post_rows(state, self.solid_send_up, self.solid_send_down, self.n_solid_from_below,
-                                  self.n_solid_halo)
-        self._receive_rows(state, pending.wait(), state.n_owned + self.n_halo + self.n_solid, self.solid_halo_shift,
-                           self.solid_halo_iy, self.n_solid_from_below, 0.0, 0.0)
-        self.comm.complete_sends()
-        self.copy_images(state)
-
     def _post_rows(self, state, send_up, send_down, n_from_below, n_received):
         """Post the exchange of the rows send_up, send_down's x, v_pred, rho_pred, aux (a collective)."""
         ncol = self._data_columns(state)
@@ -495,11 +420,6 @@ class SlabDomain:
         integrate.copy_images(state.x, state.v_pred, state.rho_pred, state.aux,
                               state.n_owned + self.n_halo + self.n_solid + self.n_solid_halo, self.copy_src,
                               self.copy_shift)
-
-    def solid_range(self, state):
-        """(first, end): the rows of this rank's solid particles (not their periodic copies)."""
-        first = state.n_owned + self.n_halo
-        return first, first + self.n_solid
 
     def refresh_density(self, state):
         """Copy rho_pred of owned rows to their ghosts (after a summation-density pass; a collective)."""
@@ -554,31 +474,4 @@ class SlabDomain:
         self.max_row_length = int(np.max(np.diff(self.nbr_start[:n + 1]))) if n else 0
         if self.walls is not None:
             self._build_solid_list(state)
-
-    def _build_solid_list(self, state):
-        """solid_start, solid_rows: every fluid row (owned or ghost) within rc + skin of each solid row, in
-        particle-id order (the extrapolation's sums are then those of any decomposition, bitwise)."""
-        n = state.n_owned
-        first, end = self.solid_range(state)
-        if len(self.solid_start) < self.n_solid + 1:
-            self.solid_start = np.zeros(self.n_solid + 1, np.int64)
-        fluid_ghosts = np.nonzero(self.ghost_body < 0)[0]
-        n_cells_total = len(self.cell_start) - 1
-        fluid_start = np.zeros(n_cells_total + 1, np.int64)
-        order = np.zeros(len(fluid_ghosts), np.int64)
-        cells.bin_rows(self.cell_of[n + fluid_ghosts], len(fluid_ghosts), n_cells_total, fluid_start, order)
-        fluid_rows = fluid_ghosts[order] + n
-        while True:
-            k = cells.build_full_list_sorted(state.x, end, self.cell_of, self.owned_start, fluid_start, fluid_rows,
-                                             self.n_cells, self.width, self.solid_start, self.solid_rows, first)
-            if k >= 0:
-                break
-            self.solid_rows = np.zeros(-k, np.int32)
-        cells.sort_rows_by_gid(self.solid_start, self.solid_rows, state.gid, self.n_solid)
-
-    def row_body(self, state):
-        """Per row of the state (owned and ghost): the body of a solid row (also of its copies), else -1."""
-        body = np.full(state.n_total, -1, np.int64)
-        body[state.n_owned:] = self.ghost_body
-        return body
 
