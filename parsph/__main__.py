@@ -227,6 +227,8 @@ def _info():
         from numba.np.ufunc import parallel as npp
         layer = numba.config.THREADING_LAYER
         print(f"numba threading layer: {layer} (configured), NUMBA_NUM_THREADS={numba.config.NUMBA_NUM_THREADS}")
+        print(f"numba SLP vectoriser: {'on' if numba.config.SLP_VECTORIZE else 'off'} (NUMBA_SLP_VECTORIZE; "
+              f"docs/architecture.md#compilation)")
     except Exception as e:  # pragma: no cover
         print(f"numba threading layer: unknown ({e})")
     return 0

@@ -1,4 +1,5 @@
 """The command line: run, check, defaults, info; errors exit non-zero with a message; runtime guards."""
+import os
 import subprocess
 import sys
 import tomllib
@@ -15,8 +16,9 @@ SMALL = ["box.lengths=[1.0, 1.0]", "sph.n_particles=256", "sph.cutoff=0.25", "sp
          "run.t_end=0.2", "run.progress_seconds=0"]
 
 
-def parsph(*args):
-    return subprocess.run([sys.executable, "-m", "parsph", *args], capture_output=True, text=True, timeout=300)
+def parsph(*args, env=None):
+    return subprocess.run([sys.executable, "-m", "parsph", *args], capture_output=True, text=True, timeout=300,
+                          env=env)
 
 
 def test_run_writes_a_run_folder(tmp_path):
@@ -69,6 +71,9 @@ def test_discretisation_preset_for_single_runs(tmp_path):
 def test_info():
     r = parsph("info")
     assert r.returncode == 0 and "h5py" in r.stdout and "MPI-IO" in r.stdout and "numba" in r.stdout
+    assert "numba SLP vectoriser: on" in r.stdout  # parsph's default (parsph/__init__.py)
+    off = parsph("info", env=dict(os.environ, NUMBA_SLP_VECTORIZE="0"))
+    assert off.returncode == 0 and "numba SLP vectoriser: off" in off.stdout  # the user's setting wins
 
 
 def test_non_finite_state_stops_the_run():
