@@ -409,17 +409,14 @@ class SlabDomain(SolidRows):
         n = state.n_owned
         self._receive_rows(state, pending.wait(), n, self.halo_shift, self.halo_iy, self.n_from_below, slide,
                            shear_velocity)
-        if self.n_solid + self.n_solid_halo:  # the walls' closed-form positions (x0 + U t from the build)
-            rows = slice(n + self.n_halo, n + self.n_halo + self.n_solid + self.n_solid_halo)
-            state.x[rows] = self.solid_x_build + self.solid_velocity * ((step - self.step_build) * self.box.dt)
+        self._move_solids(state, step)
         self.copy_images(state)
 
     def copy_images(self, state):
         """The periodic copies from their source rows (x, v_pred, rho_pred, aux), in creation order (a z copy
         may copy an x copy); also after the solid rows got their extrapolated fields."""
-        integrate.copy_images(state.x, state.v_pred, state.rho_pred, state.aux,
-                              state.n_owned + self.n_halo + self.n_solid + self.n_solid_halo, self.copy_src,
-                              self.copy_shift)
+        integrate.copy_images(state.x, state.v_pred, state.rho_pred, state.aux, self.solid_rows_all(state)[1],
+                              self.copy_src, self.copy_shift)
 
     def refresh_density(self, state):
         """Copy rho_pred of owned rows to their ghosts (after a summation-density pass; a collective)."""

@@ -93,7 +93,7 @@ class SolidRows:
         ghosts, then make the periodic copies (a collective)."""
         pending = self._post_rows(state, self.solid_send_up, self.solid_send_down, self.n_solid_from_below,
                                   self.n_solid_halo)
-        self._receive_rows(state, pending.wait(), state.n_owned + self.n_halo + self.n_solid, self.solid_halo_shift,
+        self._receive_rows(state, pending.wait(), self.solid_range(state)[1], self.solid_halo_shift,
                            self.solid_halo_iy, self.n_solid_from_below, 0.0, 0.0)
         self.comm.complete_sends()
         self.copy_images(state)
@@ -102,6 +102,18 @@ class SolidRows:
         """(first, end): the rows of this rank's solid particles (not their periodic copies)."""
         first = state.n_owned + self.n_halo
         return first, first + self.n_solid
+
+    def solid_rows_all(self, state):
+        """(first, end): the rows of every solid particle placed at the build, own and received (the periodic
+        copies follow them)."""
+        first = state.n_owned + self.n_halo
+        return first, first + self.n_solid + self.n_solid_halo
+
+    def _move_solids(self, state, step):
+        """The solid rows' positions at `step` in closed form, x0 + U t from the build (walls that move)."""
+        first, end = self.solid_rows_all(state)
+        if end > first:
+            state.x[first:end] = self.solid_x_build + self.solid_velocity * ((step - self.step_build) * self.box.dt)
 
     def _build_solid_list(self, state):
         """solid_start, solid_rows: every fluid row (owned or ghost) within rc + skin of each solid row, in

@@ -232,7 +232,7 @@ else
 fi
 
 # ---------------------------------------------------------------------------------------
-step "python packages (numpy numba pytest pytest-mpi pytest-timeout pytest-xdist matplotlib vtk)" \
+step "python packages (${BASE_PACKAGES[*]})" \
      "check that PyPI is reachable: $VPY -m pip download --no-deps -d /tmp/x pytest"
 
 # Never upgrade: a resolver must not touch a built mpi4py/h5py
