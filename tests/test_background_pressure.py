@@ -11,15 +11,17 @@ import numpy as np
 import pytest
 
 from parsph import analysis, config
-from parsph.config.presets import SAMPLES_BACKGROUND_FRACTION
+from parsph.config.presets import SHEAR_SAMPLES_BACKGROUND_FRACTION
+from parsph.experiments.stability import NEUTRAL_BIAS, LatticeModel, growth_rates, stable_dt
 from parsph.config.resolve import resolve
 from parsph.errors import ConfigError
 from parsph.simulation import Simulation
 from util import reduced_config
 
 quiet = dict(log=lambda *a: None)
-# the smooth preset's background pressure for noisy samples in the paper's case (0.1 c_s^2 rho0 = 138.6)
-PRESET_PB = SAMPLES_BACKGROUND_FRACTION * resolve(config.load()).C5
+# the smooth preset's background pressure for noisy samples in the paper's case (0.03 c_s^2 rho0 = 41.58)
+PRESET_PB = SHEAR_SAMPLES_BACKGROUND_FRACTION * resolve(config.load()).C5
+TOO_MUCH_PB = 0.1 * resolve(config.load()).C5  # the preset's value before 2026-12-25
 
 
 def _smooth(*sets):
@@ -38,9 +40,9 @@ def test_refusals():
 
 def test_the_smooth_preset_gives_it_to_noisy_samples_only():
     fene = _smooth("polymer.representation=samples", "polymer.dumbbells_per_particle=8", "polymer.spring=fene")
-    assert fene.background_pressure == pytest.approx(0.1 * fene.C5 * fene.rho0, rel=1e-15)
+    assert fene.background_pressure == pytest.approx(0.03 * fene.C5 * fene.rho0, rel=1e-15)
     raw = _smooth("polymer.representation=samples", "polymer.stress_estimator=sample_mean")
-    assert raw.background_pressure == pytest.approx(0.1 * raw.C5, rel=1e-15)
+    assert raw.background_pressure == pytest.approx(0.03 * raw.C5, rel=1e-15)
     for noiseless in (_smooth(), _smooth("polymer.representation=samples", "polymer.dumbbells_per_particle=8")):
         assert noiseless.background_pressure == 0.0  # the conformation tensor; the Hookean control variate
     for other_flow in (["body_force.kind=sinusoidal", "body_force.magnitude=0.05"],
@@ -53,12 +55,12 @@ def test_the_smooth_preset_gives_it_to_noisy_samples_only():
     assert resolve(config.load_discretised(None, [], "paper")).background_pressure == 0.0
 
 
-def _seeded_shear(background, extra=(), amplitude=1e-2, t_end=4.0, side=50, observe_from=None):
-    """A box of side^2 particles at the paper's spacing (the smooth preset, gdot = 10), velocities seeded with
+def _seeded_shear(background, extra=(), amplitude=1e-2, t_end=4.0, side=50, observe_from=None, rate=10.0):
+    """A box of side^2 particles at the paper's spacing (the smooth preset, gdot = rate), velocities seeded with
     a Gaussian noise of the given amplitude; (peculiar kinetic energy at the start, at t_end, SPH shear rate
     / gdot at t_end, the rows observed every 0.25 from observe_from)."""
     L = side * 0.02
-    cfg = config.load_discretised(None, ["lees_edwards.shear_rate=10", "run.progress_seconds=0", "run.t_end=100",
+    cfg = config.load_discretised(None, [f"lees_edwards.shear_rate={rate}", "run.progress_seconds=0", "run.t_end=100",
                                          f"box.lengths=[{L}, {L}]", f"sph.n_particles={side * side}",
                                          f"sph.background_pressure={background}", *extra], "smooth")
     sim = Simulation(cfg, **quiet)
@@ -79,7 +81,7 @@ def _seeded_shear(background, extra=(), amplitude=1e-2, t_end=4.0, side=50, obse
         sim.advance(int(round(t_end / sim.dt)))
         rows.append(sim.observables())
     row = rows[-1]
-    return first, row["kinetic_energy_peculiar"], row["shear_rate_sph"] / 10.0, rows, sim.d
+    return first, row["kinetic_energy_peculiar"], row["shear_rate_sph"] / rate, rows, sim.d
 
 
 def test_no_force_on_an_even_lattice():
@@ -106,6 +108,25 @@ def test_a_seeded_newtonian_lattice_stays_ordered_with_it():
     assert end < 0.5 * start and gdot_ratio > 0.997
     start0, end0, gdot_ratio0, _, _ = _seeded_shear(0.0, ["polymer.stress_feedback=false"], t_end=5.0)
     assert end0 > 30.0 * start0 and gdot_ratio0 < 0.99
+
+
+def test_too_much_of_it_destabilises_a_slowly_sheared_lattice():
+    """At gdot = 1 the linearised lattice (python -m parsph stability, Newtonian) is unstable with 0.1 c_s^2 rho0
+    in a band of Bloch modes along the label y, q_y/2pi = 0.07-0.17 (4.0 per lambda_H at 0.11, a parametric
+    resonance with the shear), and stable with the preset's 0.03 (q_y/2pi = 0.01-0.50 scanned); a 24^2 run
+    seeded with a velocity noise of 1e-3 agrees (measured: peculiar energy 6.8e-7 -> 3.0e-4 by t = 8 with 0.1,
+    2.4e-9 -> 1.5e-8 with 0.03)."""
+    def largest_rate(background):
+        cfg = config.load_discretised(None, [f"sph.background_pressure={background}"], "smooth")
+        model = LatticeModel(cfg, 1.0, passive=True)
+        band = [(0.0, 0.08), (0.0, 0.11), (0.0, 0.14), (0.0, 0.25), (0.0, 0.39)]  # the unstable band and beyond
+        return growth_rates(model, 2 * np.pi * np.array(band), 8.0, stable_dt(model)).max()
+    assert largest_rate(TOO_MUCH_PB) > 3.0 * NEUTRAL_BIAS
+    assert largest_rate(PRESET_PB) < NEUTRAL_BIAS
+    newtonian = ["polymer.stress_feedback=false"]
+    start, end, _, _, _ = _seeded_shear(TOO_MUCH_PB, newtonian, amplitude=1e-3, t_end=4.0, side=24, rate=1.0)
+    start_p, end_p, ratio_p, _, _ = _seeded_shear(PRESET_PB, newtonian, amplitude=1e-3, t_end=4.0, side=24, rate=1.0)
+    assert end > 30.0 * start and end_p < start_p and ratio_p > 0.997
 
 
 def test_fene_samples_with_feedback_at_wi_10_against_brownian_dynamics():

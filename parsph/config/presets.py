@@ -15,13 +15,14 @@ diffusion acts on the conformation tensor (of the conformation representation, o
 closed moment). The sample noise stays independent (polymer.sample_noise): measured with FENE b = 50,
 K = 8, shared noise keeps the lattice exact but leaves the box with 8 realisations (3 SE of 10-30 % over
 80 lambda_H), while independent noise disorders the lattice from Wi ~ 5 without a background pressure and
-is within 1.3 % of Brownian dynamics at Wi = 1, 5, 10 with the tenth of c_s^2 rho0 the preset keeps for it
+is within 1.3 % of Brownian dynamics at Wi = 1, 5, 10 with the 0.03 c_s^2 rho0 the preset keeps for it
 (docs/validation.md#sample-dumbbells-that-push-on-the-flow).
 Keys a model refuses are left out: the mean-stress subtraction and the control variate with the
 energy equation, polymer diffusion or walls; the pressure offset with the ideal solvent. Next to walls,
-sample dumbbells keep a tenth of the background pressure (SAMPLES_BACKGROUND_FRACTION), and so do noisy
-sample dumbbells in steady Lees-Edwards shear without a body force (sph.background_pressure, which pins a
-weakly driven arrangement; not the Hookean control variate, which is the conformation tensor).
+sample dumbbells keep a tenth of the background pressure (SAMPLES_BACKGROUND_FRACTION), and noisy sample
+dumbbells in steady Lees-Edwards shear without a body force keep SHEAR_SAMPLES_BACKGROUND_FRACTION of it
+(sph.background_pressure, which pins a weakly driven arrangement; not the Hookean control variate, which is
+the conformation tensor).
 """
 from __future__ import annotations
 
@@ -48,8 +49,13 @@ NO_BACKGROUND_PRESSURE = object()
 # sheared box (FENE b = 50, K = 8, Wi = 10, the mean stress taken out) the lattice disordered from t ~ 1.5
 # (eta_p +147 %); with 0.1 c_s^2 rho0 kept it stays ordered (eta_p within 0.1 % of Brownian dynamics)
 SAMPLES_BACKGROUND_FRACTION = 0.1
+# in a sheared box with the mean stress taken out (sph.background_pressure): enough to keep FENE samples'
+# lattice ordered at Wi = 10 (0.01 is not: eta_p +3.5 %), small enough to leave the slowly sheared lattice
+# stable (0.1 is not at gdot = 1: `python -m parsph stability --rate 1 --passive` gives a growth rate of 3.7
+# per lambda_H, and a seeded Newtonian run's peculiar energy grows 400-fold; 0.03 is stable at 50^2 and 100^2)
+SHEAR_SAMPLES_BACKGROUND_FRACTION = 0.03
 WALL_SAMPLES_BACKGROUND_PRESSURE = object()  # fluid.pressure_offset: (1 - the fraction) c_s^2 rho0
-SAMPLES_BACKGROUND_PRESSURE = object()  # sph.background_pressure: the fraction times c_s^2 rho0
+SAMPLES_BACKGROUND_PRESSURE = object()  # sph.background_pressure: the shear fraction times c_s^2 rho0
 PRESETS = {
     "paper": {},
     "smooth": {"polymer.representation": "conformation", "fluid.pressure_offset": NO_BACKGROUND_PRESSURE,
@@ -111,7 +117,7 @@ def preset_values(name: str, cfg: dict, assignments=(), extra=()) -> dict:
         rc = values.get("sph.cutoff", cfg["sph"]["cutoff"])
         values["polymer.conformation_diffusivity"] = SMOOTH_CONFORMATION_DIFFUSION_NUMBER * rc ** 2
     fraction = {NO_BACKGROUND_PRESSURE: 1.0, WALL_SAMPLES_BACKGROUND_PRESSURE: 1.0 - SAMPLES_BACKGROUND_FRACTION,
-                SAMPLES_BACKGROUND_PRESSURE: SAMPLES_BACKGROUND_FRACTION}
+                SAMPLES_BACKGROUND_PRESSURE: SHEAR_SAMPLES_BACKGROUND_FRACTION}
     pending = [k for k in ("fluid.pressure_offset", "sph.background_pressure") if values.get(k) in fraction]
     if pending:  # fractions of c_s^2 rho0 (rho0 = 1) of the configuration with the rest of the preset
         others = {k: v for k, v in values.items() if k not in pending}

@@ -16,6 +16,9 @@ renormalisation, averaged over the second half of [0, T]) is the mode amplitude'
 
 Model (what parsph evolves with sph.density = summation and sph.subtract_mean_stress = true, 2D):
   pressure   m (dP_i + dP_j)/rho0^2 F x_ij, dP = c_s^2 drho, drho_i = -m sum_j F_ij x_ij . dx_ij;
+  background m p_b (1/rho_i^2 + 1/rho_j^2) F x_ij (sph.background_pressure = p_b, kept when the mean
+             stress is taken out): zero on the lattice; linearised, a density term
+             -(2 m p_b/rho0^3)(drho_i + drho_j) F x_ij and a geometric one (2 m p_b/rho0^2) d(F x_ij);
   friction   -m F/(rho_i rho_j) [a v_ij + ab (e.v_ij) e], linearised in x_ij, v_ij, rho_i, rho_j;
   polymer    conformation tensor (representation = 'conformation'): force -(C4/rho0^2) dc . sum;
              dc/dt = dG^T c + c dG + G^T dc + dc G - dc - D_c kappa(q) dc, dG the SPH gradient's
@@ -67,6 +70,7 @@ class LatticeModel:
         self.cw = kernel_norm(cfg["sph"]["kernel"], 2, self.rc)
         self.power = 3 if self.kernel_id == 1 else 2   # F ~ (1 - r/rc)^power
         self.cs2 = d.C5
+        self.p_b = d.background_pressure
         self.visc_a, self.visc_ab = d.visc_a, d.visc_ab
         self.mass = d.mass
         self.polymer = d.conformation and cfg["polymer"]["stress_feedback"] and not passive
@@ -122,8 +126,10 @@ class LatticeModel:
                                               + (xv / r ** 2)[:, None, None] * I2
                                               - 2 * (xv / r ** 4)[:, None, None] * XX))
         # pressure and the densities in the friction: each pair sees drho_0 + drho_m = (1 + E) drho_0
-        push = np.einsum("qm,ma->qa", one_p, c * self.cs2 * F[:, None] * X - fric / rho0)
-        Mx = np.einsum("qa,qb->qab", push, drho) + np.einsum("qm,mab->qab", one_m, Jx)
+        Jw = np.einsum("m,ma,mk->mak", dF / r, X, X) + F[:, None, None] * I2    # d(F x)_a/dx_k
+        pb = self.p_b / rho0
+        push = np.einsum("qm,ma->qa", one_p, c * (self.cs2 - 2 * pb) * F[:, None] * X - fric / rho0)
+        Mx = np.einsum("qa,qb->qab", push, drho) + np.einsum("qm,mab->qab", one_m, Jx + 2 * c * self.p_b * Jw)
         Mv = np.einsum("qm,mab->qab", one_m, Jv)
         A = np.zeros((len(q), self.size, self.size), complex)
         A[:, 0:2, 2:4] = I2
@@ -140,7 +146,6 @@ class LatticeModel:
         for p in range(2):
             for s in range(2):
                 A[:, 2 + p, col[(p, s)]] += -(self.C4 / rho0 ** 2) * gsum[:, s]
-        Jw = np.einsum("m,ma,mk->mak", dF / r, X, X) + F[:, None, None] * I2    # d(F x)_a/dx_k
         dGx = (m / rho0) * np.einsum("qm,mak,mb->qabk", one_m, Jw, V) - np.einsum("ab,qk->qabk", Gb, drho) / rho0
         dGv = (m / rho0) * np.einsum("qm,m,ma,bk->qabk", one_m, F, X, I2)
         kappa = 2 * (m / rho0) * np.einsum("m,qm->q", F, one_m).real         # -symbol of the Laplacian
@@ -228,7 +233,7 @@ def main(argv=None):
     dt = args.dt or stable_dt(model)
     qs = q_grid(args.grid)
     print(f"parsph stability: gdot = {rate:g}, {cfg['sph']['kernel']}, rc/a = {model.rc / model.a:g}, "
-          f"c_s^2 = {model.cs2:.5g}, friction a = {model.visc_a:.4g}, ab = {model.visc_ab:.4g}, "
+          f"c_s^2 = {model.cs2:.5g}, p_b = {model.p_b:.4g}, friction a = {model.visc_a:.4g}, ab = {model.visc_ab:.4g}, "
           f"polymer {'on (C4 = %.4g, D_c = %.3g)' % (model.C4, model.D_c) if model.polymer else 'off'}; "
           f"{len(qs)} q, T = {args.t_end:g}, dt = {dt:.3g}", flush=True)
     rates = growth_rates(model, 2 * np.pi * qs, args.t_end, dt)
