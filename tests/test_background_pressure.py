@@ -1,6 +1,6 @@
 """The background pressure kept after the mean stress is taken out (sph.background_pressure).
 
-Claims checked: it is refused where it has no meaning; the smooth preset gives it (0.1 c_s^2 rho0) to
+Claims checked: it is refused where it has no meaning; the smooth preset gives it (0.03 c_s^2 rho0) to
 noisy sample dumbbells only; it exerts no force on an even lattice; and it keeps a sheared box ordered
 where the box without it disorders: a Newtonian lattice at gdot = 10 seeded with a small velocity noise,
 and FENE sample dumbbells (K = 8) with stress feedback at Wi = 10. Fixed seeds.
@@ -43,6 +43,9 @@ def test_the_smooth_preset_gives_it_to_noisy_samples_only():
     assert fene.background_pressure == pytest.approx(0.03 * fene.C5 * fene.rho0, rel=1e-15)
     raw = _smooth("polymer.representation=samples", "polymer.stress_estimator=sample_mean")
     assert raw.background_pressure == pytest.approx(0.03 * raw.C5, rel=1e-15)
+    for rate in (0.1, 0.4, 1.0, 10.0):  # less below gdot = 1 (the slowly sheared lattice's stability)
+        slow = _smooth("polymer.representation=samples", "polymer.spring=fene", f"lees_edwards.shear_rate={rate}")
+        assert slow.background_pressure == pytest.approx(0.03 * min(rate, 1.0) * slow.C5, rel=1e-14)
     for noiseless in (_smooth(), _smooth("polymer.representation=samples", "polymer.dumbbells_per_particle=8")):
         assert noiseless.background_pressure == 0.0  # the conformation tensor; the Hookean control variate
     for other_flow in (["body_force.kind=sinusoidal", "body_force.magnitude=0.05"],
@@ -103,7 +106,7 @@ def test_no_force_on_an_even_lattice():
 def test_a_seeded_newtonian_lattice_stays_ordered_with_it():
     """Newtonian (stress feedback off), gdot = 10, velocity noise 1e-2: without a background pressure the
     noise grows and disorders the lattice (measured: peculiar energy 1.7e-5 -> 2e-2, gdot_SPH 0.82 gdot by
-    t = 6); with 0.1 c_s^2 rho0 it is damped."""
+    t = 6); with the preset's 0.03 c_s^2 rho0 it is damped."""
     start, end, gdot_ratio, _, _ = _seeded_shear(PRESET_PB, ["polymer.stress_feedback=false"])
     assert end < 0.5 * start and gdot_ratio > 0.997
     start0, end0, gdot_ratio0, _, _ = _seeded_shear(0.0, ["polymer.stress_feedback=false"], t_end=5.0)

@@ -47,12 +47,15 @@ NO_BACKGROUND_PRESSURE = object()
 # Poiseuille flow at 40 x 40) a particle crossed the wall at t = 2.9; with the whole c_s^2 rho0 the transient
 # is 2 % off (the conformation tensor too), with 0.1 of it 0.95 % (conformation tensor), measured. In a
 # sheared box (FENE b = 50, K = 8, Wi = 10, the mean stress taken out) the lattice disordered from t ~ 1.5
-# (eta_p +147 %); with 0.1 c_s^2 rho0 kept it stays ordered (eta_p within 0.1 % of Brownian dynamics)
+# (eta_p +147 %); with 0.1 c_s^2 rho0 kept it stays ordered (eta_p within 0.1 % of Brownian dynamics), but
+# the slowly sheared lattice is unstable with so much (SHEAR_SAMPLES_BACKGROUND_FRACTION below)
 SAMPLES_BACKGROUND_FRACTION = 0.1
-# in a sheared box with the mean stress taken out (sph.background_pressure): enough to keep FENE samples'
-# lattice ordered at Wi = 10 (0.01 is not: eta_p +3.5 %), small enough to leave the slowly sheared lattice
-# stable (0.1 is not at gdot = 1: `python -m parsph stability --rate 1 --passive` gives a growth rate of 3.7
-# per lambda_H, and a seeded Newtonian run's peculiar energy grows 400-fold; 0.03 is stable at 50^2 and 100^2)
+# in a sheared box with the mean stress taken out (sph.background_pressure), times min(1, |gdot| lambda_H):
+# enough to keep FENE samples' lattice ordered at Wi = 10 (0.01 is not: eta_p +3.5 %), small enough to leave
+# the sheared lattice stable. Too much makes it unstable (`python -m parsph stability --passive`, a band of
+# modes across the rows; paper's lattice): at gdot = 1 from 0.05-0.07 (0.1 grows at 4.0 per lambda_H, and a
+# seeded Newtonian run's peculiar energy 400-fold), at gdot = 0.3 from 0.01-0.03; stable at gdot = 3 with
+# 0.3, at 10 with 0.1, at 0.1 with 0.003. So the fraction falls with the rate below gdot = 1
 SHEAR_SAMPLES_BACKGROUND_FRACTION = 0.03
 WALL_SAMPLES_BACKGROUND_PRESSURE = object()  # fluid.pressure_offset: (1 - the fraction) c_s^2 rho0
 SAMPLES_BACKGROUND_PRESSURE = object()  # sph.background_pressure: the shear fraction times c_s^2 rho0
@@ -122,8 +125,10 @@ def preset_values(name: str, cfg: dict, assignments=(), extra=()) -> dict:
     if pending:  # fractions of c_s^2 rho0 (rho0 = 1) of the configuration with the rest of the preset
         others = {k: v for k, v in values.items() if k not in pending}
         C5 = resolve(merge(cfg, _nested(others), "the preset")).C5
+        slow = min(1.0, abs(cfg["lees_edwards"]["shear_rate"]))  # below gdot = 1/lambda_H: less, for stability
         for k in pending:
-            values[k] = fraction[values[k]] * C5
+            scale = slow if values[k] is SAMPLES_BACKGROUND_PRESSURE else 1.0
+            values[k] = fraction[values[k]] * scale * C5
     return values
 
 

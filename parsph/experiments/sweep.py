@@ -410,10 +410,15 @@ def plan(args):
     config_path = str(Path(args.config).resolve()) if args.config else None
     if args.config and not Path(args.config).is_file():
         raise UsageError(f"configuration file {args.config} not found")
-    # the discretisation's keys go first, so that CONFIG-independent --set items still win
-    args.preset = discretisation_sets(config_path, args.sets, args.discretisation)
-    args.sets = args.preset + list(args.sets)
+    # the discretisation's keys go first, so that CONFIG-independent --set items still win; per rate, since
+    # a preset value may depend on it (the background pressure of noisy samples below gdot = 1)
     rates = sorted(rates, reverse=True)
+    user_sets = list(args.sets)
+    presets = {r: discretisation_sets(config_path, user_sets + [f"lees_edwards.shear_rate={r!r}"],
+                                      args.discretisation) for r in rates}
+    args.preset = presets[rates[0]]
+    args.preset_by_rate = {r: p for r, p in presets.items() if p != args.preset}
+    args.sets = args.preset + user_sets
     top = rate_label(rates[0])
     base = check_config(config_path, args.sets, {f"gdot = {top}": [f"lees_edwards.shear_rate={rates[0]!r}"]})
     cfg0 = base[f"gdot = {top}"]
@@ -430,7 +435,8 @@ def plan(args):
         if r == rates[0] and not user_snapshots:
             extra.append(FIG7_SNAPSHOTS)
         per_job[r] = extra
-    check_config(config_path, args.sets, {f"gdot = {rate_label(r)}": per_job[r] for r in rates})
+    for r in rates:
+        check_config(config_path, presets[r] + user_sets, {f"gdot = {rate_label(r)}": per_job[r]})
     out = Path(args.out).resolve()
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {args.out}: exists and is not a folder")
@@ -444,7 +450,7 @@ def plan(args):
             cmd += ["--restart"] + ([str(Path(args.restart).resolve())] if args.restart != "LATEST" else [])
         else:
             cmd += ["--overwrite"]  # "without --restart a previous run in DIR/gdot_<rate> is replaced"
-        for s in per_job[r] + list(args.sets):
+        for s in per_job[r] + presets[r] + user_sets:
             cmd += ["--set", s]
         jobs.append(Job(r, cmd, folder, label=f"gdot {rate_label(r)}", keep_old=args.restart is not None))
     n_jobs = args.jobs if args.jobs is not None else max(1, (os.cpu_count() or 1) // args.np_)
@@ -468,6 +474,8 @@ def main(argv=None):
     preset = args.preset
     print(f"sweep: discretisation {args.discretisation}" + (f" ({', '.join(preset)})" if preset else
                                                            " (the configuration's own)"))
+    for rate, items in args.preset_by_rate.items():
+        print(f"sweep: gdot {rate_label(rate)}: " + ", ".join(s for s in items if s not in preset))
     if args.dry_run:
         for j in jobs:
             print(" ".join(_quote(c) for c in j.cmd) + f"  > {j.log}")
