@@ -376,6 +376,9 @@ def test_lattice_stability_command_line(capsys):
     assert ls.main(["--rate", "10", "--grid", "2", "--t-end", "0.2"]) == 0
     out = capsys.readouterr().out
     assert "wendland_c2" in out and "largest growth rate:" in out and "note: T = 0.2 is short" in out
+    assert ls.main(["--rate", "1", "--line", "4", "--t-end", "0.2", "--set", "sph.background_pressure=41.58"]) == 0
+    out = capsys.readouterr().out
+    assert "p_b = 41.58" in out and "2 q," in out and "  0.0000   0.5000" in out
     assert ls.main(["--discretisation", "paper", "--grid", "2"]) == 2
     assert "sph.subtract_mean_stress = true" in capsys.readouterr().err
 

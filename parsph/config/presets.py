@@ -15,8 +15,8 @@ diffusion acts on the conformation tensor (of the conformation representation, o
 closed moment). The sample noise stays independent (polymer.sample_noise): measured with FENE b = 50,
 K = 8, shared noise keeps the lattice exact but leaves the box with 8 realisations (3 SE of 10-30 % over
 80 lambda_H), while independent noise disorders the lattice from Wi ~ 5 without a background pressure and
-is within 1.3 % of Brownian dynamics at Wi = 1, 5, 10 with the 0.03 c_s^2 rho0 the preset keeps for it
-(docs/validation.md#sample-dumbbells-that-push-on-the-flow).
+is within 0.3 % of Brownian dynamics at Wi = 1, 5, 10 with the 0.03 c_s^2 rho0 min(1, gdot lambda_H) the
+preset keeps for it (docs/validation.md#sample-dumbbells-that-push-on-the-flow).
 Keys a model refuses are left out: the mean-stress subtraction and the control variate with the
 energy equation, polymer diffusion or walls; the pressure offset with the ideal solvent. Next to walls,
 sample dumbbells keep a tenth of the background pressure (SAMPLES_BACKGROUND_FRACTION), and noisy sample

@@ -2,7 +2,7 @@
 """Linear stability of the sheared SPH lattice: Bloch-mode growth rates of parsph's 2D model.
 
 usage: python -m parsph stability [CONFIG] [--discretisation paper|smooth] [--set KEY=VALUE ...]
-                                         [--rate GDOT] [--grid N] [--t-end T] [--dt DT] [--passive]
+                                         [--rate GDOT] [--grid N | --line N] [--t-end T] [--dt DT] [--passive]
 
 Under steady shear the square lattice moves affinely, x_n(t) = A(t) n a with A = [[1, gdot t], [0, 1]],
 and every particle feels zero force (each neighbour has a mirror image). This tool linearises the
@@ -31,7 +31,8 @@ Wendland C2 + polymer + D_c = 1e-3, stable to t = 40 (tool defaults: 0.117, the 
 algebraic growth).
 
 Prints the growth rate for every q of an N x N grid over half the Brillouin zone (q_x in [0, 1/2],
-q_y in [0, 1), in units of 2 pi), the largest ones, and a verdict. Exit status 0, or 2 on bad input.
+q_y in [0, 1), in units of 2 pi), or of the line q_x = 0, q_y = 1/N ... 1/2 (--line N: the modes across
+the rows that a background pressure destabilises in slow shear), the largest ones, and a verdict. Exit status 0, or 2 on bad input.
 """
 from __future__ import annotations
 
@@ -195,6 +196,11 @@ def q_grid(n):
     return np.array([(x, y) for x in np.arange(n // 2 + 1) / n for y in np.arange(n) / n if (x, y) != (0, 0)])
 
 
+def q_line(n):
+    """q/(2 pi) on the line q_x = 0, q_y = 1/n ... 1/2."""
+    return np.array([(0.0, k / n) for k in range(1, n // 2 + 1)])
+
+
 def stable_dt(model, courant=0.6):
     """RK4 step with |lambda| dt = courant for the fastest (acoustic) mode over q and one strain period.
 
@@ -216,6 +222,8 @@ def main(argv=None):
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--rate", type=float, default=None, help="shear rate (default: lees_edwards.shear_rate)")
     p.add_argument("--grid", type=int, default=8, help="N x N grid of q over the Brillouin zone (default 8)")
+    p.add_argument("--line", type=int, default=0, metavar="N",
+                   help="instead of the grid, q_x = 0 and q_y/2pi = 1/N, 2/N, ..., 1/2")
     p.add_argument("--t-end", type=float, default=12.0, help="integration time [lambda_H] (default 12)")
     p.add_argument("--dt", type=float, default=0.0,
                    help="RK4 step [lambda_H] (default: |lambda| dt = 0.6 for the fastest acoustic mode)")
@@ -225,13 +233,13 @@ def main(argv=None):
         cfg = config.load_discretised(args.config, args.sets, args.discretisation)
         rate = cfg["lees_edwards"]["shear_rate"] if args.rate is None else args.rate
         model = LatticeModel(cfg, rate, args.passive)
-        if args.grid < 2 or args.t_end <= 0:
-            raise ConfigError("use --grid >= 2 and --t-end > 0")
+        if args.grid < 2 or args.t_end <= 0 or args.line < 0 or args.line == 1:
+            raise ConfigError("use --grid >= 2, --line >= 2 and --t-end > 0")
     except ConfigError as e:
         print(f"parsph stability: error: {e}", file=sys.stderr)
         return 2
     dt = args.dt or stable_dt(model)
-    qs = q_grid(args.grid)
+    qs = q_line(args.line) if args.line else q_grid(args.grid)
     print(f"parsph stability: gdot = {rate:g}, {cfg['sph']['kernel']}, rc/a = {model.rc / model.a:g}, "
           f"c_s^2 = {model.cs2:.5g}, p_b = {model.p_b:.4g}, friction a = {model.visc_a:.4g}, ab = {model.visc_ab:.4g}, "
           f"polymer {'on (C4 = %.4g, D_c = %.3g)' % (model.C4, model.D_c) if model.polymer else 'off'}; "
