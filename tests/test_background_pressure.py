@@ -1,9 +1,10 @@
 """The background pressure kept after the mean stress is taken out (sph.background_pressure).
 
-Claims checked: it is refused where it has no meaning; the smooth preset gives it (0.03 c_s^2 rho0) to
-noisy sample dumbbells only; it exerts no force on an even lattice; and it keeps a sheared box ordered
-where the box without it disorders: a Newtonian lattice at gdot = 10 seeded with a small velocity noise,
-and FENE sample dumbbells (K = 8) with stress feedback at Wi = 10. Fixed seeds.
+Claims checked: it is refused where it has no meaning; the smooth preset gives it (0.03 c_s^2 rho0 gdot
+lambda_H, at most 0.1) to noisy sample dumbbells only; it exerts no force on an even lattice; it keeps a
+sheared box ordered where the box without it disorders (a Newtonian lattice at gdot = 10 seeded with a small
+velocity noise, and FENE sample dumbbells, K = 8, with stress feedback at Wi = 10); and too much of it makes
+a slowly sheared lattice unstable. Fixed seeds.
 """
 import math
 
@@ -11,7 +12,6 @@ import numpy as np
 import pytest
 
 from parsph import analysis, config
-from parsph.config.presets import SHEAR_SAMPLES_BACKGROUND_FRACTION
 from parsph.experiments.stability import NEUTRAL_BIAS, LatticeModel, growth_rates, stable_dt
 from parsph.config.resolve import resolve
 from parsph.errors import ConfigError
@@ -19,9 +19,10 @@ from parsph.simulation import Simulation
 from util import reduced_config
 
 quiet = dict(log=lambda *a: None)
-# the smooth preset's background pressure for noisy samples in the paper's case (0.03 c_s^2 rho0 = 41.58)
-PRESET_PB = SHEAR_SAMPLES_BACKGROUND_FRACTION * resolve(config.load()).C5
-TOO_MUCH_PB = 0.1 * resolve(config.load()).C5  # the preset's value before 2026-12-25
+# the smooth preset's background pressure for noisy samples in the paper's case, 0.03 c_s^2 rho0 gdot lambda_H
+# up to 0.1 c_s^2 rho0: 41.58 at gdot = 1, 138.6 at gdot = 10 (and at every rate before 2026-12-25)
+PRESET_PB_AT_1 = 0.03 * resolve(config.load()).C5
+PRESET_PB_AT_10 = 0.1 * resolve(config.load()).C5
 
 
 def _smooth(*sets):
@@ -40,12 +41,12 @@ def test_refusals():
 
 def test_the_smooth_preset_gives_it_to_noisy_samples_only():
     fene = _smooth("polymer.representation=samples", "polymer.dumbbells_per_particle=8", "polymer.spring=fene")
-    assert fene.background_pressure == pytest.approx(0.03 * fene.C5 * fene.rho0, rel=1e-15)
+    assert fene.background_pressure == pytest.approx(0.03 * fene.C5 * fene.rho0, rel=1e-15)  # gdot = 1
     raw = _smooth("polymer.representation=samples", "polymer.stress_estimator=sample_mean")
     assert raw.background_pressure == pytest.approx(0.03 * raw.C5, rel=1e-15)
-    for rate in (0.1, 0.4, 1.0, 10.0):  # less below gdot = 1 (the slowly sheared lattice's stability)
-        slow = _smooth("polymer.representation=samples", "polymer.spring=fene", f"lees_edwards.shear_rate={rate}")
-        assert slow.background_pressure == pytest.approx(0.03 * min(rate, 1.0) * slow.C5, rel=1e-14)
+    for rate, share in ((0.1, 0.003), (0.4, 0.012), (2.5, 0.075), (5.0, 0.1), (10.0, 0.1)):  # with the rate, capped
+        d = _smooth("polymer.representation=samples", "polymer.spring=fene", f"lees_edwards.shear_rate={rate}")
+        assert d.background_pressure == pytest.approx(share * d.C5, rel=1e-14)
     for noiseless in (_smooth(), _smooth("polymer.representation=samples", "polymer.dumbbells_per_particle=8")):
         assert noiseless.background_pressure == 0.0  # the conformation tensor; the Hookean control variate
     for other_flow in (["body_force.kind=sinusoidal", "body_force.magnitude=0.05"],
@@ -97,8 +98,8 @@ def test_no_force_on_an_even_lattice():
         sim.advance(1)
         return sim.state.acc[:sim.state.n_owned].copy(), sim.d
     plain, d = acc(0.0)
-    kept, _ = acc(PRESET_PB)
-    scale = PRESET_PB / (d.rho0 * d.cutoff)
+    kept, _ = acc(PRESET_PB_AT_10)
+    scale = PRESET_PB_AT_10 / (d.rho0 * d.cutoff)
     assert np.max(np.abs(kept - plain)) < 1e-12 * scale
     assert np.max(np.abs(plain)) > 0.0  # the polymer and friction terms are there
 
@@ -106,8 +107,8 @@ def test_no_force_on_an_even_lattice():
 def test_a_seeded_newtonian_lattice_stays_ordered_with_it():
     """Newtonian (stress feedback off), gdot = 10, velocity noise 1e-2: without a background pressure the
     noise grows and disorders the lattice (measured: peculiar energy 1.7e-5 -> 2e-2, gdot_SPH 0.82 gdot by
-    t = 6); with the preset's 0.03 c_s^2 rho0 it is damped."""
-    start, end, gdot_ratio, _, _ = _seeded_shear(PRESET_PB, ["polymer.stress_feedback=false"])
+    t = 6); with the preset's 0.1 c_s^2 rho0 it is damped."""
+    start, end, gdot_ratio, _, _ = _seeded_shear(PRESET_PB_AT_10, ["polymer.stress_feedback=false"])
     assert end < 0.5 * start and gdot_ratio > 0.997
     start0, end0, gdot_ratio0, _, _ = _seeded_shear(0.0, ["polymer.stress_feedback=false"], t_end=5.0)
     assert end0 > 30.0 * start0 and gdot_ratio0 < 0.99
@@ -115,8 +116,9 @@ def test_a_seeded_newtonian_lattice_stays_ordered_with_it():
 
 def test_too_much_of_it_destabilises_a_slowly_sheared_lattice():
     """At gdot = 1 the linearised lattice (python -m parsph stability, Newtonian) is unstable with 0.1 c_s^2 rho0
+    (the preset's value at gdot = 10, and at every rate before 2026-12-25)
     in a band of Bloch modes along the label y, q_y/2pi = 0.07-0.17 (4.0 per lambda_H at 0.11, a parametric
-    resonance with the shear), and stable with the preset's 0.03 (q_y/2pi = 0.01-0.50 scanned); a 24^2 run
+    resonance with the shear), and stable with the preset's 0.03 at this rate (q_y/2pi = 0.01-0.50 scanned); a 24^2 run
     seeded with a velocity noise of 1e-3 agrees (measured: peculiar energy 6.8e-7 -> 3.0e-4 by t = 8 with 0.1,
     2.4e-9 -> 1.5e-8 with 0.03)."""
     def largest_rate(background):
@@ -124,11 +126,12 @@ def test_too_much_of_it_destabilises_a_slowly_sheared_lattice():
         model = LatticeModel(cfg, 1.0, passive=True)
         band = [(0.0, 0.08), (0.0, 0.11), (0.0, 0.14), (0.0, 0.25), (0.0, 0.39)]  # the unstable band and beyond
         return growth_rates(model, 2 * np.pi * np.array(band), 8.0, stable_dt(model)).max()
-    assert largest_rate(TOO_MUCH_PB) > 3.0 * NEUTRAL_BIAS
-    assert largest_rate(PRESET_PB) < NEUTRAL_BIAS
+    assert largest_rate(PRESET_PB_AT_10) > 3.0 * NEUTRAL_BIAS
+    assert largest_rate(PRESET_PB_AT_1) < NEUTRAL_BIAS
     newtonian = ["polymer.stress_feedback=false"]
-    start, end, _, _, _ = _seeded_shear(TOO_MUCH_PB, newtonian, amplitude=1e-3, t_end=4.0, side=24, rate=1.0)
-    start_p, end_p, ratio_p, _, _ = _seeded_shear(PRESET_PB, newtonian, amplitude=1e-3, t_end=4.0, side=24, rate=1.0)
+    start, end, _, _, _ = _seeded_shear(PRESET_PB_AT_10, newtonian, amplitude=1e-3, t_end=4.0, side=24, rate=1.0)
+    start_p, end_p, ratio_p, _, _ = _seeded_shear(PRESET_PB_AT_1, newtonian, amplitude=1e-3, t_end=4.0, side=24,
+                                                  rate=1.0)
     assert end > 30.0 * start and end_p < start_p and ratio_p > 0.997
 
 
@@ -141,7 +144,7 @@ def test_fene_samples_with_feedback_at_wi_10_against_brownian_dynamics():
     sets = ["polymer.representation=samples", "polymer.dumbbells_per_particle=8", "polymer.spring=fene"]
     _, _, gdot_ratio0, _, _ = _seeded_shear(0.0, sets, amplitude=0.0, t_end=3.0, side=24)
     assert gdot_ratio0 < 0.97
-    _, _, gdot_ratio, rows, d = _seeded_shear(PRESET_PB, sets, amplitude=0.0, t_end=9.0, side=24, observe_from=3.0)
+    _, _, gdot_ratio, rows, d = _seeded_shear(PRESET_PB_AT_10, sets, amplitude=0.0, t_end=9.0, side=24, observe_from=3.0)
     assert gdot_ratio > 0.997
     reference = analysis.fene_reference(2, 50.0, 10.0)
     stress = np.array([r["polymer_stress"] for r in rows])

@@ -249,12 +249,12 @@ def test_sweep_smooth_discretisation_sets_only_keys_left_at_default(tmp_path):
     p = run_tool(["--rates", "1", "--out", str(out), "--dry-run", "--discretisation", "paper"], tmp_path)
     cmd = next(s for s in p.stdout.splitlines() if " -m parsph run " in s)
     assert "subtract_mean_stress" not in cmd and "representation" not in cmd
-    # the background pressure of noisy samples follows each run's rate below gdot = 1 (0.03 c_s^2 rho0 gdot)
+    # the background pressure of noisy samples follows each run's rate (0.03 c_s^2 rho0 gdot, at most 0.1)
     p = run_tool(["--rates", "0.5,2", "--out", str(out), "--dry-run", "--set", "polymer.representation=samples",
                   "--set", "polymer.spring=fene"], tmp_path)
     cmds = [s for s in p.stdout.splitlines() if " -m parsph run " in s]
     pb = [float(c.split("sph.background_pressure=")[1].split()[0]) for c in cmds]
-    assert pb == pytest.approx([0.03 * 1386.0, 0.015 * 1386.0], rel=1e-12), cmds
+    assert pb == pytest.approx([0.06 * 1386.0, 0.015 * 1386.0], rel=1e-12), cmds
 
 
 def _startup_replicas(folder, R, factor=1.0, noise=0.03):

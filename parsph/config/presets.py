@@ -15,12 +15,12 @@ diffusion acts on the conformation tensor (of the conformation representation, o
 closed moment). The sample noise stays independent (polymer.sample_noise): measured with FENE b = 50,
 K = 8, shared noise keeps the lattice exact but leaves the box with 8 realisations (3 SE of 10-30 % over
 80 lambda_H), while independent noise disorders the lattice from Wi ~ 5 without a background pressure and
-is within 0.3 % of Brownian dynamics at Wi = 1, 5, 10 with the 0.03 c_s^2 rho0 min(1, gdot lambda_H) the
+is within 0.4 % of Brownian dynamics at Wi = 1, 5, 10 with the min(0.03 gdot lambda_H, 0.1) c_s^2 rho0 the
 preset keeps for it (docs/validation.md#sample-dumbbells-that-push-on-the-flow).
 Keys a model refuses are left out: the mean-stress subtraction and the control variate with the
 energy equation, polymer diffusion or walls; the pressure offset with the ideal solvent. Next to walls,
 sample dumbbells keep a tenth of the background pressure (SAMPLES_BACKGROUND_FRACTION), and noisy sample
-dumbbells in steady Lees-Edwards shear without a body force keep SHEAR_SAMPLES_BACKGROUND_FRACTION of it
+dumbbells in steady Lees-Edwards shear without a body force keep min(0.03 gdot lambda_H, 0.1) of it
 (sph.background_pressure, which pins a weakly driven arrangement; not the Hookean control variate, which is
 the conformation tensor).
 """
@@ -50,13 +50,15 @@ NO_BACKGROUND_PRESSURE = object()
 # (eta_p +147 %); with 0.1 c_s^2 rho0 kept it stays ordered (eta_p within 0.1 % of Brownian dynamics), but
 # the slowly sheared lattice is unstable with so much (SHEAR_SAMPLES_BACKGROUND_FRACTION below)
 SAMPLES_BACKGROUND_FRACTION = 0.1
-# in a sheared box with the mean stress taken out (sph.background_pressure), times min(1, |gdot| lambda_H):
-# enough to keep FENE samples' lattice ordered at Wi = 10 (0.01 is not: eta_p +3.5 %), small enough to leave
-# the sheared lattice stable. Too much makes it unstable (`python -m parsph stability --passive`, a band of
-# modes across the rows; paper's lattice): at gdot = 1 from 0.05-0.07 (0.1 grows at 4.0 per lambda_H, and a
-# seeded Newtonian run's peculiar energy 400-fold), at gdot = 0.3 from 0.01-0.03; stable at gdot = 3 with
-# 0.3, at 10 with 0.1, at 0.1 with 0.003. So the fraction falls with the rate below gdot = 1
+# in a sheared box with the mean stress taken out (sph.background_pressure): this fraction times |gdot|
+# lambda_H, at most SHEAR_SAMPLES_BACKGROUND_CAP. Enough to keep FENE samples' lattice ordered at Wi = 10
+# (0.01 is not: eta_p +3.5 %; 0.03 leaves the identity 0.5 % off at 100^2, 0.1 0.25 %), small enough to
+# leave the sheared lattice stable. Too much makes it unstable (`python -m parsph stability --passive`, a
+# band of modes across the rows; paper's lattice): at gdot = 1 from 0.05-0.07 (0.1 grows at 4.0 per
+# lambda_H, and a seeded Newtonian run's peculiar energy 400-fold), at gdot = 0.3 from 0.01-0.03, at 0.1
+# from 0.003-0.01; stable at gdot = 3 with 0.3 and at 10 with 0.1. So about half the limit at every rate
 SHEAR_SAMPLES_BACKGROUND_FRACTION = 0.03
+SHEAR_SAMPLES_BACKGROUND_CAP = 0.1
 WALL_SAMPLES_BACKGROUND_PRESSURE = object()  # fluid.pressure_offset: (1 - the fraction) c_s^2 rho0
 SAMPLES_BACKGROUND_PRESSURE = object()  # sph.background_pressure: the shear fraction times c_s^2 rho0
 PRESETS = {
@@ -119,16 +121,17 @@ def preset_values(name: str, cfg: dict, assignments=(), extra=()) -> dict:
     if values.get("polymer.conformation_diffusivity") is KERNEL_SCALED_DIFFUSIVITY:
         rc = values.get("sph.cutoff", cfg["sph"]["cutoff"])
         values["polymer.conformation_diffusivity"] = SMOOTH_CONFORMATION_DIFFUSION_NUMBER * rc ** 2
+    # the sheared box's in proportion to the rate (the sheared lattice's stability), up to the cap
+    sheared = min(SHEAR_SAMPLES_BACKGROUND_FRACTION * abs(cfg["lees_edwards"]["shear_rate"]),
+                  SHEAR_SAMPLES_BACKGROUND_CAP)
     fraction = {NO_BACKGROUND_PRESSURE: 1.0, WALL_SAMPLES_BACKGROUND_PRESSURE: 1.0 - SAMPLES_BACKGROUND_FRACTION,
-                SAMPLES_BACKGROUND_PRESSURE: SHEAR_SAMPLES_BACKGROUND_FRACTION}
+                SAMPLES_BACKGROUND_PRESSURE: sheared}
     pending = [k for k in ("fluid.pressure_offset", "sph.background_pressure") if values.get(k) in fraction]
     if pending:  # fractions of c_s^2 rho0 (rho0 = 1) of the configuration with the rest of the preset
         others = {k: v for k, v in values.items() if k not in pending}
         C5 = resolve(merge(cfg, _nested(others), "the preset")).C5
-        slow = min(1.0, abs(cfg["lees_edwards"]["shear_rate"]))  # below gdot = 1/lambda_H: less, for stability
         for k in pending:
-            scale = slow if values[k] is SAMPLES_BACKGROUND_PRESSURE else 1.0
-            values[k] = fraction[values[k]] * scale * C5
+            values[k] = fraction[values[k]] * C5
     return values
 
 
