@@ -236,7 +236,7 @@ def _presets_section() -> list:
             "ideal solvent (`energy.pressure = \"ideal\"`). The pressure offset is c_s^2 rho0 of the configuration it is applied to "
               "(no background pressure). Where the stress the flow feels carries sample noise (FENE samples, or the "
               "plain sample mean) and the flow is steady Lees-Edwards shear without a body force, it also keeps "
-              "`sph.background_pressure` = 0.03 c_s^2 rho0 min(1, gdot lambda_H), which holds the sheared particles in order ([physics.md](physics.md#background-pressure)); next to walls such samples keep "
+              "`sph.background_pressure` = 0.03 c_s^2 rho0 gdot lambda_H (at most 0.1 c_s^2 rho0), which holds the sheared particles in order ([physics.md](physics.md#background-pressure)); next to walls such samples keep "
               "a tenth of c_s^2 rho0 through the pressure offset. The shear sweep (`./run shear`) adds `run.t_end = 25` to `smooth` "
               "under the same rule.", ""]
     return out
