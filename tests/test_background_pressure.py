@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from parsph import analysis, config
-from parsph.experiments.stability import NEUTRAL_BIAS, LatticeModel, growth_rates, stable_dt
 from parsph.config.resolve import resolve
 from parsph.errors import ConfigError
+from parsph.experiments.stability import NEUTRAL_BIAS, LatticeModel, growth_rates, stable_dt
 from parsph.simulation import Simulation
 from util import reduced_config
 
@@ -116,10 +116,10 @@ def test_a_seeded_newtonian_lattice_stays_ordered_with_it():
 
 def test_too_much_of_it_destabilises_a_slowly_sheared_lattice():
     """At gdot = 1 the linearised lattice (python -m parsph stability, Newtonian) is unstable with 0.1 c_s^2 rho0
-    (the preset's value at gdot = 10, and at every rate before 2026-12-25)
-    in a band of Bloch modes along the label y, q_y/2pi = 0.07-0.17 (4.0 per lambda_H at 0.11, a parametric
-    resonance with the shear), and stable with the preset's 0.03 at this rate (q_y/2pi = 0.01-0.50 scanned); a 24^2 run
-    seeded with a velocity noise of 1e-3 agrees (measured: peculiar energy 6.8e-7 -> 3.0e-4 by t = 8 with 0.1,
+    (the preset's value at gdot = 10, and at every rate before 2026-12-25) in a band of Bloch modes along the
+    label y, q_y/2pi = 0.07-0.17 (4.0 per lambda_H at 0.11, a parametric resonance with the shear), and stable
+    with the preset's 0.03 at this rate (q_y/2pi = 0.01-0.50 scanned); a 24^2 run seeded with a velocity noise
+    of 1e-3 agrees (measured: peculiar energy 6.8e-7 -> 3.0e-4 by t = 8 with 0.1,
     2.4e-9 -> 1.5e-8 with 0.03)."""
     def largest_rate(background):
         cfg = config.load_discretised(None, [f"sph.background_pressure={background}"], "smooth")
@@ -144,7 +144,8 @@ def test_fene_samples_with_feedback_at_wi_10_against_brownian_dynamics():
     sets = ["polymer.representation=samples", "polymer.dumbbells_per_particle=8", "polymer.spring=fene"]
     _, _, gdot_ratio0, _, _ = _seeded_shear(0.0, sets, amplitude=0.0, t_end=3.0, side=24)
     assert gdot_ratio0 < 0.97
-    _, _, gdot_ratio, rows, d = _seeded_shear(PRESET_PB_AT_10, sets, amplitude=0.0, t_end=9.0, side=24, observe_from=3.0)
+    _, _, gdot_ratio, rows, d = _seeded_shear(PRESET_PB_AT_10, sets, amplitude=0.0, t_end=9.0, side=24,
+                                              observe_from=3.0)
     assert gdot_ratio > 0.997
     reference = analysis.fene_reference(2, 50.0, 10.0)
     stress = np.array([r["polymer_stress"] for r in rows])

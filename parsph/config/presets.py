@@ -60,7 +60,7 @@ SAMPLES_BACKGROUND_FRACTION = 0.1
 SHEAR_SAMPLES_BACKGROUND_FRACTION = 0.03
 SHEAR_SAMPLES_BACKGROUND_CAP = 0.1
 WALL_SAMPLES_BACKGROUND_PRESSURE = object()  # fluid.pressure_offset: (1 - the fraction) c_s^2 rho0
-SAMPLES_BACKGROUND_PRESSURE = object()  # sph.background_pressure: the shear fraction times c_s^2 rho0
+SAMPLES_BACKGROUND_PRESSURE = object()  # sph.background_pressure: min(fraction |gdot|, cap) c_s^2 rho0
 PRESETS = {
     "paper": {},
     "smooth": {"polymer.representation": "conformation", "fluid.pressure_offset": NO_BACKGROUND_PRESSURE,
@@ -121,7 +121,7 @@ def preset_values(name: str, cfg: dict, assignments=(), extra=()) -> dict:
     if values.get("polymer.conformation_diffusivity") is KERNEL_SCALED_DIFFUSIVITY:
         rc = values.get("sph.cutoff", cfg["sph"]["cutoff"])
         values["polymer.conformation_diffusivity"] = SMOOTH_CONFORMATION_DIFFUSION_NUMBER * rc ** 2
-    # the sheared box's in proportion to the rate (the sheared lattice's stability), up to the cap
+    # the sheared box's share grows with the rate (the sheared lattice's stability limit does), up to the cap
     sheared = min(SHEAR_SAMPLES_BACKGROUND_FRACTION * abs(cfg["lees_edwards"]["shear_rate"]),
                   SHEAR_SAMPLES_BACKGROUND_CAP)
     fraction = {NO_BACKGROUND_PRESSURE: 1.0, WALL_SAMPLES_BACKGROUND_PRESSURE: 1.0 - SAMPLES_BACKGROUND_FRACTION,

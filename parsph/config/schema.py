@@ -83,9 +83,10 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                  "regularising effect of SPH's background pressure), which keeps a sheared box from "
                                  "disordering under the noise of sample dumbbells. It also pins a weakly driven "
                                  "arrangement (a body-force flow stays at rest): for steady Lees-Edwards shear, "
-                                 "refused with a body force. Too much of it makes a slowly sheared lattice unstable (0.1 c_s^2 "
-                                 "rho0 at gdot = 1: python -m parsph stability finds the unstable modes); the smooth "
-                                 "preset keeps 0.03 c_s^2 rho0 gdot lambda_H, at most 0.1 c_s^2 rho0, for noisy samples in steady shear "
+                                 "refused with a body force. Too much of it makes a slowly sheared lattice "
+                                 "unstable (0.1 c_s^2 rho0 at gdot = 1: python -m parsph stability finds the "
+                                 "unstable modes); the smooth preset keeps 0.03 c_s^2 rho0 gdot lambda_H, at most "
+                                 "0.1 c_s^2 rho0, for noisy samples in steady shear "
                                  "(docs/physics.md#background-pressure); 0 = none"),
         "cfl": P(0.25, float, "1", "acoustic Courant number for the automatic dt; dt above 2x this limit is refused"),
         "min_neighbours": P(20, int, "1", "refuse configurations with fewer mean neighbours than this"),

@@ -32,7 +32,8 @@ algebraic growth).
 
 Prints the growth rate for every q of an N x N grid over half the Brillouin zone (q_x in [0, 1/2],
 q_y in [0, 1), in units of 2 pi), or of the line q_x = 0, q_y = 1/N ... 1/2 (--line N: the modes across
-the rows that a background pressure destabilises in slow shear), the largest ones, and a verdict. Exit status 0, or 2 on bad input.
+the rows that a background pressure destabilises in slow shear), the largest ones, and a verdict. Exit
+status 0, or 2 on bad input.
 """
 from __future__ import annotations
 
@@ -233,7 +234,7 @@ def main(argv=None):
         cfg = config.load_discretised(args.config, args.sets, args.discretisation)
         rate = cfg["lees_edwards"]["shear_rate"] if args.rate is None else args.rate
         model = LatticeModel(cfg, rate, args.passive)
-        if args.grid < 2 or args.t_end <= 0 or args.line < 0 or args.line == 1:
+        if args.grid < 2 or args.t_end <= 0 or (args.line and args.line < 2):  # --line 0: the grid
             raise ConfigError("use --grid >= 2, --line >= 2 and --t-end > 0")
     except ConfigError as e:
         print(f"parsph stability: error: {e}", file=sys.stderr)
